@@ -1,0 +1,155 @@
+"""A known linear system as an agent: a point mass (double integrator) reaching the origin.
+
+It satisfies the same agent and task protocols as the MuJoCo arm, so the whole
+loop can be tested in seconds against a system whose dynamics are exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gps.costs.action import ActionCost, ActionCostConfig
+from gps.costs.state import StateCost, StateCostConfig
+from gps.costs.sum import WeightedSumCost
+from gps.samples import SampleBatch, StateLayout
+
+
+@dataclass(frozen=True)
+class PointMassConfig:
+    """A damped point mass in ``dim`` dimensions: x = [position (m); velocity (m/s)], u = force (N).
+
+    Args:
+        dim: spatial dimensions.
+        T: steps per episode.
+        dt: control period, s.
+        mass: kg.
+        damping: N·s/m.
+        initial_positions: one start position per condition, metres; the target is the origin.
+        force_limit: actions are clipped to ±force_limit, N.
+    """
+
+    dim: int = 2
+    T: int = 40
+    dt: float = 0.05
+    mass: float = 1.0
+    damping: float = 0.5
+    initial_positions: tuple[tuple[float, ...], ...] = ((0.5, -0.3), (-0.4, 0.6))
+    force_limit: float = 20.0
+
+    def __post_init__(self) -> None:
+        if self.dim < 1:
+            raise ValueError(f"dim must be at least 1, got {self.dim}")
+        if self.T < 2:
+            raise ValueError(f"T must be at least 2, got {self.T}")
+        for name in ("dt", "mass", "force_limit"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.damping < 0:
+            raise ValueError(f"damping must be non-negative, got {self.damping}")
+        if not self.initial_positions:
+            raise ValueError("initial_positions must name at least one condition")
+        for position in self.initial_positions:
+            if len(position) != self.dim:
+                raise ValueError(f"initial position {position} does not have {self.dim} coordinates")
+
+
+class PointMassAgent:
+    """Exact discrete-time damped double integrator x_{t+1} = A x_t + B u_t."""
+
+    def __init__(self, config: PointMassConfig) -> None:
+        d = config.dim
+        self.config = config
+        self.layout = StateLayout((("joint_pos", d), ("joint_vel", d)))
+        self.dU = d
+        self.T = config.T
+        self.dt = config.dt
+        self.n_conditions = len(config.initial_positions)
+        eye = np.eye(d)
+        decay = 1.0 - config.damping * config.dt / config.mass
+        self.A = np.block([[eye, config.dt * eye], [np.zeros((d, d)), decay * eye]])
+        self.B = np.vstack([0.5 * config.dt**2 / config.mass * eye, config.dt / config.mass * eye])
+
+    def initial_state(self, condition: int) -> np.ndarray:
+        return np.concatenate([np.asarray(self.config.initial_positions[condition], dtype=float), np.zeros(self.dU)])
+
+    def sample(self, policy, condition: int, noise: np.ndarray) -> SampleBatch:
+        """Roll out ``policy`` for each of the N noise sequences (N, T, dU)."""
+        N, T = noise.shape[0], self.T
+        X = np.empty((N, T, 2 * self.dU))
+        U = np.empty((N, T, self.dU))
+        for n in range(N):
+            x = self.initial_state(condition)
+            for t in range(T):
+                u = np.clip(policy.act(t, x, noise[n, t]), -self.config.force_limit, self.config.force_limit)
+                X[n, t], U[n, t] = x, u
+                x = self.A @ x + self.B @ u
+        return SampleBatch(X=X, U=U, noise=noise.copy(), layout=self.layout)
+
+
+@dataclass(frozen=True)
+class PointMassTaskConfig:
+    """Task: drive the point mass to the origin and stop there.
+
+    Args:
+        system: the point mass.
+        samples_per_condition: rollouts per condition per iteration.
+        noise_smoothing: σ of the noise's time filter, steps.
+        action_weight: weight of 0.5·|u|², 1/N².
+        position_weight: weight of the position term (l2 + l1 penalty).
+        velocity_weight: weight on the final velocity.
+        final_weight: multiplier of the last step's cost.
+    """
+
+    system: PointMassConfig = PointMassConfig()
+    samples_per_condition: int = 5
+    noise_smoothing: float = 1.0
+    action_weight: float = 1e-3
+    position_weight: float = 1.0
+    velocity_weight: float = 0.1
+    final_weight: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.samples_per_condition < 1:
+            raise ValueError(f"samples_per_condition must be at least 1, got {self.samples_per_condition}")
+
+    def build(self) -> "PointMassTask":
+        return PointMassTask(self)
+
+
+class PointMassTask:
+    """The point-mass agent with its cost (the task protocol of ``gps.task``)."""
+
+    def __init__(self, config: PointMassTaskConfig) -> None:
+        self.config = config
+        self.agent = PointMassAgent(config.system)
+        d = config.system.dim
+        self.samples_per_condition = config.samples_per_condition
+        self.noise_smoothing = config.noise_smoothing
+        self.cost = WeightedSumCost(terms=(
+            (ActionCost(ActionCostConfig(weights=(config.action_weight,) * d)), 1.0),
+            (StateCost(StateCostConfig(slice_name="joint_pos", target=(0.0,) * d, l1=1.0, l2=10.0, alpha=1e-4,
+                                       ramp="quadratic", final_weight=config.final_weight)),
+             config.position_weight),
+            (StateCost(StateCostConfig(slice_name="joint_vel", target=(0.0,) * d, ramp="final_only")),
+             config.velocity_weight),
+        ))
+
+    def initial_state(self, condition: int) -> np.ndarray:
+        return self.agent.initial_state(condition)
+
+    def action_scale(self) -> np.ndarray:
+        return np.full(self.agent.dU, self.config.system.force_limit)
+
+    def final_distance(self, samples: SampleBatch) -> np.ndarray:
+        return np.linalg.norm(samples.state("joint_pos")[:, -1], axis=-1)
+
+    def end_effector_path(self, samples: SampleBatch, condition: int) -> np.ndarray:
+        positions = samples.state("joint_pos")
+        path = np.zeros(positions.shape[:2] + (3,))
+        path[..., : min(3, positions.shape[-1])] = positions[..., :3]
+        return path
+
+    def target(self, condition: int) -> np.ndarray:
+        return np.zeros(3)

@@ -1,0 +1,54 @@
+"""Pinocchio model of the Panda arm: end-effector points and gravity torques.
+
+The same URDF as the MuJoCo scene, with the finger joints locked shut, so
+q is the 7 arm joint angles (rad).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from agents.panda.assets import package_dirs, panda_urdf_path
+from agents.panda.model import EE_SITES, FINGER_JOINTS, HAND_BODY
+
+
+class PandaKinematics:
+    """Forward kinematics of the three end-effector points and the gravity vector.
+
+    Holds its own ``pin.Model`` and ``pin.Data``; not thread-safe.
+    """
+
+    def __init__(self) -> None:
+        full = pin.buildModelFromUrdf(str(panda_urdf_path()))
+        lock = [full.getJointId(name) for name in FINGER_JOINTS]
+        self.model: pin.Model = pin.buildReducedModel(full, lock, pin.neutral(full))
+        hand = self.model.getFrameId(HAND_BODY)
+        hand_frame = self.model.frames[hand]
+        self._point_frames: list[int] = []
+        for name, offset in EE_SITES:
+            placement = hand_frame.placement * pin.SE3(np.eye(3), np.asarray(offset, dtype=float))
+            frame = pin.Frame(name, hand_frame.parentJoint, hand, placement, pin.FrameType.OP_FRAME)
+            self._point_frames.append(self.model.addFrame(frame))
+        self.data: pin.Data = self.model.createData()
+        if self.model.nq != 7:
+            raise RuntimeError(f"expected a 7-joint arm after locking the fingers, got nq={self.model.nq}")
+
+    @property
+    def lower_limits(self) -> np.ndarray:
+        """Joint lower limits, rad, (7,)."""
+        return np.array(self.model.lowerPositionLimit)
+
+    @property
+    def upper_limits(self) -> np.ndarray:
+        """Joint upper limits, rad, (7,)."""
+        return np.array(self.model.upperPositionLimit)
+
+    def ee_points(self, q: np.ndarray) -> np.ndarray:
+        """World positions of the three end-effector points, metres, (3, 3) (point, xyz)."""
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        return np.stack([self.data.oMf[f].translation.copy() for f in self._point_frames])
+
+    def gravity_torques(self, q: np.ndarray) -> np.ndarray:
+        """Joint torques g(q) that hold the arm still against gravity, N·m, (7,)."""
+        return np.array(pin.computeGeneralizedGravity(self.model, self.data, np.asarray(q, dtype=float)))

@@ -1,0 +1,172 @@
+"""The MuJoCo scene of a torque-controlled Franka Panda, built from example-robot-data's URDF.
+
+The arm is gravity-compensated by MuJoCo (body ``gravcomp=1``, applied as a
+passive force), so the actuator torques ``ctrl`` act *on top of* exact gravity
+compensation, as on the real arm's torque interface. The fingers are welded
+shut (their prismatic joints become fixed), so nq = nv = nu = 7.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from agents.panda.assets import panda_urdf_path, robots_dir
+
+ARM_JOINTS: tuple[str, ...] = tuple(f"panda_joint{i}" for i in range(1, 8))
+FINGER_JOINTS: tuple[str, ...] = ("panda_finger_joint1", "panda_finger_joint2")
+HAND_BODY = "panda_hand"
+#: Offset of the tool centre point (between the fingertips) in the hand frame, metres.
+TCP_IN_HAND = (0.0, 0.0, 0.1034)
+#: End-effector points in the hand frame, metres: the TCP and two points 5 cm
+#: along the hand's x and y axes (distinct, non-collinear, so they fix orientation).
+EE_SITES: tuple[tuple[str, tuple[float, float, float]], ...] = (
+    ("ee_center", TCP_IN_HAND),
+    ("ee_x", (0.05, 0.0, TCP_IN_HAND[2])),
+    ("ee_y", (0.0, 0.05, TCP_IN_HAND[2])),
+)
+TARGET_BODY = "target"
+CAMERA = "workspace"
+_PACKAGE_PREFIX = "package://example-robot-data/robots/"
+
+
+@dataclass(frozen=True)
+class PandaSceneConfig:
+    """Physical options of the scene.
+
+    Args:
+        physics_timestep: MuJoCo timestep, s.
+        joint_damping: viscous damping of each arm joint, N·m·s/rad.
+        joint_armature: reflected rotor inertia added to each arm joint, kg·m².
+        integrator: MuJoCo integrator name ("implicitfast", "RK4", "Euler", "implicit").
+        camera_pos: position of the fixed ``workspace`` camera, metres (world).
+        camera_lookat: point the camera looks at, metres (world).
+    """
+
+    physics_timestep: float = 0.005
+    joint_damping: float = 0.5
+    joint_armature: float = 0.1
+    integrator: str = "implicitfast"
+    camera_pos: tuple[float, float, float] = (1.4, -0.85, 1.0)
+    camera_lookat: tuple[float, float, float] = (0.3, 0.0, 0.45)
+
+    def __post_init__(self) -> None:
+        if not self.physics_timestep > 0:
+            raise ValueError(f"physics_timestep must be > 0 s, got {self.physics_timestep}")
+        if self.joint_damping < 0:
+            raise ValueError(f"joint_damping must be >= 0, got {self.joint_damping}")
+        if self.joint_armature < 0:
+            raise ValueError(f"joint_armature must be >= 0, got {self.joint_armature}")
+        if self.integrator not in ("implicitfast", "RK4", "Euler", "implicit"):
+            raise ValueError(f"integrator must be implicitfast, RK4, Euler or implicit; got {self.integrator!r}")
+
+
+def urdf_torque_limits() -> np.ndarray:
+    """The URDF's effort limits of the 7 arm joints, N·m, (7,)."""
+    root = ET.parse(panda_urdf_path()).getroot()
+    limits = {j.get("name"): float(j.find("limit").get("effort")) for j in root.iter("joint") if j.find("limit") is not None}
+    return np.array([limits[name] for name in ARM_JOINTS])
+
+
+def _mujoco_ready_urdf() -> str:
+    """The URDF with visuals removed, collision meshes made absolute and fingers fixed."""
+    root = ET.parse(panda_urdf_path()).getroot()
+    base = robots_dir()
+    for link in root.iter("link"):
+        for visual in link.findall("visual"):
+            link.remove(visual)
+    for mesh in root.iter("mesh"):
+        filename = mesh.get("filename")
+        if filename.startswith(_PACKAGE_PREFIX):
+            filename = str(base / filename[len(_PACKAGE_PREFIX):])
+        mesh.set("filename", filename.replace("/visual/", "/collision/").replace(".dae", ".stl"))
+    for joint in root.iter("joint"):
+        if joint.get("name") in FINGER_JOINTS:
+            joint.set("type", "fixed")
+            for child in list(joint):
+                if child.tag not in ("parent", "child", "origin"):
+                    joint.remove(child)
+    mujoco_ext = ET.SubElement(root, "mujoco")
+    ET.SubElement(mujoco_ext, "compiler", fusestatic="false", discardvisual="false", strippath="false")
+    return ET.tostring(root, encoding="unicode")
+
+
+def _camera_xyaxes(pos: np.ndarray, lookat: np.ndarray) -> np.ndarray:
+    """MuJoCo ``xyaxes`` (6,) of a camera at ``pos`` looking at ``lookat`` with world z up."""
+    forward = (lookat - pos) / np.linalg.norm(lookat - pos)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    return np.concatenate([right, up])
+
+
+def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig()) -> mujoco.MjSpec:
+    """The Panda reach scene as an ``MjSpec``: arm, motors, floor, target, sites, camera, light."""
+    spec = mujoco.MjSpec.from_string(_mujoco_ready_urdf())
+    spec.modelname = "panda_reach"
+    spec.option.timestep = config.physics_timestep
+    spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{config.integrator.upper()}")
+    spec.visual.headlight.ambient = [0.4, 0.4, 0.4]
+    spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
+
+    limits = urdf_torque_limits()
+    for body in spec.worldbody.find_all(mujoco.mjtObj.mjOBJ_BODY):
+        body.gravcomp = 1.0  # cancels gravity exactly on every robot body (passive force)
+    for geom in spec.worldbody.find_all(mujoco.mjtObj.mjOBJ_GEOM):
+        # The arm collides with the floor only; self-collision of the convex
+        # hulls is left out (non-adjacent links of the Panda rarely meet in reaching).
+        geom.contype, geom.conaffinity = 1, 0
+        geom.rgba = [0.85, 0.85, 0.88, 1.0]
+    for name, limit in zip(ARM_JOINTS, limits):
+        joint = spec.joint(name)
+        joint.damping = [config.joint_damping, 0.0, 0.0]  # MuJoCo 4: (linear, higher-order terms)
+        joint.armature = config.joint_armature
+        joint.frictionloss = 0.0
+        joint.actgravcomp = False  # gravity compensation stays outside the torque limits
+        motor = spec.add_actuator(name=f"motor{name[-1]}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        motor.set_to_motor()
+        motor.gear[0] = 1.0
+        motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        motor.ctrlrange = [-limit, limit]
+        motor.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        motor.forcerange = [-limit, limit]
+
+    hand = spec.body(HAND_BODY)
+    for name, pos in EE_SITES:
+        hand.add_site(name=name, pos=list(pos), size=[0.008, 0, 0], rgba=[0.1, 0.4, 0.9, 1.0])
+
+    world = spec.worldbody
+    spec.add_material(name="floor", rgba=[0.45, 0.5, 0.55, 1.0], reflectance=0.0)
+    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[4.0, 4.0, 0.05],
+                   material="floor", contype=0, conaffinity=1)
+    world.add_light(name="sun", pos=[0.5, 0.0, 3.0], dir=[0.0, 0.0, -1.0], castshadow=False,
+                    diffuse=[0.6, 0.6, 0.6], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    target = world.add_body(name=TARGET_BODY, mocap=True, pos=[0.5, 0.0, 0.4])
+    target.add_geom(name="target", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.025, 0, 0],
+                    rgba=[0.9, 0.15, 0.15, 1.0], contype=0, conaffinity=0)
+    pos = np.asarray(config.camera_pos, dtype=float)
+    camera = world.add_camera(name=CAMERA, pos=pos.tolist(), fovy=45.0)
+    camera.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+    camera.alt.xyaxes = _camera_xyaxes(pos, np.asarray(config.camera_lookat, dtype=float)).tolist()
+    return spec
+
+
+def build_panda_model(config: PandaSceneConfig = PandaSceneConfig()) -> mujoco.MjModel:
+    """The compiled scene. Compiled from the spec directly: MJCF text would round
+    the URDF's inertias to 6 digits."""
+    return build_panda_spec(config).compile()
+
+
+def build_panda_physics(config: PandaSceneConfig = PandaSceneConfig()):
+    """The scene as a ``dm_control.mujoco.Physics`` (named access and rendering)."""
+    from dm_control.mujoco import Physics, wrapper
+
+    return Physics.from_model(wrapper.MjModel(build_panda_model(config)))
+
+
+def build_panda_xml(config: PandaSceneConfig = PandaSceneConfig()) -> str:
+    """MJCF text of the scene, for inspection (numbers rounded to 6 digits)."""
+    return build_panda_spec(config).to_xml()

@@ -1,0 +1,77 @@
+"""The Panda reach task: the agent, its conditions and its cost, built from one typed config."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.panda.reach import PandaReachAgent, PandaReachConfig
+from gps.costs import ActionCost, ActionCostConfig, EndEffectorCost, EndEffectorCostConfig, WeightedSumCost
+from gps.samples import SampleBatch
+
+
+@dataclass(frozen=True)
+class ReachTaskConfig:
+    """Reach a target with the end effector and stay there.
+
+    Args:
+        agent: the simulated arm and its conditions.
+        samples_per_condition: rollouts per condition per iteration.
+        action_weight: scale of the torque cost; joint i's weight is
+            ``action_weight / torque_limit_i²`` (1/(N·m)²), so every joint pays the
+            same for the same fraction of its limit.
+        ee_running: the end-effector cost applied along the trajectory.
+        ee_final: the end-effector cost at the last step.
+    """
+
+    agent: PandaReachConfig = field(default_factory=PandaReachConfig)
+    samples_per_condition: int = 5
+    action_weight: float = 1.0
+    ee_running: EndEffectorCostConfig = field(default_factory=lambda: EndEffectorCostConfig(
+        l1=0.1, l2=10.0, alpha=1e-5, ramp="linear"))
+    ee_final: EndEffectorCostConfig = field(default_factory=lambda: EndEffectorCostConfig(
+        l1=1.0, l2=10.0, alpha=1e-5, ramp="final_only", final_weight=10.0, velocity_weight=1.0))
+
+    def __post_init__(self) -> None:
+        if self.samples_per_condition < 1:
+            raise ValueError(f"samples_per_condition must be at least 1, got {self.samples_per_condition}")
+        if not self.action_weight >= 0:
+            raise ValueError(f"action_weight must be non-negative, got {self.action_weight}")
+
+    def build(self) -> "ReachTask":
+        return ReachTask(self)
+
+
+class ReachTask:
+    """The task protocol (``gps.task.Task``) for the Panda reach."""
+
+    def __init__(self, config: ReachTaskConfig) -> None:
+        self.config = config
+        self.agent = PandaReachAgent(config.agent)
+        self.samples_per_condition = config.samples_per_condition
+        self.noise_smoothing = config.agent.noise_smoothing
+        limits = self.agent.torque_limits
+        action_weights = tuple(float(w) for w in config.action_weight / limits**2)
+        self.cost = WeightedSumCost(terms=(
+            (ActionCost(ActionCostConfig(weights=action_weights)), 1.0),
+            (EndEffectorCost(config.ee_running), 1.0),
+            (EndEffectorCost(config.ee_final), 1.0),
+        ))
+
+    def initial_state(self, condition: int) -> np.ndarray:
+        return self.agent.initial_state(condition)
+
+    def action_scale(self) -> np.ndarray:
+        """Torque limits, N·m, (7,)."""
+        return np.asarray(self.agent.torque_limits, dtype=np.float64)
+
+    def final_distance(self, samples: SampleBatch) -> np.ndarray:
+        return self.agent.final_distance(samples)
+
+    def target(self, condition: int) -> np.ndarray:
+        return np.asarray(self.agent.config.conditions[condition].target, dtype=np.float64)
+
+    def end_effector_path(self, samples: SampleBatch, condition: int) -> np.ndarray:
+        """World positions of the centre end-effector point, (N, T, 3), metres."""
+        return samples.state("ee_points")[..., 0:3] + self.target(condition)

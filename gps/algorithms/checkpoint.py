@@ -1,0 +1,103 @@
+"""Flattening algorithm state into named arrays for ``.npz`` checkpoints, and back, strictly."""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from gps.controllers.linear_gaussian import LinearGaussianController
+from gps.costs.base import QuadraticCost
+from gps.dynamics.linear_gaussian import LinearGaussianDynamics
+from gps.dynamics.prior import DynamicsPrior, DynamicsPriorConfig
+from gps.errors import UserError
+
+
+def require(arrays: Mapping[str, np.ndarray], key: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """The array ``key``, checked to exist, be finite numbers and (optionally) have ``shape``."""
+    if key not in arrays:
+        raise UserError(f"checkpoint is missing array {key!r}")
+    value = np.asarray(arrays[key])
+    if shape is not None and value.shape != tuple(shape):
+        raise UserError(f"checkpoint array {key!r} has shape {value.shape}, expected {tuple(shape)} for this task")
+    if value.dtype.kind == "f" and not np.isfinite(value).all():
+        raise UserError(f"checkpoint array {key!r} contains NaN or inf")
+    return value
+
+
+def _sub(arrays: Mapping[str, np.ndarray], prefix: str) -> dict[str, np.ndarray]:
+    return {key[len(prefix):]: value for key, value in arrays.items() if key.startswith(prefix)}
+
+
+def controllers_to_arrays(controllers: Sequence[LinearGaussianController], prefix: str) -> dict[str, np.ndarray]:
+    out = {}
+    for m, controller in enumerate(controllers):
+        out.update(controller.to_arrays(f"{prefix}/{m}/"))
+    return out
+
+
+def controllers_from_arrays(arrays, prefix: str, count: int, shape: tuple[int, int, int]):
+    T, dU, dX = shape
+    controllers = []
+    for m in range(count):
+        p = f"{prefix}/{m}/"
+        K = require(arrays, p + "K", (T, dU, dX))
+        k = require(arrays, p + "k", (T, dU))
+        cov = require(arrays, p + "cov", (T, dU, dU))
+        try:
+            controllers.append(LinearGaussianController.from_covariance(K, k, cov))
+        except np.linalg.LinAlgError:
+            raise UserError(f"checkpoint controller {m} has a covariance that is not positive definite") from None
+    return tuple(controllers)
+
+
+def dynamics_to_arrays(dynamics: Sequence[LinearGaussianDynamics], prefix: str) -> dict[str, np.ndarray]:
+    out = {}
+    for m, d in enumerate(dynamics):
+        out.update(d.to_arrays(f"{prefix}/{m}/"))
+    return out
+
+
+def dynamics_from_arrays(arrays, prefix: str, count: int) -> tuple[LinearGaussianDynamics, ...]:
+    out = []
+    for m in range(count):
+        p = f"{prefix}/{m}/"
+        for name in ("F", "f", "cov", "x0_mean", "x0_cov"):
+            require(arrays, p + name)
+        try:
+            out.append(LinearGaussianDynamics.from_arrays(arrays, p))
+        except ValueError as error:
+            raise UserError(f"checkpoint dynamics {m}: {error}") from None
+    return tuple(out)
+
+
+def quadratic_costs_to_arrays(costs: Sequence[QuadraticCost], prefix: str) -> dict[str, np.ndarray]:
+    out = {}
+    for m, cost in enumerate(costs):
+        out.update({f"{prefix}/{m}/C": cost.C, f"{prefix}/{m}/c": cost.c, f"{prefix}/{m}/const": cost.const})
+    return out
+
+
+def quadratic_costs_from_arrays(arrays, prefix: str, count: int) -> tuple[QuadraticCost, ...]:
+    return tuple(QuadraticCost(C=require(arrays, f"{prefix}/{m}/C"), c=require(arrays, f"{prefix}/{m}/c"),
+                               const=require(arrays, f"{prefix}/{m}/const")) for m in range(count))
+
+
+def priors_to_arrays(priors: Sequence[DynamicsPrior], prefix: str) -> dict[str, np.ndarray]:
+    out = {}
+    for m, prior in enumerate(priors):
+        out.update(prior.to_arrays(f"{prefix}/{m}/"))
+    return out
+
+
+def priors_from_arrays(arrays, prefix: str, count: int, config: DynamicsPriorConfig) -> tuple[DynamicsPrior, ...]:
+    priors = []
+    for m in range(count):
+        p = f"{prefix}/{m}/"
+        try:
+            prior = DynamicsPrior.from_arrays(arrays, p)
+        except (KeyError, ValueError, TypeError) as error:
+            raise UserError(f"checkpoint dynamics prior {m} is malformed ({error})") from None
+        priors.append(prior)
+    del config
+    return tuple(priors)

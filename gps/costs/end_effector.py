@@ -1,0 +1,105 @@
+"""A penalty on the end-effector points' distance from their targets, through the arm's Jacobians."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gps.costs import _checks
+from gps.costs.base import CostExpansion
+from gps.costs.penalty import PENALTIES, penalty_expansion
+from gps.costs.ramps import RAMP_MODES, ramp_weights
+from gps.samples import SampleBatch
+
+POINTS_SLICE = "ee_points"  # 3P values: the points minus their targets, metres
+JOINTS_SLICE = "joint_pos"  # the joint angles the Jacobians differentiate by
+VELOCITY_SLICE = "ee_point_vel"  # 3P values: the points' velocities, m/s
+
+
+@dataclass(frozen=True)
+class EndEffectorCostConfig:
+    """Configuration of ``EndEffectorCost``.
+
+    Args:
+        point_weights: per-coordinate weights >= 0, length 3P (stacked xyz); None means ones.
+        penalty: ``"l2_l1"`` or ``"log"`` (see ``gps.costs.penalty``).
+        l1, l2: weights of the l1-like and quadratic terms, >= 0.
+        alpha: smoothing constant of the l1-like term, > 0, in m².
+        ramp: time ramp, one of ``RAMP_MODES``.
+        final_weight: multiplier on the last step's weight, >= 0.
+        velocity_weight: weight of 0.5·‖x[ee_point_vel]‖², >= 0; 0 leaves the term out.
+    """
+
+    point_weights: tuple[float, ...] | None = None
+    penalty: str = "l2_l1"
+    l1: float = 0.0
+    l2: float = 1.0
+    alpha: float = 1e-5
+    ramp: str = "constant"
+    final_weight: float = 1.0
+    velocity_weight: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.point_weights is not None:
+            weights = _checks.real_tuple("point_weights", self.point_weights, nonnegative=True)
+            if len(weights) % 3:
+                raise ValueError(f"point_weights must have 3P entries (stacked xyz), got {len(weights)}")
+            object.__setattr__(self, "point_weights", weights)
+        _checks.choice("penalty", self.penalty, PENALTIES)
+        _checks.choice("ramp", self.ramp, RAMP_MODES)
+        object.__setattr__(self, "l1", _checks.real("l1", self.l1, minimum=0.0))
+        object.__setattr__(self, "l2", _checks.real("l2", self.l2, minimum=0.0))
+        object.__setattr__(self, "alpha", _checks.real("alpha", self.alpha, positive=True))
+        object.__setattr__(self, "final_weight", _checks.real("final_weight", self.final_weight, minimum=0.0))
+        object.__setattr__(self, "velocity_weight",
+                           _checks.real("velocity_weight", self.velocity_weight, minimum=0.0))
+
+
+class EndEffectorCost:
+    """ramp_t · [penalty(d) + 0.5·velocity_weight·‖v‖²], d = x[ee_points], v = x[ee_point_vel].
+
+    The point term is expanded on ``joint_pos`` through the Jacobians J = ∂d/∂q
+    (``samples.ee_jacobians``): lx = Jᵀ∇p, lxx = Jᵀ∇²p J. As in the Berkeley code
+    this is Gauss–Newton: the kinematics' second derivative is dropped, and
+    nothing is put on the ``ee_points`` slice itself (that would count the points twice).
+    The velocity term is a plain quadratic on ``ee_point_vel``.
+    """
+
+    def __init__(self, config: EndEffectorCostConfig) -> None:
+        if not isinstance(config, EndEffectorCostConfig):
+            raise TypeError(f"EndEffectorCost needs an EndEffectorCostConfig, got {type(config).__name__}")
+        self.config = config
+
+    def evaluate(self, samples: SampleBatch) -> CostExpansion:
+        """Value and derivatives at every (n, t) of ``samples``."""
+        c = self.config
+        N, T, dX, dU = samples.N, samples.T, samples.dX, samples.dU
+        J = samples.ee_jacobians
+        if J is None:
+            raise ValueError("EndEffectorCost needs samples.ee_jacobians; this batch has none")
+        points = samples.layout[POINTS_SLICE]
+        n_points = points.stop - points.start
+        weights = np.ones(n_points) if c.point_weights is None else np.asarray(c.point_weights)
+        _checks.slice_size(samples.layout, POINTS_SLICE, weights.size, "point_weights")
+        joints = _checks.slice_size(samples.layout, JOINTS_SLICE, J.shape[-1], "ee_jacobians' last axis")
+        if J.shape[2] != n_points:
+            raise ValueError(f"ee_jacobians has {J.shape[2]} rows but state slice {POINTS_SLICE!r} has {n_points}")
+
+        d = samples.X[..., points]
+        value, grad, hess = penalty_expansion(c.penalty, d, weights, c.l1, c.l2, c.alpha)
+        ramp = ramp_weights(c.ramp, T, c.final_weight)
+        out = _checks.zero_expansion(N, T, dX, dU)
+        out.l[:] = ramp * value
+        out.lx[..., joints] = np.einsum("t,ntpq,ntp->ntq", ramp, J, grad)
+        out.lxx[..., joints, joints] = np.einsum("t,ntpi,ntpr,ntrj->ntij", ramp, J, hess, J, optimize=True)
+
+        if c.velocity_weight > 0.0:
+            vel = _checks.slice_size(samples.layout, VELOCITY_SLICE, n_points, f"{POINTS_SLICE!r}")
+            v = samples.X[..., vel]
+            rw = c.velocity_weight * ramp
+            out.l[:] += 0.5 * np.einsum("t,nti,nti->nt", rw, v, v)
+            out.lx[..., vel] = np.einsum("t,nti->nti", rw, v)
+            idx = np.arange(vel.start, vel.stop)
+            out.lxx[:, :, idx, idx] = rw[None, :, None]
+        return out

@@ -1,0 +1,41 @@
+"""A weighted sum of costs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from gps.costs import _checks
+from gps.costs.base import Cost, CostExpansion
+from gps.samples import SampleBatch
+
+
+@dataclass(frozen=True)
+class WeightedSumCost:
+    """Σ_k weight_k · cost_k, expansions summed term by term.
+
+    Args:
+        terms: non-empty ``((cost, weight), ...)``; each cost has ``evaluate``, each weight is finite.
+    """
+
+    terms: tuple[tuple[Cost, float], ...]
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.terms, (tuple, list)) or not self.terms:
+            raise ValueError(f"terms must be a non-empty tuple of (cost, weight) pairs, got {self.terms!r}")
+        checked = []
+        for i, term in enumerate(self.terms):
+            if not isinstance(term, (tuple, list)) or len(term) != 2:
+                raise ValueError(f"terms[{i}] must be a (cost, weight) pair, got {term!r}")
+            cost, weight = term
+            if not callable(getattr(cost, "evaluate", None)):
+                raise ValueError(f"terms[{i}] cost has no evaluate method: {cost!r}")
+            checked.append((cost, _checks.real(f"terms[{i}] weight", weight)))
+        object.__setattr__(self, "terms", tuple(checked))
+
+    def evaluate(self, samples: SampleBatch) -> CostExpansion:
+        """Value and derivatives at every (n, t) of ``samples``."""
+        total = None
+        for cost, weight in self.terms:  # a handful of terms, not samples or steps
+            term = cost.evaluate(samples).scaled(weight)
+            total = term if total is None else total + term
+        return total

@@ -1,0 +1,170 @@
+"""Experiments: an ``experiment.toml`` naming a task, an algorithm and overrides.
+
+An experiment folder holds ``experiment.toml``::
+
+    task = "arm_reach"          # hyperparams/arm_reach.py
+    algorithm = "traj_opt"      # a key of that file's ``algorithms``
+    iterations = 12
+    seed = 0
+
+    [set]                       # optional dotted overrides
+    "task.samples_per_condition" = 5
+
+The hyperparameter file ``hyperparams/<task>.py`` defines ``task`` (a frozen
+dataclass with a ``build()`` method returning the task: agent, cost, conditions)
+and ``algorithms`` (a dict from algorithm name to its frozen config dataclass).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from gps.config import apply_override, check_dataclass, from_mapping, parse_assignment, to_mapping
+from gps.errors import UserError
+
+EXPERIMENT_FILE = "experiment.toml"
+_EXPERIMENT_KEYS = {"task", "algorithm", "iterations", "seed", "set", "description"}
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Everything a run needs, resolved from the experiment, its hyperparameters and overrides.
+
+    Args:
+        task_name: the hyperparameter module's name (``hyperparams/<task_name>.py``).
+        algorithm_name: which algorithm to run (``traj_opt``, ``mdgps``, ``badmm``).
+        task: the task's config dataclass (agent, costs, conditions, samples per condition).
+        algorithm: the algorithm's config dataclass.
+        iterations: number of iterations to run.
+        seed: the run's seed; every iteration's random draws derive from it.
+    """
+
+    task_name: str
+    algorithm_name: str
+    task: Any
+    algorithm: Any
+    iterations: int = 10
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.iterations < 1:
+            raise ValueError(f"iterations must be at least 1, got {self.iterations}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be non-negative, got {self.seed}")
+
+    def to_json(self) -> dict:
+        return {"task_name": self.task_name, "algorithm_name": self.algorithm_name,
+                "iterations": self.iterations, "seed": self.seed,
+                "task": to_mapping(self.task), "algorithm": to_mapping(self.algorithm)}
+
+
+def _import_hyperparams(task_name: str):
+    if not task_name.isidentifier():
+        raise UserError(f"task {task_name!r} is not a valid hyperparameter module name")
+    module_name = f"hyperparams.{task_name}"
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as error:
+        if error.name in (module_name, "hyperparams"):
+            raise UserError(f"no hyperparameter file hyperparams/{task_name}.py for task {task_name!r}") from None
+        raise UserError(f"hyperparams/{task_name}.py: cannot import {error.name!r}") from None
+    except (TypeError, ValueError, UserError) as error:
+        raise UserError(f"hyperparams/{task_name}.py: {error}") from None
+    for attribute in ("task", "algorithms"):
+        if not hasattr(module, attribute):
+            raise UserError(f"hyperparams/{task_name}.py must define {attribute!r}")
+    if not dataclasses.is_dataclass(module.task):
+        raise UserError(f"hyperparams/{task_name}.py: 'task' must be a config dataclass")
+    if not isinstance(module.algorithms, Mapping):
+        raise UserError(f"hyperparams/{task_name}.py: 'algorithms' must be a dict of algorithm configs")
+    return module
+
+
+def hyperparameter_defaults(task_name: str, algorithm_name: str) -> tuple[Any, Any]:
+    """The task config and algorithm config a hyperparameter file defines, type-checked."""
+    module = _import_hyperparams(task_name)
+    if algorithm_name not in module.algorithms:
+        raise UserError(f"hyperparams/{task_name}.py defines no algorithm {algorithm_name!r} "
+                        f"(it has: {', '.join(module.algorithms)})")
+    task, algorithm = module.task, module.algorithms[algorithm_name]
+    check_dataclass(task, f"hyperparams/{task_name}.py task")
+    check_dataclass(algorithm, f"hyperparams/{task_name}.py algorithms[{algorithm_name!r}]")
+    return task, algorithm
+
+
+def read_experiment_file(exp_dir: Path) -> dict:
+    exp_dir = Path(exp_dir)
+    if not exp_dir.exists():
+        raise UserError(f"experiment folder {exp_dir} does not exist")
+    if not exp_dir.is_dir():
+        raise UserError(f"experiment path {exp_dir} is not a folder")
+    path = exp_dir / EXPERIMENT_FILE
+    if not path.is_file():
+        raise UserError(f"experiment folder {exp_dir} has no {EXPERIMENT_FILE}")
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
+        raise UserError(f"{path}: not valid TOML ({error})") from None
+    unknown = sorted(set(data) - _EXPERIMENT_KEYS)
+    if unknown:
+        raise UserError(f"{path}: unknown key {unknown[0]!r} (known: {', '.join(sorted(_EXPERIMENT_KEYS))})")
+    for key in ("task", "algorithm"):
+        if not isinstance(data.get(key), str):
+            raise UserError(f"{path}: {key!r} must be a string naming the {key}")
+    if "set" in data and not isinstance(data["set"], dict):
+        raise UserError(f"{path}: [set] must be a table of dotted keys")
+    return data
+
+
+def apply_overrides(config: ExperimentConfig, overrides: Sequence[tuple[str, Any]], where: str) -> ExperimentConfig:
+    for key, value in overrides:
+        config = apply_override(config, key, value, where)
+    return config
+
+
+def load_experiment(exp_dir: Path, set_args: Sequence[str] = (), iterations: int | None = None,
+                    seed: int | None = None) -> tuple[ExperimentConfig, list[str]]:
+    """Resolve an experiment folder into a config.
+
+    Order: hyperparameter defaults, then the experiment's ``[set]`` table, then the
+    command line's ``--set`` assignments, then ``--iterations`` and ``--seed``.
+
+    Returns:
+        The config and the list of overrides applied (as ``key=value`` strings).
+    """
+    data = read_experiment_file(exp_dir)
+    task, algorithm = hyperparameter_defaults(data["task"], data["algorithm"])
+    try:
+        config = ExperimentConfig(task_name=data["task"], algorithm_name=data["algorithm"], task=task,
+                                  algorithm=algorithm)
+    except ValueError as error:
+        raise UserError(f"{exp_dir}/{EXPERIMENT_FILE}: {error}") from None
+    file_overrides = [(key, data[key]) for key in ("iterations", "seed") if key in data]
+    file_overrides += list(data.get("set", {}).items())
+    config = apply_overrides(config, file_overrides, f"{exp_dir}/{EXPERIMENT_FILE}")
+    cli_overrides = [parse_assignment(text) for text in set_args]
+    config = apply_overrides(config, cli_overrides, "--set")
+    if iterations is not None:
+        config = apply_overrides(config, [("iterations", iterations)], "--iterations")
+    if seed is not None:
+        config = apply_overrides(config, [("seed", seed)], "--seed")
+    applied = [f"{k}={v!r}" for k, v in file_overrides + cli_overrides]
+    return config, applied
+
+
+def config_from_json(data: Mapping[str, Any]) -> ExperimentConfig:
+    """Rebuild a run's saved config (``config.json``) strictly, for ``gps resume``."""
+    try:
+        task_name, algorithm_name = data["task_name"], data["algorithm_name"]
+        task_default, algorithm_default = hyperparameter_defaults(task_name, algorithm_name)
+        task = from_mapping(type(task_default), data["task"], "config.json task")
+        algorithm = from_mapping(type(algorithm_default), data["algorithm"], "config.json algorithm")
+        return ExperimentConfig(task_name=task_name, algorithm_name=algorithm_name, task=task,
+                                algorithm=algorithm, iterations=int(data["iterations"]), seed=int(data["seed"]))
+    except (KeyError, TypeError, ValueError) as error:
+        raise UserError(f"config.json is malformed ({type(error).__name__}: {error})") from None

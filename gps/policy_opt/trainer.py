@@ -1,0 +1,232 @@
+"""The S-step: fit π_θ by precision-weighted regression onto the local controllers' actions.
+
+For rows n (a sample at a time step) with observation o_n, target mean μ_n
+(the local controller's action mean at x_n), target precision P_n = Σ_n⁻¹ and
+weight w_n ≥ 0, minimise
+
+    L(θ) = Σ_n w_n (μ_θ(o_n) − μ_n)ᵀ P_n (μ_θ(o_n) − μ_n) / Σ_n w_n
+
+by Adam on minibatches, and set the policy's covariance to the closed form
+Σ = (mean_n P_n)⁻¹ (DESIGN §4). Rows with w_n = 0 are dropped before training
+(they may even hold NaN targets).
+
+Determinism: the minibatch order comes from a ``torch.Generator`` seeded with
+(config.seed, iteration); no global RNG is read or written. The networks have
+no dropout, so given the seed, the data and the starting weights, a CPU run is
+bit-for-bit repeatable (CUDA kernels may not be).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from gps.policy_opt.normalization import ObservationNormalization
+from gps.policy_opt.policy import GlobalPolicy, PolicyInputs, covariance_from_precisions
+
+
+@dataclass(frozen=True)
+class SStepConfig:
+    """Optimisation settings of one S-step.
+
+    Args:
+        learning_rate: Adam step size.
+        batch_size: rows per gradient step (all rows if fewer).
+        iterations: gradient steps per S-step.
+        weight_decay: L2 penalty on the weights (Adam's ``weight_decay``).
+        seed: seeds the minibatch order.
+        device: "cpu", or "cuda"/"cuda:N" — only when asked, and an error if
+            CUDA is not available.
+        refit_normalization: recompute the observation normalisation at every
+            S-step; by default it is fitted once, at the first, so that later
+            S-steps warm-start from weights that match it.
+    """
+
+    learning_rate: float = 1e-3
+    batch_size: int = 64
+    iterations: int = 2000
+    weight_decay: float = 0.0
+    seed: int = 0
+    device: str = "cpu"
+    refit_normalization: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("learning_rate", "weight_decay"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise TypeError(f"SStepConfig.{name} must be a finite float, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if self.learning_rate <= 0:
+            raise ValueError(f"SStepConfig.learning_rate must be positive, got {self.learning_rate}")
+        if self.weight_decay < 0:
+            raise ValueError(f"SStepConfig.weight_decay must be non-negative, got {self.weight_decay}")
+        for name in ("batch_size", "iterations", "seed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise TypeError(f"SStepConfig.{name} must be an int, got {value!r}")
+        if self.batch_size <= 0 or self.iterations < 0 or self.seed < 0:
+            raise ValueError(
+                f"SStepConfig needs batch_size > 0, iterations ≥ 0, seed ≥ 0; got "
+                f"{self.batch_size}, {self.iterations}, {self.seed}"
+            )
+        if not isinstance(self.device, str) or not (self.device == "cpu" or self.device.split(":")[0] == "cuda"):
+            raise ValueError(f"SStepConfig.device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}")
+        if not isinstance(self.refit_normalization, bool):
+            raise TypeError(f"SStepConfig.refit_normalization must be a bool, got {self.refit_normalization!r}")
+
+
+@dataclass(frozen=True)
+class SStepResult:
+    """What one S-step did.
+
+    Args:
+        loss_history: the minibatch loss at each gradient step, (iterations,).
+        final_loss: L(θ) over all rows with w > 0 after training.
+        num_rows: rows used (w > 0).
+        seconds: wall time of the S-step.
+    """
+
+    loss_history: np.ndarray
+    final_loss: float
+    num_rows: int
+    seconds: float
+
+
+def resolve_device(name: str) -> torch.device:
+    """``torch.device(name)``; ValueError if CUDA is asked for and not available."""
+    if name != "cpu" and not torch.cuda.is_available():
+        raise ValueError(
+            f"S-step device {name!r} was requested but torch.cuda.is_available() is False "
+            f"(torch {torch.__version__}); set device='cpu' or install a CUDA build of torch"
+        )
+    return torch.device(name)
+
+
+def _weighted_quadratic(diff: torch.Tensor, precision: torch.Tensor) -> torch.Tensor:
+    """dᵀ P d per row: diff (B, dU), precision (B, dU, dU) → (B,)."""
+    return torch.einsum("bi,bij,bj->b", diff, precision, diff)
+
+
+class PolicyTrainer:
+    """Runs S-steps: ``train(policy, inputs, target_mean, target_precision, weights)``."""
+
+    def __init__(self, config: SStepConfig = SStepConfig()) -> None:
+        self.config = config
+        self.device = resolve_device(config.device)
+
+    def train(
+        self,
+        policy: GlobalPolicy,
+        inputs: PolicyInputs,
+        target_mean: np.ndarray,
+        target_precision: np.ndarray,
+        weights: np.ndarray | None = None,
+        iteration: int = 0,
+    ) -> SStepResult:
+        """One S-step, updating ``policy`` in place (weights, Σ, and the normalisation if due).
+
+        Args:
+            policy: warm-started from its current weights; Adam starts afresh.
+            inputs: observations of the num rows (obs (num, d), images (num, C, H, W) uint8).
+            target_mean: μ_n, (num, dU).
+            target_precision: P_n, (num, dU, dU), symmetric positive semi-definite.
+            weights: w_n ≥ 0, (num,); None means all ones.
+            iteration: the algorithm iteration, mixed into the minibatch seed.
+        """
+        started = time.perf_counter()
+        config = self.config
+        policy.check_inputs(inputs)
+        num, action_dim = inputs.num, policy.action_dim
+        target_mean = np.asarray(target_mean, dtype=np.float64)
+        target_precision = np.asarray(target_precision, dtype=np.float64)
+        weights = np.ones(num) if weights is None else np.asarray(weights, dtype=np.float64)
+        if target_mean.shape != (num, action_dim):
+            raise ValueError(f"target_mean must be ({num}, {action_dim}), got {target_mean.shape}")
+        if target_precision.shape != (num, action_dim, action_dim):
+            raise ValueError(f"target_precision must be ({num}, {action_dim}, {action_dim}), got {target_precision.shape}")
+        if weights.shape != (num,) or not np.all(np.isfinite(weights)) or np.any(weights < 0):
+            raise ValueError(f"weights must be ({num},), finite and non-negative")
+        kept = weights > 0
+        if not np.any(kept):
+            raise ValueError("every S-step weight is zero: there is nothing to fit")
+        inputs, target_mean, target_precision, weights = (
+            inputs.select(kept), target_mean[kept], target_precision[kept], weights[kept]
+        )
+        if not (np.all(np.isfinite(target_mean)) and np.all(np.isfinite(target_precision))):
+            raise ValueError("S-step targets or precisions contain NaN or inf in rows with weight > 0")
+        if not np.all(np.isfinite(inputs.obs)):
+            raise ValueError("S-step observations contain NaN or inf in rows with weight > 0")
+
+        if config.refit_normalization or not policy.normalization_fitted:
+            policy.set_normalization(ObservationNormalization.from_data(inputs.obs))
+        policy.set_covariance(covariance_from_precisions(target_precision))
+
+        device = self.device
+        obs_t = torch.as_tensor(inputs.obs, dtype=torch.float32, device=device)
+        images_t = None if inputs.images is None else torch.as_tensor(inputs.images, device=device)
+        mean_t = torch.as_tensor(target_mean, dtype=torch.float32, device=device)
+        precision_t = torch.as_tensor(target_precision, dtype=torch.float32, device=device)
+        # Weights scaled to mean 1, so the step size does not depend on their overall scale.
+        weight_t = torch.as_tensor(weights / weights.mean(), dtype=torch.float32, device=device)
+
+        rows = inputs.num
+        batch_size = min(config.batch_size, rows)
+        seed = int(np.random.SeedSequence([config.seed, int(iteration)]).generate_state(1)[0])
+        generator = torch.Generator(device="cpu").manual_seed(seed)
+        # Kept on the device and read once at the end: a per-step .item() would sync a GPU.
+        losses = torch.empty(config.iterations, dtype=torch.float32, device=device)
+        model = policy.model
+        model.to(device).train()
+        try:
+            optimizer = torch.optim.Adam(
+                model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
+            )
+            order = torch.randperm(rows, generator=generator)
+            position = 0
+            for step in range(config.iterations):
+                if position + batch_size > rows:  # new epoch; the short tail of the last one is skipped
+                    order = torch.randperm(rows, generator=generator)
+                    position = 0
+                batch = order[position : position + batch_size].to(device)
+                position += batch_size
+                predicted = policy.forward_tensors(obs_t[batch], None if images_t is None else images_t[batch])
+                quadratic = _weighted_quadratic(predicted - mean_t[batch], precision_t[batch])
+                loss = (weight_t[batch] * quadratic).mean()
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                losses[step] = loss.detach()
+            loss_history = losses.cpu().numpy().astype(np.float64)
+            final_loss = self._full_loss(policy, obs_t, images_t, mean_t, precision_t, weight_t)
+        finally:
+            model.to("cpu").eval()
+        return SStepResult(
+            loss_history=loss_history,
+            final_loss=final_loss,
+            num_rows=rows,
+            seconds=time.perf_counter() - started,
+        )
+
+    @staticmethod
+    def _full_loss(
+        policy: GlobalPolicy,
+        obs: torch.Tensor,
+        images: torch.Tensor | None,
+        mean: torch.Tensor,
+        precision: torch.Tensor,
+        weight: torch.Tensor,
+        batch_size: int = 1024,
+    ) -> float:
+        """L(θ) over all rows (weights already scaled to mean 1), evaluated in batches."""
+        policy.model.eval()
+        total = 0.0
+        with torch.inference_mode():
+            for start in range(0, obs.shape[0], batch_size):  # batches bound memory for images
+                rows = slice(start, start + batch_size)
+                predicted = policy.forward_tensors(obs[rows], None if images is None else images[rows])
+                total += float((weight[rows] * _weighted_quadratic(predicted - mean[rows], precision[rows])).sum())
+        return total / obs.shape[0]

@@ -1,0 +1,55 @@
+"""The live progress display: one table per iteration, a status line while phases run."""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from typing import Iterator
+
+from rich.console import Console
+from rich.table import Table
+
+
+class ProgressDisplay:
+    """Prints per-iteration results to the terminal (plain lines when not a TTY)."""
+
+    def __init__(self, quiet: bool = False, console: Console | None = None) -> None:
+        self.quiet = quiet
+        self.console = console or Console(file=sys.stdout, highlight=False)
+
+    def message(self, text: str) -> None:
+        if not self.quiet:
+            self.console.print(text)
+
+    @contextlib.contextmanager
+    def phase(self, text: str) -> Iterator[None]:
+        """A spinner with ``text`` while the block runs (terminal only)."""
+        if self.quiet or not self.console.is_terminal:
+            yield
+            return
+        with self.console.status(text, spinner="dots"):
+            yield
+
+    def iteration(self, record: dict) -> None:
+        """Show one ``metrics.jsonl`` record."""
+        if self.quiet:
+            return
+        seconds = record["seconds"]
+        title = (f"iteration {record['iteration']}  ·  episodes {record['episodes_total']}  ·  "
+                 + "  ".join(f"{name} {value:.2f}s" for name, value in seconds.items()))
+        table = Table(title=title, title_justify="left", show_edge=False, pad_edge=False)
+        columns = [("cond", "cost", "final dist [m]")]
+        for column in ("condition", "cost", "final dist [m]", "kl / target", "eta", "step mult"):
+            table.add_column(column, justify="right")
+        for key in ("policy_final_distance",):
+            if key in record:
+                table.add_column("policy dist [m]", justify="right")
+        for m, cost in enumerate(record["cost"]):
+            row = [str(m), f"{cost:.2f}", f"{record['final_distance'][m]:.4f}",
+                   f"{record['kl'][m]:.2f} / {record['kl_target'][m]:.2f}", f"{record['eta'][m]:.3g}",
+                   f"{record['step_mult'][m]:.3g}"]
+            if "policy_final_distance" in record:
+                row.append(f"{record['policy_final_distance'][m]:.4f}")
+            table.add_row(*row)
+        del columns
+        self.console.print(table)

@@ -1,0 +1,243 @@
+"""The C-step: KL-constrained LQR with a per-condition dual search on η."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Sequence
+
+import numpy as np
+
+from gps.controllers.linear_gaussian import LinearGaussianController
+from gps.costs.base import QuadraticCost
+from gps.dynamics.linear_gaussian import LinearGaussianDynamics
+from gps.traj_opt.batch import ControllerBatch, CostBatch, DynamicsBatch
+from gps.traj_opt.errors import TrajOptError
+from gps.traj_opt.forward import Marginals, forward_pass
+from gps.traj_opt.kl import trajectory_kl
+from gps.traj_opt.lqr import homogeneous_cost, homogeneous_dynamics, kl_cost, lqr_backward
+
+# Before a bracket is found, a step in log η is −g / slope with g = log(KL / target); far
+# from the reference KL ∝ η⁻² (the controller moves O(1/η)), hence this first slope.
+_DEFAULT_LOG_SLOPE = -2.0
+_MAX_LOG_STEP = np.log(1e4)
+
+
+@dataclass(frozen=True)
+class TrajOptResult:
+    """What the C-step produced, per condition.
+
+    Args:
+        controllers: the new controllers, M of them.
+        eta: (M,) final multipliers.
+        kl: (M,) achieved KL(new ‖ reference), summed over t.
+        backward_passes: (M,) backward passes that condition took part in (non-PD retries included).
+        converged: (M,) True if KL is within tolerance of the target, or below it at min_eta.
+        batched_passes: number of batched backward(+forward) passes run for all conditions together.
+        marginals: state–action marginals of the new controllers under the given dynamics, (M, T, ...).
+    """
+
+    controllers: list[LinearGaussianController]
+    eta: np.ndarray
+    kl: np.ndarray
+    backward_passes: np.ndarray
+    converged: np.ndarray
+    batched_passes: int
+    marginals: Marginals
+
+
+@dataclass(frozen=True)
+class KLConstrainedLQR:
+    """Settings of the KL-constrained LQR solver; :meth:`solve` runs it (no state is kept).
+
+    Args:
+        min_eta: smallest η tried; KL below target there means the constraint is inactive.
+        max_eta: largest η tried; no PD Q_uu there is an error.
+        kl_tolerance: accept |KL − target| ≤ kl_tolerance · target (relative).
+        max_iterations: most batched passes per solve.
+        entropy_weight: ω ≥ 0 in C̃ = (C + η C_kl)/(η + ω).
+        eta_growth: factor η grows by after a non-PD Q_uu when no bracket is known yet.
+    """
+
+    min_eta: float = 1e-8
+    max_eta: float = 1e16
+    kl_tolerance: float = 0.1
+    max_iterations: int = 40
+    entropy_weight: float = 0.0
+    eta_growth: float = 10.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            expected = int if f.name == "max_iterations" else float
+            if isinstance(value, bool) or not isinstance(value, (int, float) if expected is float else int):
+                raise TypeError(f"KLConstrainedLQR.{f.name} must be {expected.__name__}, got {value!r}")
+        if not 0.0 < self.min_eta < self.max_eta < np.inf:
+            raise ValueError(f"need 0 < min_eta < max_eta < inf, got {self.min_eta}, {self.max_eta}")
+        if not 0.0 < self.kl_tolerance < 1.0:
+            raise ValueError(f"kl_tolerance must be in (0, 1), got {self.kl_tolerance}")
+        if self.max_iterations < 1:
+            raise ValueError(f"max_iterations must be ≥ 1, got {self.max_iterations}")
+        if not self.entropy_weight >= 0.0:
+            raise ValueError(f"entropy_weight must be ≥ 0, got {self.entropy_weight}")
+        if not self.eta_growth > 1.0:
+            raise ValueError(f"eta_growth must be > 1, got {self.eta_growth}")
+
+    def solve(self, dynamics: Sequence[LinearGaussianDynamics], cost: Sequence[QuadraticCost],
+              reference: Sequence[LinearGaussianController], kl_target: np.ndarray,
+              eta_init: np.ndarray) -> TrajOptResult:
+        """New controllers whose KL from ``reference`` is within tolerance of ``kl_target``.
+
+        The dual search runs in log η per condition: bracket, then safeguarded secant
+        on g(log η) = log(KL / target) (KL decreases with η), falling back to
+        bisection when the secant leaves the bracket's interior. All conditions advance
+        together, one batched backward + forward pass per iteration; converged ones keep
+        their result (recomputing them costs less than re-slicing the stacked inputs).
+
+        Args:
+            dynamics, cost, reference: M conditions each (reference: previous controller,
+                or the linearised global policy in MDGPS).
+            kl_target: (M,) targets for Σ_t E[KL], > 0.
+            eta_init: (M,) warm start (last iteration's η).
+        Raises:
+            TrajOptError: dynamics or cost with NaN/inf, or no PD Q_uu even at max_eta.
+        """
+        M = len(dynamics)
+        if not (len(cost) == len(reference) == M):
+            raise ValueError(f"got {M} dynamics, {len(cost)} costs, {len(reference)} reference controllers")
+        kl_target = np.broadcast_to(np.asarray(kl_target, dtype=np.float64), (M,)).copy()
+        eta_init = np.broadcast_to(np.asarray(eta_init, dtype=np.float64), (M,)).copy()
+        if not (np.isfinite(kl_target).all() and (kl_target > 0).all()):
+            raise ValueError(f"kl_target must be finite and > 0, got {kl_target}")
+        dynamics_batch = DynamicsBatch.stack(dynamics)
+        cost_batch = CostBatch.stack(cost)
+        reference_batch = ControllerBatch.stack(reference)
+        dX = dynamics_batch.dX
+
+        # Fixed across passes: only η changes the cost.
+        F_tilde = homogeneous_dynamics(dynamics_batch)
+        cost_tilde = homogeneous_cost(cost_batch.C, cost_batch.c, dX)
+        kl_cost_tilde = kl_cost(reference_batch)
+
+        log_min, log_max = np.log(self.min_eta), np.log(self.max_eta)
+        log_tol_low, log_tol_high = np.log1p(-self.kl_tolerance), np.log1p(self.kl_tolerance)
+        edge = 1e-9  # |log η − bound| below this counts as "at the bound"
+        eta_init = np.where(np.isfinite(eta_init) & (eta_init > 0), eta_init, 1.0)
+        log_eta = np.clip(np.log(eta_init), log_min, log_max)
+        bracket_low = np.full(M, -np.inf)    # log η with KL above target (or non-PD)
+        bracket_high = np.full(M, np.inf)    # log η with KL below target
+        g_low = np.full(M, np.nan)
+        g_high = np.full(M, np.nan)
+        prev_log_eta = np.full(M, np.nan)
+        prev_g = np.full(M, np.nan)
+
+        active = np.ones(M, dtype=bool)
+        converged = np.zeros(M, dtype=bool)
+        have_result = np.zeros(M, dtype=bool)
+        result_feasible = np.zeros(M, dtype=bool)
+        backward_passes = np.zeros(M, dtype=int)
+        result_eta = np.full(M, np.nan)
+        result_kl = np.full(M, np.nan)
+        result_controller: ControllerBatch | None = None
+        result_marginals: Marginals | None = None
+        batched_passes = 0
+
+        for _ in range(self.max_iterations):
+            if not active.any():
+                break
+            eta = np.exp(log_eta)
+            backward = lqr_backward(F_tilde, cost_tilde, kl_cost_tilde, eta, self.entropy_weight)
+            marginals = forward_pass(dynamics_batch, backward.controller)
+            kl = trajectory_kl(marginals, backward.controller, reference_batch)
+            batched_passes += 1
+            backward_passes[active] += 1
+            failed = active & backward.failed
+            ok = active & ~backward.failed
+
+            # Non-PD Q_uu: η was too small. Raise it (bisect if a PD upper point is known).
+            at_max = log_eta >= log_max - edge
+            hopeless = failed & at_max
+            if hopeless.any():
+                i = int(np.flatnonzero(hopeless)[0])
+                raise TrajOptError(f"no positive-definite Q_uu even at η={self.max_eta:g}, condition {i}: "
+                                   "the cost's Hessian in u is too indefinite for the KL term to fix")
+            bracket_low = np.where(failed, log_eta, bracket_low)
+            g_low = np.where(failed, np.nan, g_low)
+            next_failed = np.where(np.isfinite(bracket_high), 0.5 * (log_eta + bracket_high),
+                                   log_eta + np.log(self.eta_growth))
+
+            # PD: accept, or update the bracket and take a safeguarded secant step.
+            g = np.log(np.maximum(kl, 1e-300) / kl_target)
+            within = ok & (g >= log_tol_low) & (g <= log_tol_high)
+            inactive = ok & (g < log_tol_low) & (log_eta <= log_min + edge)
+            saturated = ok & (g > log_tol_high) & at_max  # cannot move closer to the reference
+            done = within | inactive | saturated
+            feasible = ok & (g <= log_tol_high)
+            store = ok & (~have_result | feasible | ~result_feasible)
+            if result_controller is None:
+                result_controller, result_marginals = backward.controller, marginals
+            else:
+                result_controller = _select(store, backward.controller, result_controller)
+                result_marginals = _select(store, marginals, result_marginals)
+            result_eta = np.where(store, eta, result_eta)
+            result_kl = np.where(store, kl, result_kl)
+            result_feasible = np.where(store, feasible, result_feasible)
+            have_result |= store
+            converged |= within | inactive
+            active &= ~done
+
+            too_big = ok & (g > 0)
+            too_small = ok & (g <= 0)
+            bracket_low = np.where(too_big, log_eta, bracket_low)
+            g_low = np.where(too_big, g, g_low)
+            bracket_high = np.where(too_small, log_eta, bracket_high)
+            g_high = np.where(too_small, g, g_high)
+            next_ok = self._secant_step(log_eta, g, prev_log_eta, prev_g, bracket_low, bracket_high, g_low, g_high)
+            prev_log_eta = np.where(ok, log_eta, np.where(failed, np.nan, prev_log_eta))
+            prev_g = np.where(ok, g, np.where(failed, np.nan, prev_g))
+
+            next_log_eta = np.where(failed, next_failed, np.where(ok, next_ok, log_eta))
+            log_eta = np.where(active, np.clip(next_log_eta, log_min, log_max), log_eta)
+
+        if not have_result.all():
+            i = int(np.flatnonzero(~have_result)[0])
+            raise TrajOptError(f"no positive-definite Q_uu within {self.max_iterations} passes for condition {i} "
+                               f"(last η={np.exp(log_eta[i]):g}); raise max_iterations or eta_growth")
+        return TrajOptResult(controllers=result_controller.to_controllers(), eta=result_eta, kl=result_kl,
+                             backward_passes=backward_passes, converged=converged,
+                             batched_passes=batched_passes, marginals=result_marginals)
+
+    @staticmethod
+    def _secant_step(x, g, prev_x, prev_g, low, high, g_low, g_high) -> np.ndarray:
+        """Next log η for each condition from the latest point (x, g) and the bracket [low, high].
+
+        Secant through the last two points (slope clipped to be negative); without a
+        second point, slope −2. Inside a bracket a secant landing outside its middle
+        98 % (or a slope from unusable points) becomes a bisection; outside a bracket
+        the step is capped at ±log(1e4).
+        """
+        with np.errstate(divide="ignore", invalid="ignore"):
+            slope = (g - prev_g) / (x - prev_x)
+        slope = np.where(np.isfinite(slope), slope, _DEFAULT_LOG_SLOPE)
+        slope = np.clip(slope, -8.0, -0.05)
+        step = np.clip(-g / slope, -_MAX_LOG_STEP, _MAX_LOG_STEP)
+        candidate = x + step
+        bracketed = np.isfinite(low) & np.isfinite(high)
+        with np.errstate(invalid="ignore"):
+            width = high - low
+            # Regula falsi through the bracket's ends where both have KL values.
+            falsi = low - g_low * width / (g_high - g_low)
+        candidate = np.where(bracketed & np.isfinite(falsi) & ~np.isfinite(prev_g), falsi, candidate)
+        margin = 0.01 * np.where(bracketed, width, 0.0)
+        inside = (candidate > low + margin) & (candidate < high - margin)
+        return np.where(bracketed & ~inside, 0.5 * (low + high), candidate)
+
+
+def _select(mask: np.ndarray, new, old):
+    """Per batch entry, ``new`` where mask else ``old`` (for ControllerBatch or Marginals)."""
+    if isinstance(new, Marginals):
+        return Marginals(mean=np.where(mask[:, None, None], new.mean, old.mean),
+                         cov=np.where(mask[:, None, None, None], new.cov, old.cov), dX=new.dX)
+    m3, m4 = mask[:, None, None], mask[:, None, None, None]
+    return ControllerBatch(K=np.where(m4, new.K, old.K), k=np.where(m3, new.k, old.k),
+                           cov=np.where(m4, new.cov, old.cov), inv_cov=np.where(m4, new.inv_cov, old.inv_cov),
+                           logdet_cov=np.where(mask[:, None], new.logdet_cov, old.logdet_cov))

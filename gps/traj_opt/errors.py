@@ -1,0 +1,5 @@
+"""The error raised when trajectory optimisation cannot produce a controller."""
+
+
+class TrajOptError(ValueError):
+    """Trajectory optimisation failed: non-finite inputs or no positive-definite Q_uu at any allowed η."""

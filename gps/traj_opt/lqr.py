@@ -1,0 +1,179 @@
+"""The LQR backward pass on a (KL-augmented) quadratic cost, batched over conditions.
+
+Notation: z = [x; u], B batch entries (conditions, or conditions × η candidates).
+Internally the recursion works in homogeneous coordinates z̃ = [x; 1; u] so that
+the value function 0.5 x̃ᵀ Ṽ x̃ (up to a constant) with x̃ = [x; 1] carries V (its x-block) and v
+(its last column) in one matrix, and each time step is a handful of batched
+calls: Q̃ = C̃ + F̃ᵀ Ṽ F̃, one Cholesky factorisation of Q_uu (the PD test), one
+batched inverse Σ = Q_uu⁻¹ (cheaper than a solve with dX+1 right-hand sides),
+[K k] = −Σ Q̃_us, and the update of Ṽ.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gps.traj_opt.batch import ControllerBatch, CostBatch, DynamicsBatch
+
+
+@dataclass(frozen=True)
+class BackwardPassResult:
+    """The controllers of a backward pass and which batch entries failed.
+
+    Args:
+        controller: K, k, Σ = Q_uu⁻¹, Σ⁻¹ = Q_uu, log det Σ; (B, T, ...). Entries that
+            failed hold meaningless (but finite) values.
+        failed: (B,) bool, True where some Q_uu_t was not positive definite.
+    """
+
+    controller: ControllerBatch
+    failed: np.ndarray
+
+
+def homogeneous_dynamics(dynamics: DynamicsBatch) -> np.ndarray:
+    """F̃ with x̃_{t+1} = F̃_t z̃_t, rows [x'; 1], columns [x; 1; u]: (B, T, dX+1, dX+1+dU)."""
+    F = dynamics.F
+    B, T, dX, dXU = F.shape
+    n = dX + 1
+    F_tilde = np.zeros((B, T, n, dXU + 1))
+    F_tilde[:, :, :dX, :dX] = F[..., :dX]
+    F_tilde[:, :, :dX, dX] = dynamics.f
+    F_tilde[:, :, :dX, n:] = F[..., dX:]
+    F_tilde[:, :, dX, dX] = 1.0
+    return F_tilde
+
+
+def homogeneous_cost(C: np.ndarray, c: np.ndarray, dX: int) -> np.ndarray:
+    """C̃ with 0.5 z̃ᵀ C̃ z̃ = 0.5 zᵀCz + cᵀz (constant dropped), layout [x; 1; u].
+
+    Args:
+        C: (..., dX+dU, dX+dU).
+        c: (..., dX+dU).
+    Returns:
+        (..., dX+dU+1, dX+dU+1).
+    """
+    n = dX + 1
+    out = np.zeros(C.shape[:-2] + (C.shape[-1] + 1, C.shape[-1] + 1))
+    out[..., :dX, :dX] = C[..., :dX, :dX]
+    out[..., :dX, n:] = C[..., :dX, dX:]
+    out[..., n:, :dX] = C[..., dX:, :dX]
+    out[..., n:, n:] = C[..., dX:, dX:]
+    out[..., :dX, dX] = c[..., :dX]
+    out[..., n:, dX] = c[..., dX:]
+    out[..., dX, :dX] = c[..., :dX]
+    out[..., dX, n:] = c[..., dX:]
+    return out
+
+
+def kl_cost(reference: ControllerBatch) -> np.ndarray:
+    """−log p̄(u|x) up to a constant, as a homogeneous quadratic form, layout [x; 1; u].
+
+    With G = [−K̄, −k̄, I] (so G z̃ = u − K̄x − k̄) and P̄ = Σ̄⁻¹, this is Gᵀ P̄ G:
+    C_kl = [[K̄ᵀP̄K̄, −K̄ᵀP̄], [−P̄K̄, P̄]], c_kl = [K̄ᵀP̄k̄; −P̄k̄] (the (1,1) entry
+    k̄ᵀP̄k̄ is an irrelevant constant).
+
+    Returns:
+        (B, T, dX+1+dU, dX+1+dU).
+    """
+    B, T, dU, dX = reference.K.shape
+    G = np.concatenate([-reference.K, -reference.k[..., None], np.broadcast_to(np.eye(dU), (B, T, dU, dU))], axis=-1)
+    return np.swapaxes(G, -1, -2) @ reference.inv_cov @ G
+
+
+def lqr_backward(F_tilde: np.ndarray, cost_tilde: np.ndarray, kl_cost_tilde: np.ndarray | None = None,
+                 eta: np.ndarray | None = None, entropy_weight: float = 0.0) -> BackwardPassResult:
+    """Backward recursion for the cost C̃ = (C + η C_kl)/(η + ω) under x̃_{t+1} = F̃ z̃ (+ noise).
+
+    Without ``kl_cost_tilde`` the cost is C itself. Q̃_t = C̃_t + F̃_tᵀ Ṽ_{t+1} F̃_t
+    (Ṽ_T = 0), K_t = −Q_uu⁻¹ Q_ux, k_t = −Q_uu⁻¹ q_u, Σ_t = Q_uu⁻¹,
+    Ṽ_t = Q̃_ss − Q̃_su Q_uu⁻¹ Q̃_us (s = [x; 1]), symmetrised each step; the
+    transition noise changes no gain. Σ = Q_uu⁻¹ of the *normalised* cost C̃ is the
+    maximum-entropy covariance, p(u|x) ∝ exp(−Q̃(x, u)): the minimiser of
+    E[C̃] − H(p) = (E[l] + η E[KL(p‖p̄)] − ω H(p)) / (η + ω).
+
+    The recursion itself runs on the unnormalised C + η C_kl (the recursion is linear
+    in the cost, so K and k are the same) and Σ = (η + ω) (Q_uu^unnormalised)⁻¹ is
+    rescaled at the end; this saves one array operation per step. Each step's Q_uu
+    is Cholesky-factored as the positive-definiteness test; a batch entry with a
+    non-PD Q_uu_t is marked failed and its Q_uu_t replaced by I for the rest of its
+    recursion (to keep it finite); the other entries are unaffected.
+
+    Args:
+        F_tilde: (B, T, dX+1, dX+1+dU) from :func:`homogeneous_dynamics`.
+        cost_tilde: (B, T, dX+1+dU, dX+1+dU) from :func:`homogeneous_cost`.
+        kl_cost_tilde: (B, T, dX+1+dU, dX+1+dU) from :func:`kl_cost`, or None.
+        eta: (B,) multipliers η > 0 (needed with ``kl_cost_tilde``).
+        entropy_weight: ω ≥ 0.
+    """
+    B, T, n, m = F_tilde.shape
+    dU, dX = m - n, n - 1
+    if kl_cost_tilde is not None:
+        eta = np.asarray(eta, dtype=np.float64).reshape(B)
+        eta_column = eta[:, None, None]
+        normaliser = eta + entropy_weight
+    else:
+        normaliser = np.ones(B)
+    F_tilde_T = np.ascontiguousarray(np.swapaxes(F_tilde, -1, -2))
+    gains = np.empty((B, T, dU, n))  # Q_uu⁻¹ [Q_ux, q_u] = −[K, k]
+    precision = np.empty((B, T, dU, dU))
+    cov = np.empty((B, T, dU, dU))
+    chol = np.empty((B, T, dU, dU))
+    failed = np.zeros(B, dtype=bool)
+    Q = np.empty((B, m, m))
+    value_times_F = np.empty((B, n, m))
+    value = np.zeros((B, n, n))
+    scratch = np.empty((B, n, n))
+    for t in range(T - 1, -1, -1):
+        np.matmul(value, F_tilde[:, t], out=value_times_F)
+        np.matmul(F_tilde_T[:, t], value_times_F, out=Q)
+        Q += cost_tilde[:, t]
+        if kl_cost_tilde is not None:
+            Q += eta_column * kl_cost_tilde[:, t]
+        Q_uu = Q[:, n:, n:]
+        try:
+            chol[:, t] = np.linalg.cholesky(Q_uu)
+        except np.linalg.LinAlgError:
+            bad = _not_positive_definite(Q_uu)
+            failed |= bad
+            Q_uu[bad] = np.eye(dU)  # a view into Q: the rest of this entry's recursion stays finite
+            chol[:, t] = np.linalg.cholesky(Q_uu)
+        precision[:, t] = Q_uu
+        cov[:, t] = np.linalg.inv(Q_uu)
+        np.matmul(cov[:, t], Q[:, n:, :n], out=gains[:, t])
+        np.matmul(Q[:, :n, n:], gains[:, t], out=scratch)
+        np.subtract(Q[:, :n, :n], scratch, out=value)
+        np.add(value, np.swapaxes(value, -1, -2), out=scratch)
+        np.multiply(scratch, 0.5, out=value)
+    scale = normaliser[:, None, None, None]
+    precision = 0.5 * (precision + np.swapaxes(precision, -1, -2)) / scale
+    cov = 0.5 * (cov + np.swapaxes(cov, -1, -2)) * scale
+    logdet_cov = dU * np.log(normaliser)[:, None] - 2.0 * np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(-1)
+    controller = ControllerBatch(K=-gains[..., :dX], k=-gains[..., dX], cov=cov, inv_cov=precision,
+                                 logdet_cov=logdet_cov)
+    return BackwardPassResult(controller=controller, failed=failed)
+
+
+def _not_positive_definite(matrices: np.ndarray) -> np.ndarray:
+    """(B,) bool: which of (B, d, d) matrices have no Cholesky factorisation (only on the failure path)."""
+    bad = np.zeros(matrices.shape[0], dtype=bool)
+    for b in range(matrices.shape[0]):  # rare path; batched cholesky does not say which entry failed
+        try:
+            np.linalg.cholesky(matrices[b])
+        except np.linalg.LinAlgError:
+            bad[b] = True
+    return bad
+
+
+def kl_backward_pass(dynamics: DynamicsBatch, cost: CostBatch, reference: ControllerBatch, eta: np.ndarray,
+                     entropy_weight: float = 0.0) -> BackwardPassResult:
+    """One backward pass on the KL-augmented cost C̃ = (C + η C_kl)/(η + ω); see :func:`lqr_backward`.
+
+    Args:
+        dynamics, cost, reference: batches of B conditions.
+        eta: (B,) multipliers.
+        entropy_weight: ω ≥ 0.
+    """
+    return lqr_backward(homogeneous_dynamics(dynamics), homogeneous_cost(cost.C, cost.c, dynamics.dX),
+                        kl_cost(reference), eta, entropy_weight)

@@ -1,0 +1,44 @@
+"""Hyperparameters of arm_reach: a torque-controlled 7-DoF Panda reaching 4 targets.
+
+Every value is typed and validated when this file is imported; an experiment's
+``[set]`` table or ``gps run --set`` overrides them by dotted key, e.g.
+``task.samples_per_condition`` or ``algorithm.step_size.base_kl_step``.
+"""
+
+from agents.panda.conditions import default_reach_conditions
+from agents.panda.reach import PandaReachConfig
+from agents.panda.reach_task import ReachTaskConfig
+from gps.algorithms.initial import InitialControllerConfig
+from gps.algorithms.traj_opt import TrajOptConfig
+from gps.costs import EndEffectorCostConfig
+from gps.dynamics.prior import DynamicsPriorConfig
+from gps.traj_opt.dual import KLConstrainedLQR
+from gps.traj_opt.step_size import StepSizeConfig
+
+task = ReachTaskConfig(
+    agent=PandaReachConfig(
+        conditions=default_reach_conditions(),
+        T=100,
+        control_period=0.05,
+        physics_timestep=0.005,
+        noise_smoothing=1.5,
+    ),
+    samples_per_condition=5,
+    action_weight=1.0,
+    ee_running=EndEffectorCostConfig(l1=0.1, l2=10.0, alpha=1e-5, ramp="linear"),
+    ee_final=EndEffectorCostConfig(l1=1.0, l2=10.0, alpha=1e-5, ramp="final_only", final_weight=10.0,
+                                   velocity_weight=1.0),
+)
+
+algorithms = {
+    "traj_opt": TrajOptConfig(
+        dynamics=DynamicsPriorConfig(max_trajectories=20, max_clusters=20, min_points_per_cluster=40, strength=1.0,
+                                     regularization=1e-6),
+        lqr=KLConstrainedLQR(kl_tolerance=0.1),
+        step_size=StepSizeConfig(base_kl_step=1.0, min_step_mult=0.01, max_step_mult=10.0),
+        initial_controller=InitialControllerConfig(kind="lqr", noise_fraction=0.05, stiffness=1.0,
+                                                   stiffness_vel=0.5, final_weight=1.0),
+        initial_eta=1.0,
+        initial_step_mult=1.0,
+    ),
+}
