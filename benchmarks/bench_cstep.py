@@ -81,18 +81,19 @@ def main() -> None:
 
     backward()
     print(f"T={T} dX={DX} dU={DU} M={M} (batched)")
-    print(f"backward pass:            {median_time(backward, 30) * 1e3:7.2f} ms")
-    print(f"backward+forward+KL pass: {median_time(full_pass, 30) * 1e3:7.2f} ms")
+    print(f"backward pass (4 batched):         {median_time(backward, 30):.4f} s")
+    print(f"backward+forward+KL pass (4 batched): {median_time(full_pass, 30):.4f} s")
 
     cold = solver.solve(dynamics, costs, references, kl_target, np.ones(M))
-    print(f"cold solve (eta_init=1): {median_time(lambda: solver.solve(dynamics, costs, references, kl_target, np.ones(M)), 10) * 1e3:7.2f} ms, "
+    print(f"cold solve (eta_init=1, target {kl_target[0]:g}): "
+          f"{median_time(lambda: solver.solve(dynamics, costs, references, kl_target, np.ones(M)), 10):.4f} s, "
           f"batched passes {cold.batched_passes}, per-condition passes {cold.backward_passes.tolist()}, "
           f"eta {np.array2string(cold.eta, precision=3)}, kl/target {np.array2string(cold.kl / kl_target, precision=3)}")
     # A typical later iteration: the step multiplier changed by ~1.5x and η is warm-started.
     new_target = kl_target * np.array([1.5, 0.7, 1.3, 0.5])
     warm = solver.solve(dynamics, costs, references, new_target, cold.eta)
     t_warm = median_time(lambda: solver.solve(dynamics, costs, references, new_target, cold.eta), 10)
-    print(f"warm solve (target x0.5-1.5): {t_warm * 1e3:7.2f} ms, batched passes {warm.batched_passes}, "
+    print(f"warm solve (target x0.5-1.5, eta from cold): {t_warm:.4f} s, batched passes {warm.batched_passes}, "
           f"per-condition passes {warm.backward_passes.tolist()}, kl/target {np.array2string(warm.kl / new_target, precision=3)}")
 
 

@@ -13,6 +13,7 @@ import argparse
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from gps.dynamics import DynamicsPrior, DynamicsPriorConfig, fit_dynamics
 
@@ -50,11 +51,19 @@ def rollout(system, rng: np.random.Generator, iteration: int):
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--iterations", type=int, default=8)
-    parser.add_argument("--max-iterations", type=int, default=DynamicsPriorConfig.mixture_max_iterations)
+    parser.add_argument("--warm-max-iterations", type=int, default=DynamicsPriorConfig.mixture_warm_max_iterations)
+    parser.add_argument("--blas-threads", type=int, default=1,
+                        help="BLAS threads; 1 is fastest on a busy 2-core machine (multi-threaded BLAS on "
+                             "these small matrices spins when cores are shared)")
     args = parser.parse_args()
+    with threadpool_limits(limits=args.blas_threads):
+        run(args)
+
+
+def run(args) -> None:
     rng = np.random.default_rng(0)
     system = make_system(rng)
-    config = DynamicsPriorConfig(mixture_max_iterations=args.max_iterations)
+    config = DynamicsPriorConfig(mixture_warm_max_iterations=args.warm_max_iterations)
     shared = DynamicsPrior(config)
     per_condition = [DynamicsPrior(config) for _ in range(CONDITIONS)]
     rows = []
@@ -78,6 +87,7 @@ def main() -> None:
               f"buffer {shared.X.shape[0]}), 4 fits {fits * 1e3:6.1f} ms, 4 per-condition updates "
               f"{per_condition_updates * 1e3:7.1f} ms, max |F_x - A| {error:.3f}", flush=True)
     shared_update, fits, per_condition_updates = np.median(np.array(rows), axis=0)
+    print(f"BLAS threads {args.blas_threads}, warm EM iterations {args.warm_max_iterations}")
     print(f"median over {len(rows)} warm iterations (T={T}, dX={DX}, dU={DU}, {CONDITIONS}x{SAMPLES} samples):")
     print(f"  shared prior update (20 trajectories -> buffer 20)  {shared_update * 1e3:7.1f} ms")
     print(f"  4 x fit_dynamics                                     {fits * 1e3:7.1f} ms")

@@ -23,6 +23,12 @@ def write_experiment(folder: Path, body: str = "") -> Path:
     return folder
 
 
+def write_raw(folder: Path, text: str) -> Path:
+    folder.mkdir(parents=True)
+    (folder / "experiment.toml").write_text(text)
+    return folder
+
+
 def tree_digest(folder: Path) -> dict[str, str]:
     return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(folder.rglob("*")) if p.is_file()}
@@ -90,8 +96,7 @@ def run_cli(argv, capsys) -> tuple[int, str]:
     (lambda root: write_experiment(root / "type", "\n[set]\n\"task.samples_per_condition\" = \"five\"\n"),
      "expected an integer"),
     (lambda root: write_experiment(root / "topkey", "itrations = 3\n"), "unknown key 'itrations'"),
-    (lambda root: (root / "badtoml").mkdir() or (root / "badtoml" / "experiment.toml").write_text("task = ")
-     or root / "badtoml", "not valid TOML"),
+    (lambda root: write_raw(root / "badtoml", "task = "), "not valid TOML"),
 ])
 def test_bad_experiment_is_one_line_exit_2(tmp_path, capsys, make, expected):
     exp = make(tmp_path)

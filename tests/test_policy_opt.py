@@ -144,8 +144,7 @@ def test_trainer_fits_a_known_linear_map():
     result = PolicyTrainer(config).train(policy, PolicyInputs(obs), targets, _identity_precisions(512))
     assert result.loss_history.shape == (1500,)
     assert result.final_loss < 1e-2 * np.mean(np.sum((targets - targets.mean(0)) ** 2, axis=1))
-    test_obs, test_targets, _, _ = _linear_problem(256, seed=1)
-    test_obs = test_obs @ np.eye(OBS_DIM)  # same distribution, fresh draws
+    test_obs, _, _, _ = _linear_problem(256, seed=1)  # fresh draws from the same distribution
     test_targets = test_obs @ A.T + b
     error = policy.mean_actions(PolicyInputs(test_obs)) - test_targets
     assert np.sqrt(np.mean(error**2)) < 0.1 * test_targets.std()
@@ -311,7 +310,8 @@ def test_save_load_round_trip_gives_identical_actions(tmp_path):
     policy.save(path)
     loaded = GlobalPolicy.load(path)
     assert loaded.config == policy.config and loaded.normalization_fitted
-    np.testing.assert_array_equal(loaded.normalization.std, policy.normalization.std.astype(np.float32))
+    np.testing.assert_array_equal(loaded.normalization.std, policy.normalization.std)
+    np.testing.assert_array_equal(loaded.normalization.mean, policy.normalization.mean)
     np.testing.assert_array_equal(loaded.covariance, policy.covariance)
     noise = np.array([0.3, -1.2])
     for row in obs[:5]:
@@ -360,6 +360,7 @@ def test_load_of_a_file_whose_tensors_do_not_match_its_metadata_is_a_value_error
         GlobalPolicy.load(tmp_path / "junk.safetensors")
 
 
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")  # torch.jit.load is deprecated in recent torch
 def test_torchscript_export_matches_the_policy(tmp_path):
     policy, obs = _trained_state_policy()
     policy.export_torchscript(tmp_path / "policy.pt")
@@ -371,6 +372,7 @@ def test_torchscript_export_matches_the_policy(tmp_path):
     np.testing.assert_allclose(np.array(metadata["covariance"]), policy.covariance)
 
 
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
 def test_visuomotor_torchscript_export_matches_the_policy(tmp_path):
     policy = _vision_policy()
     inputs = _vision_inputs(3)
@@ -378,3 +380,12 @@ def test_visuomotor_torchscript_export_matches_the_policy(tmp_path):
     scripted = torch.jit.load(str(tmp_path / "vision.pt"))
     out = scripted(torch.from_numpy(inputs.images), torch.as_tensor(inputs.obs, dtype=torch.float32))
     np.testing.assert_allclose(out.detach().numpy(), policy.mean_actions(inputs), rtol=1e-5, atol=1e-6)
+
+
+def test_num_threads_is_scoped_to_the_sstep():
+    before = torch.get_num_threads()
+    obs, targets, _, _ = _linear_problem(16)
+    PolicyTrainer(SStepConfig(iterations=2, num_threads=1)).train(
+        _state_policy(), PolicyInputs(obs), targets, _identity_precisions(16)
+    )
+    assert torch.get_num_threads() == before

@@ -65,8 +65,9 @@ def initial_controllers(config: InitialControllerConfig, task: Task) -> tuple[Li
                                   final_weight=config.final_weight)
         else:
             kp = config.pd_gain_fraction * scale
-            controller = init_pd(x0=x0, T=agent.T, dU=agent.dU, joint_pos=joint_pos, joint_vel=joint_vel,
-                                 kp=kp, kd=config.pd_damping_ratio * kp,
-                                 init_var=(config.noise_fraction * scale) ** 2)
+            pd = init_pd(x0=x0, T=agent.T, dU=agent.dU, joint_pos=joint_pos, joint_vel=joint_vel,
+                         kp=kp, kd=config.pd_damping_ratio * kp, init_var=1.0)
+            cov = np.broadcast_to(np.diag((config.noise_fraction * scale) ** 2), pd.cov.shape)
+            controller = LinearGaussianController.from_covariance(pd.K, pd.k, cov)
         controllers.append(controller)
     return tuple(controllers)

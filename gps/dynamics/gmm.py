@@ -107,7 +107,7 @@ class GaussianMixtureModel:
         cluster_weights = self.responsibilities(points.reshape(T * N, d)).reshape(T, N, -1).mean(axis=1)  # (T, K)
         mean = cluster_weights @ self.means
         offsets = self.means[None, :, :] - mean[:, None, :]  # (T, K, d)
-        cov = (np.einsum("tk,kij->tij", cluster_weights, self.covariances)
+        cov = ((cluster_weights @ self.covariances.reshape(self.n_clusters, d * d)).reshape(T, d, d)
                + np.swapaxes(offsets * cluster_weights[:, :, None], 1, 2) @ offsets)
         return mean, 0.5 * (cov + np.swapaxes(cov, 1, 2))
 
@@ -158,6 +158,7 @@ class GaussianMixtureModel:
             raise ValueError(f"seed must be an integer in [0, 2**32), got {seed!r}")
         warm = previous is not None and previous.n_clusters == n_clusters and previous.dim == points.shape[1]
         if warm:
+            previous = _reseed_dead_clusters(previous, points, seed, reg_covar)
             precision_cholesky = previous.precision_cholesky
             precisions = precision_cholesky @ np.swapaxes(precision_cholesky, 1, 2)
             estimator = _WarmStartedGaussianMixture(
@@ -176,6 +177,22 @@ class GaussianMixtureModel:
         return cls(weights=np.asarray(estimator.weights_, dtype=np.float64),
                    means=np.asarray(estimator.means_, dtype=np.float64),
                    covariances=np.asarray(estimator.covariances_, dtype=np.float64))
+
+
+def _reseed_dead_clusters(mixture: GaussianMixtureModel, points: np.ndarray, seed: int, reg_covar: float
+                          ) -> GaussianMixtureModel:
+    """Restart clusters holding less than one point's weight (collapsed to reg_covar · I by EM): a dead cluster
+    would otherwise persist through warm starts and, with its tiny covariance, grab the responsibility of any
+    point near its mean. Each restarts at a random data point with the pooled covariance."""
+    dead = mixture.weights * points.shape[0] < 1.0
+    if not dead.any():
+        return mixture
+    rng = np.random.default_rng(seed)
+    weights, means, covariances = mixture.weights.copy(), mixture.means.copy(), mixture.covariances.copy()
+    means[dead] = points[rng.choice(points.shape[0], size=int(dead.sum()), replace=False)]
+    covariances[dead] = np.cov(points, rowvar=False).reshape(mixture.dim, mixture.dim) + reg_covar * np.eye(mixture.dim)
+    weights[dead] = 1.0 / mixture.n_clusters
+    return GaussianMixtureModel(weights=weights / weights.sum(), means=means, covariances=covariances)
 
 
 class _WarmStartedGaussianMixture(GaussianMixture):

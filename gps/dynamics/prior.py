@@ -35,7 +35,10 @@ class DynamicsPriorConfig:
         strength: pseudo-observation count of the prior (m ≈ n0 ≈ strength).
         regularization: added to the (x, u) block of the joint covariance in the dynamics fit.
         std_floor: lower bound on the per-dimension std used to normalise tuples (data units).
-        mixture_max_iterations: EM iteration cap per refit.
+        mixture_max_iterations: EM iteration cap for a cold fit (k-means initialisation).
+        mixture_warm_max_iterations: EM iteration cap for a refit warm-started from the previous mixture;
+            a few steps suffice because consecutive buffers come from similar trajectories, and each
+            scikit-learn EM step costs ~50 ms at T=100, D=71, K=20 (see benchmarks/bench_dynamics.py).
         mixture_tolerance: EM stops when the mean log-likelihood per tuple improves by less.
         mixture_reg_covar: added to each cluster covariance's diagonal (normalised units).
     """
@@ -47,11 +50,13 @@ class DynamicsPriorConfig:
     regularization: float = 1e-6
     std_floor: float = 1e-6
     mixture_max_iterations: int = 100
+    mixture_warm_max_iterations: int = 5
     mixture_tolerance: float = 1e-3
     mixture_reg_covar: float = 1e-6
 
     def __post_init__(self) -> None:
-        for name in ("max_trajectories", "max_clusters", "min_points_per_cluster", "mixture_max_iterations"):
+        for name in ("max_trajectories", "max_clusters", "min_points_per_cluster", "mixture_max_iterations",
+                     "mixture_warm_max_iterations"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"DynamicsPriorConfig.{name} must be an integer ≥ 1, got {value!r}")
@@ -160,7 +165,8 @@ class DynamicsPrior:
                                                        (self.tuple_mean - tuple_mean) / tuple_std)
         mixture = GaussianMixtureModel.fit(
             (tuples - tuple_mean) / tuple_std, n_clusters, seed, previous=previous,
-            max_iterations=self.config.mixture_max_iterations, tolerance=self.config.mixture_tolerance,
+            max_iterations=(self.config.mixture_max_iterations if previous is None
+                            else self.config.mixture_warm_max_iterations), tolerance=self.config.mixture_tolerance,
             reg_covar=self.config.mixture_reg_covar)
         return DynamicsPrior(config=self.config, X=X, U=U, mixture=mixture, tuple_mean=tuple_mean,
                              tuple_std=tuple_std)

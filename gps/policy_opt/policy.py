@@ -39,6 +39,9 @@ CHECKPOINT_FORMAT = "gps.global_policy"
 CHECKPOINT_VERSION = 1
 _MODEL_PREFIX = "model."
 _COVARIANCE_KEY = "covariance"
+# float64 copies of the normalisation (the model holds float32 buffers of the same values).
+_NORMALIZATION_MEAN_KEY = "normalization.mean"
+_NORMALIZATION_STD_KEY = "normalization.std"
 
 
 @dataclass(frozen=True)
@@ -314,6 +317,8 @@ class GlobalPolicy:
             for name, tensor in self.model.state_dict().items()
         }
         tensors[_COVARIANCE_KEY] = torch.from_numpy(self._covariance.copy())
+        tensors[_NORMALIZATION_MEAN_KEY] = torch.from_numpy(self._normalization.mean.copy())
+        tensors[_NORMALIZATION_STD_KEY] = torch.from_numpy(self._normalization.std.copy())
         data = safetensors_save(tensors, metadata={"gps": json.dumps(self._metadata(), sort_keys=True)})
         atomic_write_bytes(Path(path), data)
 
@@ -341,7 +346,7 @@ class GlobalPolicy:
     def _assign(self, tensors: Mapping[str, torch.Tensor], normalization_fitted: bool, source: Path) -> None:
         """Copy checked tensors into the model; ValueError names any missing, extra or misshapen one."""
         expected = {_MODEL_PREFIX + name: t for name, t in self.model.state_dict().items()}
-        expected_keys = set(expected) | {_COVARIANCE_KEY}
+        expected_keys = set(expected) | {_COVARIANCE_KEY, _NORMALIZATION_MEAN_KEY, _NORMALIZATION_STD_KEY}
         missing, extra = sorted(expected_keys - set(tensors)), sorted(set(tensors) - expected_keys)
         if missing or extra:
             raise ValueError(f"policy checkpoint {source} does not match the network: missing {missing}, unexpected {extra}")
@@ -351,13 +356,17 @@ class GlobalPolicy:
                     f"policy checkpoint {source}: {key} has shape {tuple(tensors[key].shape)}, "
                     f"the network expects {tuple(target.shape)}"
                 )
-        covariance = tensors[_COVARIANCE_KEY].numpy().astype(np.float64)
-        self.set_covariance(covariance)
+        for key in (_NORMALIZATION_MEAN_KEY, _NORMALIZATION_STD_KEY):
+            if tuple(tensors[key].shape) != (self.obs_dim,):
+                raise ValueError(f"policy checkpoint {source}: {key} has shape {tuple(tensors[key].shape)}, expected ({self.obs_dim},)")
+        self.set_covariance(tensors[_COVARIANCE_KEY].numpy().astype(np.float64))
         state = {key[len(_MODEL_PREFIX):]: tensors[key] for key in expected}
         self.model.load_state_dict(state, strict=True)
-        normalize = self.model.normalize
-        self._normalization = ObservationNormalization(
-            normalize.mean.double().numpy().copy(), normalize.std.double().numpy().copy()
+        self.set_normalization(
+            ObservationNormalization(
+                tensors[_NORMALIZATION_MEAN_KEY].numpy().astype(np.float64),
+                tensors[_NORMALIZATION_STD_KEY].numpy().astype(np.float64),
+            )
         )
         self.normalization_fitted = bool(normalization_fitted)
 

@@ -44,6 +44,9 @@ class SStepConfig:
         refit_normalization: recompute the observation normalisation at every
             S-step; by default it is fitted once, at the first, so that later
             S-steps warm-start from weights that match it.
+        num_threads: torch intra-op CPU threads during the S-step (restored
+            afterwards); None leaves torch's setting. On a small machine shared
+            with other processes, 1 can be many times faster than oversubscribing.
     """
 
     learning_rate: float = 1e-3
@@ -53,6 +56,7 @@ class SStepConfig:
     seed: int = 0
     device: str = "cpu"
     refit_normalization: bool = False
+    num_threads: int | None = None
 
     def __post_init__(self) -> None:
         for name in ("learning_rate", "weight_decay"):
@@ -75,6 +79,10 @@ class SStepConfig:
             )
         if not isinstance(self.device, str) or not (self.device == "cpu" or self.device.split(":")[0] == "cuda"):
             raise ValueError(f"SStepConfig.device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}")
+        if self.num_threads is not None and (
+            isinstance(self.num_threads, bool) or not isinstance(self.num_threads, int) or self.num_threads <= 0
+        ):
+            raise ValueError(f"SStepConfig.num_threads must be a positive int or None, got {self.num_threads!r}")
         if not isinstance(self.refit_normalization, bool):
             raise TypeError(f"SStepConfig.refit_normalization must be a bool, got {self.refit_normalization!r}")
 
@@ -180,6 +188,9 @@ class PolicyTrainer:
         # Kept on the device and read once at the end: a per-step .item() would sync a GPU.
         losses = torch.empty(config.iterations, dtype=torch.float32, device=device)
         model = policy.model
+        previous_threads = torch.get_num_threads()
+        if config.num_threads is not None:
+            torch.set_num_threads(config.num_threads)
         model.to(device).train()
         try:
             optimizer = torch.optim.Adam(
@@ -204,6 +215,7 @@ class PolicyTrainer:
             final_loss = self._full_loss(policy, obs_t, images_t, mean_t, precision_t, weight_t)
         finally:
             model.to("cpu").eval()
+            torch.set_num_threads(previous_threads)
         return SStepResult(
             loss_history=loss_history,
             final_loss=final_loss,

@@ -65,6 +65,10 @@ class DynamicsBatch:
     def dX(self) -> int:
         return self.F.shape[2]
 
+    def take(self, index: np.ndarray) -> "DynamicsBatch":
+        """The conditions at ``index`` (1-D integer array) along the batch axis."""
+        return DynamicsBatch(self.F[index], self.f[index], self.cov[index], self.x0_mean[index], self.x0_cov[index])
+
 
 @dataclass(frozen=True)
 class CostBatch:
@@ -124,16 +128,17 @@ class ControllerBatch:
                    logdet_cov=2.0 * np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(-1))
 
     def take(self, index) -> "ControllerBatch":
-        """The controllers at ``index`` along the batch axis (an int keeps the axis)."""
-        index = np.atleast_1d(index)
+        """The controllers at ``index`` (1-D integer array) along the batch axis."""
         return ControllerBatch(self.K[index], self.k[index], self.cov[index], self.inv_cov[index],
                                self.logdet_cov[index])
 
     def to_controllers(self) -> list[LinearGaussianController]:
-        """One :class:`LinearGaussianController` per batch entry (Cholesky factors computed in one call)."""
-        chol = np.linalg.cholesky(self.cov)
-        return [LinearGaussianController(K=self.K[b].copy(), k=self.k[b].copy(), cov=self.cov[b].copy(),
-                                         chol=chol[b], inv_cov=self.inv_cov[b].copy())
+        """One :class:`LinearGaussianController` per batch entry.
+
+        Built with ``from_covariance`` (not from the stored precision) so that a controller
+        is bit-identical to one reloaded from a checkpoint, which keeps resumed runs exact.
+        """
+        return [LinearGaussianController.from_covariance(self.K[b], self.k[b], self.cov[b])
                 for b in range(self.K.shape[0])]
 
 

@@ -90,8 +90,10 @@ class KLConstrainedLQR:
         The dual search runs in log η per condition: bracket, then safeguarded secant
         on g(log η) = log(KL / target) (KL decreases with η), falling back to
         bisection when the secant leaves the bracket's interior. All conditions advance
-        together, one batched backward + forward pass per iteration; converged ones keep
-        their result (recomputing them costs less than re-slicing the stacked inputs).
+        together, one batched backward + forward pass per iteration over the conditions
+        still searching; converged ones keep their result and are left out of later
+        passes (a pass costs about linearly in its batch size at dX=32, so slicing
+        them out is cheaper than recomputing them).
 
         Args:
             dynamics, cost, reference: M conditions each (reference: previous controller,
@@ -112,6 +114,7 @@ class KLConstrainedLQR:
         cost_batch = CostBatch.stack(cost)
         reference_batch = ControllerBatch.stack(reference)
         dX = dynamics_batch.dX
+        T, dXU = cost_batch.C.shape[1], cost_batch.C.shape[2]
 
         # Fixed across passes: only η changes the cost.
         F_tilde = homogeneous_dynamics(dynamics_batch)
@@ -137,21 +140,32 @@ class KLConstrainedLQR:
         backward_passes = np.zeros(M, dtype=int)
         result_eta = np.full(M, np.nan)
         result_kl = np.full(M, np.nan)
-        result_controller: ControllerBatch | None = None
-        result_marginals: Marginals | None = None
+        result_controller = _empty_like_batch(reference_batch)
+        result_marginals = Marginals(mean=np.empty((M, T, dXU)), cov=np.empty((M, T, dXU, dXU)), dX=dX)
         batched_passes = 0
 
         for _ in range(self.max_iterations):
             if not active.any():
                 break
+            # A pass costs about linearly in the batch size (measured), so converged conditions are
+            # left out rather than recomputed.
+            index = np.flatnonzero(active)
+            if index.size == M:
+                sub = (F_tilde, cost_tilde, kl_cost_tilde, dynamics_batch, reference_batch)
+            else:
+                sub = (F_tilde[index], cost_tilde[index], kl_cost_tilde[index], dynamics_batch.take(index),
+                       reference_batch.take(index))
             eta = np.exp(log_eta)
-            backward = lqr_backward(F_tilde, cost_tilde, kl_cost_tilde, eta, self.entropy_weight)
-            marginals = forward_pass(dynamics_batch, backward.controller)
-            kl = trajectory_kl(marginals, backward.controller, reference_batch)
+            backward = lqr_backward(sub[0], sub[1], sub[2], eta[index], self.entropy_weight)
+            with np.errstate(over="ignore", invalid="ignore"):  # failed entries may overflow; they are discarded
+                marginals = forward_pass(sub[3], backward.controller)
+                kl = np.full(M, np.nan)
+                kl[index] = trajectory_kl(marginals, backward.controller, sub[4])
             batched_passes += 1
-            backward_passes[active] += 1
-            failed = active & backward.failed
-            ok = active & ~backward.failed
+            backward_passes[index] += 1
+            failed = np.zeros(M, dtype=bool)
+            failed[index] = backward.failed
+            ok = active & ~failed
 
             # Non-PD Q_uu: η was too small. Raise it (bisect if a PD upper point is known).
             at_max = log_eta >= log_max - edge
@@ -166,18 +180,15 @@ class KLConstrainedLQR:
                                    log_eta + np.log(self.eta_growth))
 
             # PD: accept, or update the bracket and take a safeguarded secant step.
-            g = np.log(np.maximum(kl, 1e-300) / kl_target)
+            with np.errstate(invalid="ignore"):
+                g = np.log(np.maximum(kl, 1e-300) / kl_target)
             within = ok & (g >= log_tol_low) & (g <= log_tol_high)
             inactive = ok & (g < log_tol_low) & (log_eta <= log_min + edge)
             saturated = ok & (g > log_tol_high) & at_max  # cannot move closer to the reference
             done = within | inactive | saturated
             feasible = ok & (g <= log_tol_high)
             store = ok & (~have_result | feasible | ~result_feasible)
-            if result_controller is None:
-                result_controller, result_marginals = backward.controller, marginals
-            else:
-                result_controller = _select(store, backward.controller, result_controller)
-                result_marginals = _select(store, marginals, result_marginals)
+            _scatter(result_controller, result_marginals, backward.controller, marginals, index, store[index])
             result_eta = np.where(store, eta, result_eta)
             result_kl = np.where(store, kl, result_kl)
             result_feasible = np.where(store, feasible, result_feasible)
@@ -232,12 +243,17 @@ class KLConstrainedLQR:
         return np.where(bracketed & ~inside, 0.5 * (low + high), candidate)
 
 
-def _select(mask: np.ndarray, new, old):
-    """Per batch entry, ``new`` where mask else ``old`` (for ControllerBatch or Marginals)."""
-    if isinstance(new, Marginals):
-        return Marginals(mean=np.where(mask[:, None, None], new.mean, old.mean),
-                         cov=np.where(mask[:, None, None, None], new.cov, old.cov), dX=new.dX)
-    m3, m4 = mask[:, None, None], mask[:, None, None, None]
-    return ControllerBatch(K=np.where(m4, new.K, old.K), k=np.where(m3, new.k, old.k),
-                           cov=np.where(m4, new.cov, old.cov), inv_cov=np.where(m4, new.inv_cov, old.inv_cov),
-                           logdet_cov=np.where(mask[:, None], new.logdet_cov, old.logdet_cov))
+def _empty_like_batch(controller: ControllerBatch) -> ControllerBatch:
+    return ControllerBatch(K=np.empty_like(controller.K), k=np.empty_like(controller.k),
+                           cov=np.empty_like(controller.cov), inv_cov=np.empty_like(controller.inv_cov),
+                           logdet_cov=np.empty_like(controller.logdet_cov))
+
+
+def _scatter(controller_out: ControllerBatch, marginals_out: Marginals, controller: ControllerBatch,
+             marginals: Marginals, index: np.ndarray, mask: np.ndarray) -> None:
+    """Write pass entries ``mask`` (over the pass's batch) into rows ``index[mask]`` of the outputs."""
+    rows = index[mask]
+    for name in ("K", "k", "cov", "inv_cov", "logdet_cov"):
+        getattr(controller_out, name)[rows] = getattr(controller, name)[mask]
+    marginals_out.mean[rows] = marginals.mean[mask]
+    marginals_out.cov[rows] = marginals.cov[mask]
