@@ -142,6 +142,10 @@ class PointMassTask:
     def action_scale(self) -> np.ndarray:
         return np.full(self.agent.dU, self.config.system.force_limit)
 
+    def action_gains(self, condition: int) -> np.ndarray:
+        """Acceleration per unit force, 1/mass, (dU,)."""
+        return np.full(self.agent.dU, 1.0 / self.config.system.mass)
+
     def final_distance(self, samples: SampleBatch) -> np.ndarray:
         return np.linalg.norm(samples.state("joint_pos")[:, -1], axis=-1)
 

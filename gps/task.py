@@ -44,6 +44,11 @@ class Task(Protocol):
         """A per-dimension action scale (dU,) such as torque limits, for initial controllers."""
         ...
 
+    def action_gains(self, condition: int) -> np.ndarray:
+        """Acceleration per unit action at the condition's start (dU,): the guessed
+        double-integrator model of the initial LQR controller."""
+        ...
+
     def final_distance(self, samples: SampleBatch) -> np.ndarray:
         """Distance in metres from the end effector to the target at the last step, (N,)."""
         ...

@@ -52,3 +52,8 @@ class PandaKinematics:
     def gravity_torques(self, q: np.ndarray) -> np.ndarray:
         """Joint torques g(q) that hold the arm still against gravity, N·m, (7,)."""
         return np.array(pin.computeGeneralizedGravity(self.model, self.data, np.asarray(q, dtype=float)))
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Joint-space inertia matrix M(q) (composite rigid body algorithm), kg·m², (7, 7)."""
+        M = pin.crba(self.model, self.data, np.asarray(q, dtype=float))
+        return np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle

@@ -51,6 +51,7 @@ class ReachTask:
         self.agent = PandaReachAgent(config.agent)
         self.samples_per_condition = config.samples_per_condition
         self.noise_smoothing = config.agent.noise_smoothing
+        self._kinematics = None
         limits = self.agent.torque_limits
         action_weights = tuple(float(w) for w in config.action_weight / limits**2)
         self.cost = WeightedSumCost(terms=(
@@ -65,6 +66,20 @@ class ReachTask:
     def action_scale(self) -> np.ndarray:
         """Torque limits, N·m, (7,)."""
         return np.asarray(self.agent.torque_limits, dtype=np.float64)
+
+    def action_gains(self, condition: int) -> np.ndarray:
+        """Joint acceleration per unit torque at the condition's start, 1/diag(M(q0) + armature), (7,).
+
+        From pinocchio's mass matrix of the same URDF: the guessed double-integrator
+        model of the initial LQR controller.
+        """
+        if self._kinematics is None:
+            from agents.panda.kinematics import PandaKinematics
+
+            self._kinematics = PandaKinematics()
+        q0 = np.asarray(self.agent.config.conditions[condition].initial_qpos)
+        inertia = np.diag(self._kinematics.mass_matrix(q0)) + self.agent.config.joint_armature
+        return 1.0 / inertia
 
     def final_distance(self, samples: SampleBatch) -> np.ndarray:
         return self.agent.final_distance(samples)

@@ -18,7 +18,9 @@ class InitialControllerConfig:
 
     Action scales come from the task (torque limits for the arm), so one config fits
     every joint: the initial exploration noise has standard deviation
-    ``noise_fraction · action_scale`` per action dimension.
+    ``noise_fraction · action_scale`` per action dimension. The LQR variant's guessed
+    double integrator uses the task's ``action_gains`` (for the arm: the inverse joint
+    inertias from pinocchio's mass matrix at the start configuration).
 
     Args:
         kind: ``"lqr"`` (LQR on a guessed double-integrator model holding the initial
@@ -59,15 +61,16 @@ def initial_controllers(config: InitialControllerConfig, task: Task) -> tuple[Li
     for condition in range(agent.n_conditions):
         x0 = task.initial_state(condition)
         if config.kind == "lqr":
-            controller = init_lqr(x0=x0, dt=agent.dt, T=agent.T, dU=agent.dU, joint_pos=joint_pos,
-                                  joint_vel=joint_vel, init_gains=1.0 / scale, init_var=config.noise_fraction**2,
-                                  stiffness=config.stiffness, stiffness_vel=config.stiffness_vel,
-                                  final_weight=config.final_weight)
+            gains = np.asarray(task.action_gains(condition), dtype=np.float64)
+            holding = init_lqr(x0=x0, dt=agent.dt, T=agent.T, dU=agent.dU, joint_pos=joint_pos,
+                               joint_vel=joint_vel, init_gains=gains, init_var=1.0, stiffness=config.stiffness,
+                               stiffness_vel=config.stiffness_vel, final_weight=config.final_weight)
         else:
             kp = config.pd_gain_fraction * scale
-            pd = init_pd(x0=x0, T=agent.T, dU=agent.dU, joint_pos=joint_pos, joint_vel=joint_vel,
-                         kp=kp, kd=config.pd_damping_ratio * kp, init_var=1.0)
-            cov = np.broadcast_to(np.diag((config.noise_fraction * scale) ** 2), pd.cov.shape)
-            controller = LinearGaussianController.from_covariance(pd.K, pd.k, cov)
+            holding = init_pd(x0=x0, T=agent.T, dU=agent.dU, joint_pos=joint_pos, joint_vel=joint_vel,
+                              kp=kp, kd=config.pd_damping_ratio * kp, init_var=1.0)
+        # Exploration is set per action dimension from the task's scale, whatever the gains.
+        cov = np.broadcast_to(np.diag((config.noise_fraction * scale) ** 2), holding.cov.shape)
+        controller = LinearGaussianController.from_covariance(holding.K, holding.k, cov)
         controllers.append(controller)
     return tuple(controllers)
