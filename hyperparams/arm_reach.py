@@ -33,10 +33,10 @@ task = ReachTaskConfig(
 algorithms = {
     "traj_opt": TrajOptConfig(
         dynamics=DynamicsPriorConfig(max_trajectories=20, max_clusters=20, min_points_per_cluster=40, strength=1.0,
-                                     regularization=1e-6),
+                                     regularization=1e-6, mixture_warm_max_iterations=2),
         lqr=KLConstrainedLQR(kl_tolerance=0.1),
         step_size=StepSizeConfig(base_kl_step=1.0, min_step_mult=0.01, max_step_mult=10.0),
-        initial_controller=InitialControllerConfig(kind="lqr", noise_fraction=0.05, stiffness=1.0,
+        initial_controller=InitialControllerConfig(kind="lqr", noise_fraction=0.02, stiffness=1.0,
                                                    stiffness_vel=0.5, final_weight=1.0),
         initial_eta=1.0,
         initial_step_mult=1.0,
