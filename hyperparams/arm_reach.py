@@ -15,6 +15,8 @@ from gps.dynamics.prior import DynamicsPriorConfig
 from gps.traj_opt.dual import KLConstrainedLQR
 from gps.traj_opt.step_size import StepSizeConfig
 
+CENTRE_POINT_ONLY = (1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
 task = ReachTaskConfig(
     agent=PandaReachConfig(
         conditions=default_reach_conditions(),
@@ -25,9 +27,11 @@ task = ReachTaskConfig(
     ),
     samples_per_condition=5,
     action_weight=1.0,
-    ee_running=EndEffectorCostConfig(l1=0.1, l2=10.0, alpha=1e-5, ramp="linear"),
-    ee_final=EndEffectorCostConfig(l1=1.0, l2=10.0, alpha=1e-5, ramp="final_only", final_weight=10.0,
-                                   velocity_weight=1.0),
+    # The three end-effector points are all measured from the one target position, so only the
+    # centre point (the tool centre point) is drawn to it; the others would pull it 2-3 cm off.
+    ee_running=EndEffectorCostConfig(point_weights=CENTRE_POINT_ONLY, l1=0.1, l2=10.0, alpha=1e-5, ramp="linear"),
+    ee_final=EndEffectorCostConfig(point_weights=CENTRE_POINT_ONLY, l1=1.0, l2=10.0, alpha=1e-5, ramp="final_only",
+                                   final_weight=10.0, velocity_weight=1.0),
 )
 
 algorithms = {
