@@ -28,6 +28,7 @@ CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.jsonl"
 CHECKPOINT_DIR = "checkpoints"
 SUCCESS_DISTANCE = 0.05  # metres
+KEEP_CHECKPOINTS = 2  # the latest ones; resuming needs only the last (~4 MB per arm condition each)
 
 
 def iteration_rng(seed: int, iteration: int, stream: int, condition: int) -> np.random.Generator:
@@ -74,6 +75,13 @@ class Run:
             shutil.rmtree(final)
         os.replace(tmp, final)
 
+    def prune_checkpoints(self, iteration: int) -> None:
+        """Delete checkpoints older than the latest ``KEEP_CHECKPOINTS`` completed iterations."""
+        for old in (self.run_dir / CHECKPOINT_DIR).glob("iteration_*"):
+            suffix = old.name.removeprefix("iteration_")
+            if suffix.isdigit() and int(suffix) <= iteration - KEEP_CHECKPOINTS:
+                shutil.rmtree(old, ignore_errors=True)
+
     def load_checkpoint(self, iteration: int) -> Any:
         path = checkpoint_path(self.run_dir, iteration)
         if not path.is_dir():
@@ -113,6 +121,7 @@ class Run:
             seconds["total"] = time.perf_counter() - started
             record["seconds"] = {k: round(float(v), 4) for k, v in seconds.items()}
             append_jsonl(self.run_dir / METRICS_FILE, record)
+            self.prune_checkpoints(iteration)
             self.display.iteration(record)
             self.write_plots(samples, iteration)
         del agent

@@ -30,6 +30,15 @@ EE_SITES: tuple[tuple[str, tuple[float, float, float]], ...] = (
 )
 TARGET_BODY = "target"
 CAMERA = "workspace"
+#: Target sphere radius, metres: 4–6 pixels across at 64×64 from the default camera.
+TARGET_RADIUS = 0.035
+#: Pure red target (RGBA); nothing else in the scene is red, so a CNN (or a test) can find it.
+TARGET_RGBA = (1.0, 0.0, 0.0, 1.0)
+ARM_RGBA = (0.88, 0.88, 0.9, 1.0)
+FLOOR_RGBA = (0.3, 0.36, 0.42, 1.0)
+#: Site group hidden by MuJoCo's default visual options (groups 0–2 are shown):
+#: the end-effector sites are bookkeeping, a real camera would not see them.
+HIDDEN_SITE_GROUP = 4
 _PACKAGE_PREFIX = "package://example-robot-data/robots/"
 
 
@@ -43,15 +52,22 @@ class PandaSceneConfig:
         joint_armature: reflected rotor inertia added to each arm joint, kg·m².
         integrator: MuJoCo integrator name ("implicitfast", "RK4", "Euler", "implicit").
         camera_pos: position of the fixed ``workspace`` camera, metres (world).
+            The default looks down 45° from the front right, 1.6 m from
+            ``camera_lookat``: at 64×64 it frames the whole target region of
+            the training and test conditions (x 0.3–0.7 m, |y| < 0.4 m, z
+            0.12–0.5 m) and the arm in every condition's initial pose, and
+            the floor fills the background (no horizon in view).
         camera_lookat: point the camera looks at, metres (world).
+        camera_fovy: vertical field of view of the camera, degrees.
     """
 
     physics_timestep: float = 0.005
     joint_damping: float = 0.5
     joint_armature: float = 0.1
     integrator: str = "implicitfast"
-    camera_pos: tuple[float, float, float] = (1.4, -0.85, 1.0)
-    camera_lookat: tuple[float, float, float] = (0.3, 0.0, 0.45)
+    camera_pos: tuple[float, float, float] = (1.217, -0.727, 1.431)
+    camera_lookat: tuple[float, float, float] = (0.35, 0.0, 0.3)
+    camera_fovy: float = 45.0
 
     def __post_init__(self) -> None:
         if not self.physics_timestep > 0:
@@ -62,6 +78,10 @@ class PandaSceneConfig:
             raise ValueError(f"joint_armature must be >= 0, got {self.joint_armature}")
         if self.integrator not in ("implicitfast", "RK4", "Euler", "implicit"):
             raise ValueError(f"integrator must be implicitfast, RK4, Euler or implicit; got {self.integrator!r}")
+        if not 0 < self.camera_fovy < 180:
+            raise ValueError(f"camera_fovy must be in (0, 180) degrees, got {self.camera_fovy}")
+        if np.allclose(self.camera_pos, self.camera_lookat):
+            raise ValueError(f"camera_pos {self.camera_pos} must differ from camera_lookat {self.camera_lookat}")
 
 
 def urdf_torque_limits() -> np.ndarray:
@@ -111,6 +131,11 @@ def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig()) -> mujoco.Mj
     spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{config.integrator.upper()}")
     spec.visual.headlight.ambient = [0.4, 0.4, 0.4]
     spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
+    # Rendering cost: multisampling triples the time of a 64×64 frame under
+    # software GL (llvmpipe) and a CNN does not need anti-aliasing; shadows
+    # are off (the light casts none, no shadow map), the floor reflects nothing.
+    spec.visual.quality.offsamples = 0
+    spec.visual.quality.shadowsize = 0
 
     limits = urdf_torque_limits()
     for body in spec.worldbody.find_all(mujoco.mjtObj.mjOBJ_BODY):
@@ -119,7 +144,7 @@ def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig()) -> mujoco.Mj
         # The arm collides with the floor only; self-collision of the convex
         # hulls is left out (non-adjacent links of the Panda rarely meet in reaching).
         geom.contype, geom.conaffinity = 1, 0
-        geom.rgba = [0.85, 0.85, 0.88, 1.0]
+        geom.rgba = list(ARM_RGBA)
     for name, limit in zip(ARM_JOINTS, limits):
         joint = spec.joint(name)
         joint.damping = [config.joint_damping, 0.0, 0.0]  # MuJoCo 4: (linear, higher-order terms)
@@ -136,19 +161,28 @@ def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig()) -> mujoco.Mj
 
     hand = spec.body(HAND_BODY)
     for name, pos in EE_SITES:
-        hand.add_site(name=name, pos=list(pos), size=[0.008, 0, 0], rgba=[0.1, 0.4, 0.9, 1.0])
+        hand.add_site(name=name, pos=list(pos), size=[0.008, 0, 0], rgba=[0.1, 0.4, 0.9, 1.0],
+                      group=HIDDEN_SITE_GROUP)
 
     world = spec.worldbody
-    spec.add_material(name="floor", rgba=[0.45, 0.5, 0.55, 1.0], reflectance=0.0)
-    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[4.0, 4.0, 0.05],
+    # A plain gradient sky (seen only by cameras that look above the horizon);
+    # a 32-pixel builtin texture costs nothing measurable per frame.
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+                     rgb1=[0.75, 0.82, 0.9], rgb2=[0.45, 0.55, 0.65], width=32, height=32)
+    spec.add_material(name="floor", rgba=list(FLOOR_RGBA), reflectance=0.0, specular=0.0)
+    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[6.0, 6.0, 0.05],
                    material="floor", contype=0, conaffinity=1)
     world.add_light(name="sun", pos=[0.5, 0.0, 3.0], dir=[0.0, 0.0, -1.0], castshadow=False,
                     diffuse=[0.6, 0.6, 0.6], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     target = world.add_body(name=TARGET_BODY, mocap=True, pos=[0.5, 0.0, 0.4])
-    target.add_geom(name="target", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.025, 0, 0],
-                    rgba=[0.9, 0.15, 0.15, 1.0], contype=0, conaffinity=0)
+    # Emissive and matte, so the target stays saturated red under any lighting
+    # (no white specular highlight); non-colliding, the arm reaches into it.
+    spec.add_material(name="target", rgba=list(TARGET_RGBA), emission=0.6, specular=0.0, shininess=0.0,
+                      reflectance=0.0)
+    target.add_geom(name="target", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[TARGET_RADIUS, 0, 0],
+                    material="target", contype=0, conaffinity=0)
     pos = np.asarray(config.camera_pos, dtype=float)
-    camera = world.add_camera(name=CAMERA, pos=pos.tolist(), fovy=45.0)
+    camera = world.add_camera(name=CAMERA, pos=pos.tolist(), fovy=float(config.camera_fovy))
     camera.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
     camera.alt.xyaxes = _camera_xyaxes(pos, np.asarray(config.camera_lookat, dtype=float)).tolist()
     return spec
