@@ -114,7 +114,10 @@ class PointMassTaskConfig:
         if self.samples_per_condition < 1:
             raise ValueError(f"samples_per_condition must be at least 1, got {self.samples_per_condition}")
 
-    def build(self) -> "PointMassTask":
+    def build(self, conditions: str = "train") -> "PointMassTask":
+        """The task; the point mass has no held-out conditions, so "test" and "all" are its training ones."""
+        if conditions not in ("train", "test", "all"):
+            raise ValueError(f"conditions must be 'train', 'test' or 'all', got {conditions!r}")
         return PointMassTask(self)
 
 

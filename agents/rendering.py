@@ -28,6 +28,28 @@ def select_gl_backend() -> str:
     return os.environ["MUJOCO_GL"]
 
 
+def gl_context_class() -> type:
+    """MuJoCo's ``GLContext`` class for the ``MUJOCO_GL`` now in effect (``egl``, ``osmesa``, else GLFW).
+
+    Chosen here rather than taken from ``mujoco.GLContext``, which ``mujoco``
+    fixes when it is first imported — possibly before ``select_gl_backend`` ran.
+
+    Raises:
+        RuntimeError: ``MUJOCO_GL`` disables rendering.
+        ImportError: the backend's libraries (or PyOpenGL) cannot be loaded.
+    """
+    backend = select_gl_backend().lower().strip()
+    if backend == "egl":
+        from mujoco.egl import GLContext
+    elif backend == "osmesa":
+        from mujoco.osmesa import GLContext
+    elif backend in ("disable", "disabled", "off", "false", "0"):
+        raise RuntimeError(f"MUJOCO_GL={backend!r} disables rendering (no libEGL or libOSMesa was found)")
+    else:
+        from mujoco.glfw import GLContext
+    return GLContext
+
+
 class RenderingUnavailableError(RuntimeError):
     """No OpenGL backend could render a MuJoCo camera."""
 

@@ -17,7 +17,7 @@ from gps.algorithms import build_algorithm
 from gps.algorithms.base import Algorithm
 from gps.errors import UserError
 from gps.experiment import ExperimentConfig, config_from_json
-from gps.io import append_jsonl, atomic_save_npz, atomic_write_json, load_json, load_npz, read_jsonl
+from gps.io import append_jsonl, atomic_write_json, load_json, read_jsonl
 from gps.noise import make_noise
 from gps.plots import plot_curves, plot_end_effector_paths
 from gps.progress import ProgressDisplay
@@ -27,6 +27,7 @@ from gps.task import Task
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.jsonl"
 CHECKPOINT_DIR = "checkpoints"
+ITERATION_FILE = "iteration.json"
 SUCCESS_DISTANCE = 0.05  # metres
 KEEP_CHECKPOINTS = 2  # the latest ones; resuming needs only the last (~4 MB per arm condition each)
 
@@ -63,14 +64,13 @@ class Run:
 
     def save_checkpoint(self, state: Any, iteration: int) -> None:
         """Write ``checkpoints/iteration_NNNN/`` atomically (build in a temporary folder, rename)."""
-        arrays, meta = self.algorithm.state_to_checkpoint(state)
         final = checkpoint_path(self.run_dir, iteration)
         tmp = final.with_name(final.name + ".tmp")
         if tmp.exists():
             shutil.rmtree(tmp)
         tmp.mkdir(parents=True)
-        atomic_save_npz(tmp / "state.npz", arrays)
-        atomic_write_json(tmp / "state.json", {"iteration": iteration, **meta})
+        self.algorithm.save_checkpoint(state, tmp)
+        atomic_write_json(tmp / ITERATION_FILE, {"iteration": iteration})
         if final.exists():  # left by a crash after the checkpoint but before its metrics line
             shutil.rmtree(final)
         os.replace(tmp, final)
@@ -86,11 +86,10 @@ class Run:
         path = checkpoint_path(self.run_dir, iteration)
         if not path.is_dir():
             raise UserError(f"checkpoint for iteration {iteration} is missing ({path})")
-        arrays = load_npz(path / "state.npz")
-        meta = load_json(path / "state.json", "checkpoint metadata")
-        if not isinstance(meta, dict) or meta.get("iteration") != iteration:
+        marker = load_json(path / ITERATION_FILE, "checkpoint marker")
+        if not isinstance(marker, dict) or marker.get("iteration") != iteration:
             raise UserError(f"checkpoint {path} does not hold iteration {iteration}")
-        return self.algorithm.state_from_checkpoint(arrays, meta)
+        return self.algorithm.load_checkpoint(path)
 
     def train(self, state: Any, start: int, stop: int, episodes_total: int, steps_total: int) -> None:
         """Run iterations ``start .. stop-1``, appending one metrics line per completed iteration."""
@@ -109,6 +108,13 @@ class Run:
             steps_total += sum(batch.N * batch.T for batch in samples)
             final_distance = [float(self.task.final_distance(batch).mean()) for batch in samples]
             seconds = {"sampling": sampling_seconds, **report.seconds}
+            policy_metrics = {}
+            global_policy = getattr(self.algorithm, "global_policy", None)
+            if global_policy is not None and global_policy(state) is not None:
+                clock = time.perf_counter()
+                with self.display.phase(f"iteration {iteration}: evaluating the global policy"):
+                    policy_metrics = self.evaluate_policy(global_policy(state))
+                seconds["policy_eval"] = time.perf_counter() - clock
             record = {
                 "iteration": iteration,
                 "episodes_total": episodes_total,
@@ -116,6 +122,7 @@ class Run:
                 "cost": [float(c) for c in report.sample_cost],
                 "final_distance": final_distance,
                 **report.metrics,
+                **policy_metrics,
             }
             self.save_checkpoint(state, iteration)
             seconds["total"] = time.perf_counter() - started
@@ -125,6 +132,16 @@ class Run:
             self.display.iteration(record)
             self.write_plots(samples, iteration)
         del agent
+
+    def evaluate_policy(self, policy) -> dict:
+        """Noiseless rollouts of the global policy, one per training condition."""
+        agent = self.task.agent
+        distances, costs = [], []
+        for condition in range(agent.n_conditions):
+            batch = agent.sample(policy, condition, np.zeros((1, agent.T, agent.dU)))
+            distances.append(float(self.task.final_distance(batch)[0]))
+            costs.append(float(self.task.cost.evaluate(batch).l.sum()))
+        return {"policy_final_distance": distances, "policy_cost": costs}
 
     def write_plots(self, samples: list[SampleBatch], iteration: int) -> None:
         plots_dir = self.run_dir / "plots"

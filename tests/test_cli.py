@@ -65,7 +65,7 @@ def test_run_writes_metrics_checkpoints_and_plots(finished_run):
     checkpoint = finished_run / "checkpoints" / "iteration_0002"
     with np.load(checkpoint / "state.npz", allow_pickle=False) as arrays:
         assert "controller/0/K" in arrays.files
-    assert json.loads((checkpoint / "state.json").read_text())["iteration"] == 2
+    assert json.loads((checkpoint / "iteration.json").read_text())["iteration"] == 2
 
 
 def test_resume_matches_uninterrupted_run(tmp_path, finished_run):

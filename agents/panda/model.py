@@ -30,8 +30,8 @@ EE_SITES: tuple[tuple[str, tuple[float, float, float]], ...] = (
 )
 TARGET_BODY = "target"
 CAMERA = "workspace"
-#: Target sphere radius, metres: 4–6 pixels across at 64×64 from the default camera.
-TARGET_RADIUS = 0.035
+#: Target sphere radius, metres: 4–7 pixels across at 64×64 from the default camera.
+TARGET_RADIUS = 0.04
 #: Pure red target (RGBA); nothing else in the scene is red, so a CNN (or a test) can find it.
 TARGET_RGBA = (1.0, 0.0, 0.0, 1.0)
 ARM_RGBA = (0.88, 0.88, 0.9, 1.0)
@@ -52,7 +52,7 @@ class PandaSceneConfig:
         joint_armature: reflected rotor inertia added to each arm joint, kg·m².
         integrator: MuJoCo integrator name ("implicitfast", "RK4", "Euler", "implicit").
         camera_pos: position of the fixed ``workspace`` camera, metres (world).
-            The default looks down 45° from the front right, 1.6 m from
+            The default looks down 40° from the front right, 1.3 m from
             ``camera_lookat``: at 64×64 it frames the whole target region of
             the training and test conditions (x 0.3–0.7 m, |y| < 0.4 m, z
             0.12–0.5 m) and the arm in every condition's initial pose, and
@@ -65,8 +65,8 @@ class PandaSceneConfig:
     joint_damping: float = 0.5
     joint_armature: float = 0.1
     integrator: str = "implicitfast"
-    camera_pos: tuple[float, float, float] = (1.217, -0.727, 1.431)
-    camera_lookat: tuple[float, float, float] = (0.35, 0.0, 0.3)
+    camera_pos: tuple[float, float, float] = (1.063, -0.54, 1.236)
+    camera_lookat: tuple[float, float, float] = (0.3, 0.1, 0.4)
     camera_fovy: float = 45.0
 
     def __post_init__(self) -> None:

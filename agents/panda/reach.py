@@ -4,6 +4,10 @@ State x (dX = 32): joint angles (7, rad), joint velocities (7, rad/s), the three
 end-effector points minus the target (9, metres, world frame) and their
 velocities (9, m/s). Action u (dU = 7): joint torques (N·m) applied on top of
 MuJoCo's exact gravity compensation, clipped to the URDF's effort limits.
+
+With a camera configured, every control step is also rendered (before the
+action is chosen) and a global policy receives the image and the joint state
+instead of the privileged x: the target is only in the image.
 """
 
 from __future__ import annotations
@@ -16,9 +20,9 @@ import mujoco
 import numpy as np
 
 from agents.errors import SimulationError
+from agents.panda.camera import CameraConfig, CameraRenderer, camera_id
 from agents.panda.conditions import ReachCondition, default_reach_conditions
 from agents.panda.model import CAMERA, EE_SITES, TARGET_BODY, PandaSceneConfig, build_panda_physics, urdf_torque_limits
-from agents.rendering import rendering_error
 from gps.noise import make_noise
 from gps.policy import Policy
 from gps.samples import SampleBatch, StateLayout
@@ -41,6 +45,9 @@ class PandaReachConfig:
         integrator: MuJoCo integrator ("implicitfast", "RK4", "Euler", "implicit").
         max_qacc: |joint acceleration| above which a rollout counts as blown up, rad/s².
         noise_smoothing: σ of the Gaussian time filter of the exploration noise, steps.
+        camera: when set, ``sample`` renders one image per control step, stores
+            them in ``SampleBatch.images`` and passes them to the policy as
+            ``observation``; None: no images, the policy sees x only.
     """
 
     conditions: tuple[ReachCondition, ...] = field(default_factory=default_reach_conditions)
@@ -52,6 +59,7 @@ class PandaReachConfig:
     integrator: str = "implicitfast"
     max_qacc: float = 1.0e4
     noise_smoothing: float = 1.5
+    camera: CameraConfig | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.conditions, tuple) or not self.conditions:
@@ -76,6 +84,8 @@ class PandaReachConfig:
                 f"physics_timestep ({self.physics_timestep} s)"
             )
         PandaSceneConfig(integrator=self.integrator)  # validates the integrator name
+        if self.camera is not None and not isinstance(self.camera, CameraConfig):
+            raise ValueError(f"PandaReachConfig.camera must be a CameraConfig or None, got {type(self.camera).__name__}")
 
     @property
     def substeps(self) -> int:
@@ -94,6 +104,10 @@ class PandaReachAgent:
         dt: control period, s.
         n_conditions: number of conditions.
         torque_limits: URDF effort limits, N·m, (7,).
+        camera_renderer: renders the per-step images when ``config.camera`` is set, else None.
+    Raises:
+        agents.rendering.RenderingUnavailableError: a camera is configured but
+            no OpenGL backend works (names the system packages to install).
     """
 
     def __init__(self, config: PandaReachConfig | None = None) -> None:
@@ -125,6 +139,11 @@ class PandaReachAgent:
         self._target_mocap = int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, TARGET_BODY)])
         self._initial_qpos = np.array([c.initial_qpos for c in self.config.conditions])  # (M, 7), rad
         self._targets = np.array([c.target for c in self.config.conditions])  # (M, 3), metres
+        self.camera_renderer = CameraRenderer(model, self.config.camera) if self.config.camera is not None else None
+        # Video frames: their own MjData (a replay never disturbs a rollout) and
+        # one renderer per (height, width, camera), made on first use.
+        self._frame_data = mujoco.MjData(model)
+        self._frame_renderers: dict[tuple[int, int, str], CameraRenderer] = {}
 
     # ----------------------------------------------------------------- conditions
 
@@ -156,13 +175,18 @@ class PandaReachAgent:
         """Roll out N episodes of ``policy`` from ``condition``.
 
         Args:
-            policy: anything with ``act(t, x, noise) -> u`` (u: (dU,), N·m).
+            policy: anything with ``act(t, x, noise) -> u`` (u: (dU,), N·m). With
+                a camera configured it is called as ``act(t, x, noise, observation=...)``
+                with ``observation = {"image": uint8 (3, H, W), "state": float64 (14,)}``:
+                the image of x_t and x_t's joint angles and velocities. Both are
+                views into the returned batch (read-only by contract: do not modify).
             condition: index of the condition.
             noise: standard-normal, time-smoothed noise, (N, T, dU).
         Returns:
             a SampleBatch with X (N, T, dX) — x_t is the state at which u_t is
-            applied — U (N, T, dU) clipped torques, the noise, and
-            ``ee_jacobians`` (N, T, 9, 7): d(ee points)/d(joint angles), metres/rad.
+            applied — U (N, T, dU) clipped torques, the noise,
+            ``ee_jacobians`` (N, T, 9, 7): d(ee points)/d(joint angles), metres/rad,
+            and ``images`` uint8 (N, T, 3, H, W) (None without a camera).
         Raises:
             SimulationError: NaN or runaway accelerations, or a non-finite action.
         """
@@ -174,13 +198,15 @@ class PandaReachAgent:
         X = np.empty((N, self.T, self.dX))
         U = np.empty((N, self.T, self.dU))
         jacobians = np.empty((N, self.T, 9, 7))
+        camera = self.config.camera
+        images = None if camera is None else np.empty((N, self.T, *camera.image_shape), dtype=np.uint8)
         for n in range(N):  # rollouts are sequential: one MjData, the simulator is stateful
-            self._rollout(policy, condition, n, noise[n], X[n], U[n], jacobians[n])
-        return SampleBatch(X=X, U=U, noise=noise, layout=self.layout, ee_jacobians=jacobians)
+            self._rollout(policy, condition, n, noise[n], X[n], U[n], jacobians[n], None if images is None else images[n])
+        return SampleBatch(X=X, U=U, noise=noise, layout=self.layout, ee_jacobians=jacobians, images=images)
 
     def _rollout(self, policy: Policy, condition: int, n: int, noise: np.ndarray,
-                 X: np.ndarray, U: np.ndarray, jacobians: np.ndarray) -> None:
-        """One episode, writing into X (T, dX), U (T, dU) and jacobians (T, 9, 7) in place."""
+                 X: np.ndarray, U: np.ndarray, jacobians: np.ndarray, images: np.ndarray | None) -> None:
+        """One episode, writing into X (T, dX), U (T, dU), jacobians (T, 9, 7) and images (T, 3, H, W) in place."""
         model, data = self.physics.model.ptr, self.physics.data.ptr
         self._reset(condition)
         target = self._targets[condition]
@@ -188,10 +214,16 @@ class PandaReachAgent:
         warnings = [data.warning[w] for w in _BLOWUP_WARNINGS]
         low, high = -self.torque_limits, self.torque_limits
         max_qacc, substeps, step, observe = self.config.max_qacc, self._substeps, mujoco.mj_step, self._observe_state
+        render = None if images is None else self.camera_renderer.render
         for t in range(self.T):  # the control loop is inherently sequential in t
             x = X[t]
             observe(model, data, x, jacobians[t], target)
-            u = policy.act(t, x, noise[t])
+            if render is None:
+                u = policy.act(t, x, noise[t])
+            else:
+                image = render(data, out=images[t])  # the kinematics are current after observe
+                # "state": joint angles and velocities, x[joint_pos] and x[joint_vel] (contiguous, 0:14)
+                u = policy.act(t, x, noise[t], observation={"image": image, "state": x[0:14]})
             u_applied = U[t]
             np.clip(u, low, high, out=u_applied)
             if not np.isfinite(u_applied).all():
@@ -253,17 +285,53 @@ class PandaReachAgent:
         """Camera image of the arm at ``qpos`` (7, rad) with the condition's target, uint8 (H, W, 3).
 
         Raises:
+            ValueError: unknown camera (the message lists the model's cameras).
             agents.rendering.RenderingUnavailableError: no OpenGL backend works; names the packages to install.
         """
+        qpos = np.asarray(qpos, dtype=np.float64)
+        if qpos.shape != (7,):
+            raise ValueError(f"qpos must be (7,) joint angles, got {qpos.shape}")
+        state = np.zeros(self.dX)
+        state[self.layout["joint_pos"]] = qpos
+        return self.render_frames(state[None], condition, height=height, width=width, camera=camera)[0]
+
+    def render_frames(self, X: np.ndarray, condition: int, height: int = 240, width: int = 320,
+                      camera: str = CAMERA) -> np.ndarray:
+        """Images of the arm replaying the joint angles of states X with the condition's target, for videos.
+
+        Kinematics only (qpos set, ``mj_kinematics``): velocities and contacts do
+        not matter to a picture. Uses its own MjData and one renderer per
+        (height, width, camera), kept for later calls, so replays never disturb
+        a rollout nor the per-step camera.
+
+        Args:
+            X: states, (T, dX) or (N, T, dX) (only ``joint_pos`` is read, rad).
+            condition: index of the condition (its target is drawn).
+            height, width: image size, pixels (at most the model's 640×480 offscreen buffer).
+            camera: name of a camera of the model.
+        Returns:
+            uint8 (T, H, W, 3) or (N, T, H, W, 3).
+        Raises:
+            ValueError: bad shape or unknown camera (the message lists the model's cameras).
+            agents.rendering.RenderingUnavailableError: no OpenGL backend works.
+        """
         self._check_condition(condition)
-        model, data = self.physics.model.ptr, self.physics.data.ptr
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim not in (2, 3) or X.shape[-1] != self.dX:
+            raise ValueError(f"X must be (T, {self.dX}) or (N, T, {self.dX}), got {X.shape}")
+        model, data = self.physics.model.ptr, self._frame_data
+        key = (int(height), int(width), str(camera))
+        renderer = self._frame_renderers.get(key)
+        if renderer is None:
+            camera_id(model, camera)  # a clear ValueError before any GL work
+            renderer = CameraRenderer(model, CameraConfig(height=key[0], width=key[1], camera=key[2]))
+            self._frame_renderers[key] = renderer
+        joint_angles = X[..., self.layout["joint_pos"]].reshape(-1, 7)
+        frames = np.empty((joint_angles.shape[0], key[0], key[1], 3), dtype=np.uint8)
         mujoco.mj_resetData(model, data)
-        data.qpos[:] = qpos
         data.mocap_pos[self._target_mocap] = self._targets[condition]
-        mujoco.mj_forward(model, data)
-        try:
-            return self.physics.render(height=height, width=width, camera_id=camera)
-        except Exception as error:  # the GL stack raises many types (ImportError, RuntimeError, GLError)
-            if isinstance(error, (ValueError, KeyError)) and "camera" in str(error).lower():
-                raise
-            raise rendering_error(error) from error
+        for frame, q in zip(frames, joint_angles):  # one draw call per frame: the GL context is sequential
+            data.qpos[:] = q
+            mujoco.mj_kinematics(model, data)
+            renderer.render(data, out=frame)
+        return frames.reshape(*X.shape[:-1], key[0], key[1], 3)

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from agents.panda.conditions import ReachCondition, default_test_conditions
 from agents.panda.reach import PandaReachAgent, PandaReachConfig
 from gps.costs import ActionCost, ActionCostConfig, EndEffectorCost, EndEffectorCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
@@ -23,6 +25,7 @@ class ReachTaskConfig:
             same for the same fraction of its limit.
         ee_running: the end-effector cost applied along the trajectory.
         ee_final: the end-effector cost at the last step.
+        test_conditions: held-out conditions (targets not seen in training) for ``gps eval``.
     """
 
     agent: PandaReachConfig = field(default_factory=PandaReachConfig)
@@ -32,6 +35,7 @@ class ReachTaskConfig:
         l1=0.1, l2=10.0, alpha=1e-5, ramp="linear"))
     ee_final: EndEffectorCostConfig = field(default_factory=lambda: EndEffectorCostConfig(
         l1=1.0, l2=10.0, alpha=1e-5, ramp="final_only", final_weight=10.0, velocity_weight=1.0))
+    test_conditions: tuple[ReachCondition, ...] = field(default_factory=default_test_conditions)
 
     def __post_init__(self) -> None:
         if self.samples_per_condition < 1:
@@ -39,8 +43,16 @@ class ReachTaskConfig:
         if not self.action_weight >= 0:
             raise ValueError(f"action_weight must be non-negative, got {self.action_weight}")
 
-    def build(self) -> "ReachTask":
-        return ReachTask(self)
+    def build(self, conditions: str = "train") -> "ReachTask":
+        """The task on its training conditions, its held-out ``"test"`` conditions, or ``"all"``."""
+        if conditions == "train":
+            return ReachTask(self)
+        chosen = {"test": self.test_conditions, "all": self.agent.conditions + self.test_conditions}.get(conditions)
+        if chosen is None:
+            raise ValueError(f"conditions must be 'train', 'test' or 'all', got {conditions!r}")
+        if not chosen:
+            raise ValueError("the task defines no test conditions")
+        return ReachTask(dataclasses.replace(self, agent=dataclasses.replace(self.agent, conditions=chosen)))
 
 
 class ReachTask:

@@ -9,9 +9,10 @@ from gps.errors import UserError
 
 def algorithm_classes() -> dict[str, tuple[type, type]]:
     """Name → (config class, algorithm class)."""
+    from gps.algorithms.mdgps import MDGPS, MDGPSConfig
     from gps.algorithms.traj_opt import TrajOpt, TrajOptConfig
 
-    return {"traj_opt": (TrajOptConfig, TrajOpt)}
+    return {"traj_opt": (TrajOptConfig, TrajOpt), "mdgps": (MDGPSConfig, MDGPS)}
 
 
 def build_algorithm(name: str, config: Any, task: Any):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -41,10 +42,12 @@ class Algorithm(Protocol):
         """One iteration on this iteration's samples (one batch per condition)."""
         ...
 
-    def state_to_checkpoint(self, state: Any) -> tuple[dict[str, np.ndarray], dict]:
-        """Arrays (for ``.npz``) and JSON-ready metadata that fully describe ``state``."""
+    def save_checkpoint(self, state: Any, folder: Path) -> None:
+        """Write everything that describes ``state`` into the (new, empty) ``folder``: plain-array
+        ``.npz`` and JSON, networks as safetensors — never pickle."""
         ...
 
-    def state_from_checkpoint(self, arrays: dict[str, np.ndarray], meta: dict) -> Any:
-        """Inverse of :meth:`state_to_checkpoint`; raises ``UserError`` if they do not fit this task."""
+    def load_checkpoint(self, folder: Path) -> Any:
+        """Inverse of :meth:`save_checkpoint`; raises ``UserError`` if the files are missing,
+        corrupt, or do not fit this task."""
         ...

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -11,6 +12,25 @@ from gps.costs.base import QuadraticCost
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
 from gps.dynamics.prior import DynamicsPrior, DynamicsPriorConfig
 from gps.errors import UserError
+from gps.io import atomic_save_npz, atomic_write_json, load_json, load_npz
+
+STATE_ARRAYS = "state.npz"
+STATE_META = "state.json"
+
+
+def write_state(folder: Path, arrays: Mapping[str, np.ndarray], meta: dict) -> None:
+    """Write an algorithm state as ``state.npz`` (plain arrays) and ``state.json`` into ``folder``."""
+    atomic_save_npz(folder / STATE_ARRAYS, arrays)
+    atomic_write_json(folder / STATE_META, meta)
+
+
+def read_state(folder: Path) -> tuple[dict[str, np.ndarray], dict]:
+    """Read what :func:`write_state` wrote; a missing or corrupt file is a ``UserError``."""
+    arrays = load_npz(folder / STATE_ARRAYS)
+    meta = load_json(folder / STATE_META, "checkpoint metadata")
+    if not isinstance(meta, dict):
+        raise UserError(f"checkpoint metadata {folder / STATE_META} is not a JSON object")
+    return arrays, meta
 
 
 def require(arrays: Mapping[str, np.ndarray], key: str, shape: tuple[int, ...] | None = None) -> np.ndarray:

@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from gps.algorithms.base import IterationReport
 from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_arrays, dynamics_from_arrays,
                                        dynamics_to_arrays, priors_from_arrays, priors_to_arrays,
-                                       quadratic_costs_from_arrays, quadratic_costs_to_arrays, require)
+                                       quadratic_costs_from_arrays, quadratic_costs_to_arrays, read_state,
+                                       require, write_state)
 from gps.algorithms.initial import InitialControllerConfig, initial_controllers
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
@@ -188,7 +190,13 @@ class TrajOpt:
 
     # -- checkpoints -------------------------------------------------------------------------------------
 
-    def state_to_checkpoint(self, state: TrajOptState) -> tuple[dict[str, np.ndarray], dict]:
+    def save_checkpoint(self, state: TrajOptState, folder: Path) -> None:
+        write_state(folder, *self.state_to_arrays(state))
+
+    def load_checkpoint(self, folder: Path) -> TrajOptState:
+        return self.state_from_arrays(*read_state(folder))
+
+    def state_to_arrays(self, state: TrajOptState) -> tuple[dict[str, np.ndarray], dict]:
         arrays: dict[str, np.ndarray] = {"eta": state.eta, "step_mult": np.asarray(state.step_mult)}
         arrays.update(controllers_to_arrays(state.controllers, "controller"))
         arrays.update(priors_to_arrays(state.priors, "prior"))
@@ -200,7 +208,7 @@ class TrajOpt:
                 "has_last": state.last is not None}
         return arrays, meta
 
-    def state_from_checkpoint(self, arrays: dict[str, np.ndarray], meta: dict) -> TrajOptState:
+    def state_from_arrays(self, arrays: dict[str, np.ndarray], meta: dict) -> TrajOptState:
         if meta.get("algorithm") != self.name:
             raise UserError(f"checkpoint is from algorithm {meta.get('algorithm')!r}, not {self.name!r}")
         M = self.n_conditions

@@ -21,6 +21,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from gps.dynamics.gmm import GaussianMixtureModel
+from gps.dynamics.mixture_prior import NormalisedMixture, fit_normalised_mixture, mixture_niw_prior
 from gps.dynamics.niw import NormalInverseWishart
 
 
@@ -155,21 +156,17 @@ class DynamicsPrior:
         X = X[-self.config.max_trajectories:]
         U = U[-self.config.max_trajectories:]
         tuples = transition_tuples(X, U).reshape(-1, 2 * X.shape[2] + U.shape[2])
-        tuple_mean = tuples.mean(axis=0)
-        tuple_std = np.maximum(tuples.std(axis=0), self.config.std_floor)
-        n_clusters = int(np.clip(tuples.shape[0] // self.config.min_points_per_cluster, 1, self.config.max_clusters))
         previous = None
-        if self.mixture is not None and self.mixture.n_clusters == n_clusters:
-            # Old normalised z = (y − a)/s ⇒ new z' = (y − a')/s' = z · s/s' + (a − a')/s'.
-            previous = self.mixture.affine_transformed(self.tuple_std / tuple_std,
-                                                       (self.tuple_mean - tuple_mean) / tuple_std)
-        mixture = GaussianMixtureModel.fit(
-            (tuples - tuple_mean) / tuple_std, n_clusters, seed, previous=previous,
-            max_iterations=(self.config.mixture_max_iterations if previous is None
-                            else self.config.mixture_warm_max_iterations), tolerance=self.config.mixture_tolerance,
-            reg_covar=self.config.mixture_reg_covar)
-        return DynamicsPrior(config=self.config, X=X, U=U, mixture=mixture, tuple_mean=tuple_mean,
-                             tuple_std=tuple_std)
+        if self.mixture is not None:
+            previous = NormalisedMixture(self.mixture, self.tuple_mean, self.tuple_std, self.n_points)
+        config = self.config
+        fitted = fit_normalised_mixture(
+            tuples, seed, previous, max_clusters=config.max_clusters,
+            min_points_per_cluster=config.min_points_per_cluster, std_floor=config.std_floor,
+            max_iterations=config.mixture_max_iterations, warm_max_iterations=config.mixture_warm_max_iterations,
+            tolerance=config.mixture_tolerance, reg_covar=config.mixture_reg_covar)
+        return DynamicsPrior(config=self.config, X=X, U=U, mixture=fitted.mixture, tuple_mean=fitted.mean,
+                             tuple_std=fitted.std)
 
     def evaluate(self, X: np.ndarray, U: np.ndarray) -> NormalInverseWishart:
         """The NIW prior for each of the T-1 transitions of the given (current) samples.
@@ -187,16 +184,8 @@ class DynamicsPrior:
         if X.shape[2] != self.X.shape[2] or U.shape[2] != self.U.shape[2]:
             raise ValueError(f"samples have dX={X.shape[2]}, dU={U.shape[2]}; the prior was fitted with "
                              f"dX={self.X.shape[2]}, dU={self.U.shape[2]}")
-        tuples = transition_tuples(X, U)
-        steps, _, dim = tuples.shape
-        mean_normalised, cov_normalised = self.mixture.moment_match((tuples - self.tuple_mean) / self.tuple_std)
-        mean = mean_normalised * self.tuple_std + self.tuple_mean
-        cov = cov_normalised * self.tuple_std[:, None] * self.tuple_std[None, :]
-        points = self.n_points
-        mean_count = self.config.strength
-        scatter_count = self.config.strength * max(points - dim - 2, 0) / points
-        return NormalInverseWishart(mean=mean, scatter=mean_count * cov, mean_count=np.full(steps, mean_count),
-                                    scatter_count=np.full(steps, scatter_count))
+        fitted = NormalisedMixture(self.mixture, self.tuple_mean, self.tuple_std, self.n_points)
+        return mixture_niw_prior(fitted, transition_tuples(X, U), self.config.strength)
 
     def to_arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
         """A dict of plain arrays (config included) for np.savez(allow_pickle=False)."""
