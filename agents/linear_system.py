@@ -6,6 +6,7 @@ loop can be tested in seconds against a system whose dynamics are exact.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -114,11 +115,24 @@ class PointMassTaskConfig:
         if self.samples_per_condition < 1:
             raise ValueError(f"samples_per_condition must be at least 1, got {self.samples_per_condition}")
 
-    def build(self, conditions: str = "train") -> "PointMassTask":
-        """The task; the point mass has no held-out conditions, so "test" and "all" are its training ones."""
+    def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
+              initial_joint_noise: float = 0.0) -> "PointMassTask":
+        """The task. The point mass has no held-out conditions ("test" and "all" are its training
+        ones); ``episodes`` repeats each start, perturbed by N(0, initial_joint_noise²) metres after the first."""
         if conditions not in ("train", "test", "all"):
             raise ValueError(f"conditions must be 'train', 'test' or 'all', got {conditions!r}")
-        return PointMassTask(self)
+        if episodes < 1:
+            raise ValueError(f"episodes must be at least 1, got {episodes}")
+        if episodes == 1:
+            return PointMassTask(self)
+        rng = np.random.default_rng(seed)
+        starts = []
+        for start in self.system.initial_positions:
+            starts.append(start)
+            starts += [tuple((np.asarray(start) + initial_joint_noise * rng.standard_normal(len(start))).tolist())
+                       for _ in range(episodes - 1)]
+        system = dataclasses.replace(self.system, initial_positions=tuple(starts))
+        return PointMassTask(dataclasses.replace(self, system=system))
 
 
 class PointMassTask:

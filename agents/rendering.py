@@ -44,7 +44,7 @@ def gl_context_class() -> type:
     elif backend == "osmesa":
         from mujoco.osmesa import GLContext
     elif backend in ("disable", "disabled", "off", "false", "0"):
-        raise RuntimeError(f"MUJOCO_GL={backend!r} disables rendering (no libEGL or libOSMesa was found)")
+        raise RuntimeError(f"MUJOCO_GL={backend!r} disables rendering (select_gl_backend chooses it when neither libEGL nor libOSMesa is found)")
     else:
         from mujoco.glfw import GLContext
     return GLContext

@@ -56,6 +56,22 @@ def build_parser() -> argparse.ArgumentParser:
     resume = commands.add_parser("resume", help="continue a run from its last completed iteration")
     resume.add_argument("run_dir", type=Path)
     resume.add_argument("--iterations", type=_positive_int, help="total iterations to reach")
+
+    evaluate = commands.add_parser("eval", help="evaluate a run's global policy without exploration noise")
+    evaluate.add_argument("run_dir", type=Path)
+    evaluate.add_argument("--conditions", choices=("train", "test", "all"), default="test",
+                          help="training conditions, held-out test conditions (default) or both")
+    evaluate.add_argument("--episodes", type=_positive_int, default=1,
+                          help="episodes per condition; after the first, the start is perturbed")
+    evaluate.add_argument("--seed", type=_non_negative_int, default=0, help="seeds the start perturbations")
+    evaluate.add_argument("--initial-joint-noise", type=float, default=0.02,
+                          help="std of the start perturbation of episodes after the first, rad")
+    evaluate.add_argument("--video", type=Path, help="write the rollouts as an .mp4 or .gif")
+    evaluate.add_argument("--camera", help="camera of the video (default: the scene's workspace camera)")
+
+    export = commands.add_parser("export", help="write the run's global policy as TorchScript")
+    export.add_argument("run_dir", type=Path)
+    export.add_argument("--out", type=Path, help="output file (default: RUN_DIR/policy_torchscript.pt)")
     return parser
 
 
@@ -76,7 +92,29 @@ def _command_resume(args) -> None:
     resume_run(args.run_dir, args.iterations, ProgressDisplay(quiet=args.quiet))
 
 
-COMMANDS = {"run": _command_run, "resume": _command_resume}
+def _command_eval(args) -> None:
+    from gps.evaluation import EVAL_FILE, evaluate_run
+    from gps.progress import ProgressDisplay
+
+    if not args.initial_joint_noise >= 0:
+        raise UserError(f"--initial-joint-noise must be non-negative, got {args.initial_joint_noise}")
+    display = ProgressDisplay(quiet=args.quiet)
+    with display.phase("evaluating"):
+        record = evaluate_run(args.run_dir, conditions=args.conditions, episodes=args.episodes, seed=args.seed,
+                              initial_joint_noise=args.initial_joint_noise, video=args.video, camera=args.camera)
+    display.evaluation(record)
+    display.message(f"wrote {args.run_dir / EVAL_FILE}" + (f" and {args.video}" if args.video else ""))
+
+
+def _command_export(args) -> None:
+    from gps.evaluation import export_run
+
+    path = export_run(args.run_dir, args.out)
+    if not args.quiet:
+        print(f"wrote {path} (TorchScript; load with torch.jit.load, normalisation included)")
+
+
+COMMANDS = {"run": _command_run, "resume": _command_resume, "eval": _command_eval, "export": _command_export}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

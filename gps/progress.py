@@ -53,3 +53,19 @@ class ProgressDisplay:
             table.add_row(*row)
         del columns
         self.console.print(table)
+
+    def evaluation(self, record: dict) -> None:
+        """Show a ``gps eval`` record: per condition and overall success and distances."""
+        if self.quiet:
+            return
+        table = Table(title=f"global policy at iteration {record['iteration']}, {record['conditions']} conditions, "
+                            f"{record['episodes_per_condition']} episode(s) each", title_justify="left",
+                      show_edge=False, pad_edge=False)
+        for column in ("condition", "success", "mean dist [m]", "max dist [m]", "cost"):
+            table.add_column(column, justify="right")
+        rows = [(str(m), summary) for m, summary in enumerate(record["per_condition"])]
+        rows.append(("all", record["overall"]))
+        for name, summary in rows:
+            table.add_row(name, f"{100 * summary['success_rate']:.0f} %", f"{summary['mean_final_distance']:.4f}",
+                          f"{summary['max_final_distance']:.4f}", f"{summary['mean_cost']:.2f}")
+        self.console.print(table)

@@ -1,12 +1,14 @@
 """Hyperparameters of arm_reach_mdgps: MDGPS distils the Panda reach into a state MLP policy.
 
-The task is arm_reach's (4 training conditions, 8 held-out targets for ``gps eval``). The policy
-observes the full state — joint angles and velocities and the end-effector points relative to the
-target — and learns one controller for all targets.
+The arm and costs are arm_reach's; one policy must reach any target in the workspace, so it trains
+on 12 conditions (random targets, seed 7) and is tested on the 8 held-out targets of arm_reach
+(seed 1234, ``gps eval --conditions test``). The policy observes the full state — joint angles and
+velocities and the end-effector points relative to the target — and never the target itself.
 """
 
 import dataclasses
 
+from agents.panda.conditions import default_test_conditions, random_reach_conditions
 from gps.algorithms.global_policy import FULL_STATE, GlobalPolicyConfig
 from gps.algorithms.mdgps import MDGPSConfig
 from gps.policy_opt.linearization import PolicyLinearizationConfig
@@ -14,7 +16,11 @@ from gps.policy_opt.networks import NetworkConfig
 from gps.policy_opt.trainer import SStepConfig
 from hyperparams import arm_reach
 
-task = arm_reach.task
+task = dataclasses.replace(
+    arm_reach.task,
+    agent=dataclasses.replace(arm_reach.task.agent, conditions=random_reach_conditions(12, seed=7)),
+    test_conditions=default_test_conditions(8),
+)
 
 _traj_opt = arm_reach.algorithms["traj_opt"]
 

@@ -118,9 +118,8 @@ def test_target_is_visible_where_it_projects_and_moves_between_conditions(agent)
         mujoco.mj_forward(model, data)
         expected = project_to_pixels(model, data, CAMERA, np.array(condition.target), 64, 64)
         assert np.all((expected > 2) & (expected < 62)), f"condition {c}: target at {expected} is near the edge"
-        # A partly occluded sphere shifts its visible centroid; 2.5 px is well
-        # below the 5 px or more between any two conditions' targets.
-        assert np.linalg.norm(centroid - expected) < 2.5, f"condition {c}: centroid {centroid}, projection {expected}"
+        # Quantisation to whole pixels moves the centroid by a fraction of a pixel.
+        assert np.linalg.norm(centroid - expected) < 1.0, f"condition {c}: centroid {centroid}, projection {expected}"
         centroids.append(centroid)
     centroids = np.array(centroids)
     separation = np.linalg.norm(centroids[:, None] - centroids[None], axis=-1)
@@ -133,16 +132,13 @@ def test_target_covers_several_pixels_and_nothing_else_is_red(agent):
     assert 6 <= red_mask(image).sum() <= 60
     # Hide the target: no red pixels remain (the arm, floor and sky are not red).
     model = agent.physics.model.ptr
-    target_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "target")
-    alpha = model.geom_rgba[target_geom, 3]
-    material = model.geom_matid[target_geom]
+    material = model.geom_matid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "target")]
     saved = model.mat_rgba[material].copy()
     try:
-        model.mat_rgba[material, 3] = 0.0
+        model.mat_rgba[material, 3] = 0.0  # fully transparent
         assert red_mask(agent.render(0, q0, 64, 64)).sum() == 0
     finally:
         model.mat_rgba[material] = saved
-        model.geom_rgba[target_geom, 3] = alpha
     assert TARGET_RADIUS >= 0.03
 
 

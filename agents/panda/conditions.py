@@ -59,7 +59,12 @@ def default_reach_conditions() -> tuple[ReachCondition, ...]:
 
 
 def default_test_conditions(n: int = 8, seed: int = 1234) -> tuple[ReachCondition, ...]:
-    """``n`` held-out conditions: training initial configurations with new random targets.
+    """``n`` held-out conditions: training initial configurations with new random targets."""
+    return random_reach_conditions(n, seed)
+
+
+def random_reach_conditions(n: int, seed: int) -> tuple[ReachCondition, ...]:
+    """``n`` conditions: the training initial configurations in turn, each with a random target.
 
     Targets are FK of random goal configurations, kept if 0.3–0.5 m from the
     start TCP, in front of the robot (x > 0.3 m), 0.12–0.5 m above the floor and
@@ -68,7 +73,7 @@ def default_test_conditions(n: int = 8, seed: int = 1234) -> tuple[ReachConditio
     from agents.panda.kinematics import PandaKinematics
 
     if n <= 0:
-        raise ValueError(f"default_test_conditions: n must be positive, got {n}")
+        raise ValueError(f"random_reach_conditions: n must be positive, got {n}")
     kinematics = PandaKinematics()
     rng = np.random.default_rng(seed)
     ready = np.array(READY_QPOS)

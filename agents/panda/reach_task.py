@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -43,15 +44,38 @@ class ReachTaskConfig:
         if not self.action_weight >= 0:
             raise ValueError(f"action_weight must be non-negative, got {self.action_weight}")
 
-    def build(self, conditions: str = "train") -> "ReachTask":
-        """The task on its training conditions, its held-out ``"test"`` conditions, or ``"all"``."""
-        if conditions == "train":
-            return ReachTask(self)
-        chosen = {"test": self.test_conditions, "all": self.agent.conditions + self.test_conditions}.get(conditions)
+    def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
+              initial_joint_noise: float = 0.0) -> "ReachTask":
+        """The task on its training conditions, its held-out ``"test"`` conditions, or ``"all"``.
+
+        Args:
+            conditions: which set.
+            episodes: repeat each condition this many times (condition index = base · episodes + e);
+                repeat e > 0 starts at joint angles perturbed by N(0, initial_joint_noise²) rad.
+            seed: seeds the perturbations.
+            initial_joint_noise: std of the perturbation, rad.
+        """
+        chosen = {"train": self.agent.conditions, "test": self.test_conditions,
+                  "all": self.agent.conditions + self.test_conditions}.get(conditions)
         if chosen is None:
             raise ValueError(f"conditions must be 'train', 'test' or 'all', got {conditions!r}")
         if not chosen:
             raise ValueError("the task defines no test conditions")
+        if episodes < 1:
+            raise ValueError(f"episodes must be at least 1, got {episodes}")
+        if not initial_joint_noise >= 0:
+            raise ValueError(f"initial_joint_noise must be non-negative, got {initial_joint_noise}")
+        if episodes > 1:
+            rng = np.random.default_rng(seed)
+            repeated = []
+            for condition in chosen:
+                repeated.append(condition)
+                for _ in range(episodes - 1):
+                    qpos = np.asarray(condition.initial_qpos) + initial_joint_noise * rng.standard_normal(7)
+                    repeated.append(ReachCondition(tuple(qpos.tolist()), condition.target))
+            chosen = tuple(repeated)
+        if chosen == self.agent.conditions:
+            return ReachTask(self)
         return ReachTask(dataclasses.replace(self, agent=dataclasses.replace(self.agent, conditions=chosen)))
 
 
@@ -98,6 +122,30 @@ class ReachTask:
 
     def target(self, condition: int) -> np.ndarray:
         return np.asarray(self.agent.config.conditions[condition].target, dtype=np.float64)
+
+    @property
+    def image_shape(self) -> tuple[int, int, int] | None:
+        """(C, H, W) of the camera images the agent renders, or None without a camera."""
+        camera = getattr(self.agent.config, "camera", None)
+        return None if camera is None else (3, camera.height, camera.width)
+
+    def write_video(self, batches: list[SampleBatch], conditions: list[int], path: Path,
+                    camera: str | None = None, height: int = 240, width: int = 320) -> Path:
+        """Render every rollout of ``batches`` offscreen and write them one after another as a video.
+
+        Args:
+            batches: rollouts, one batch per entry of ``conditions``.
+            conditions: the condition each batch was sampled from.
+            path: ``.mp4`` or ``.gif``.
+            camera: a camera of the scene (default ``workspace``).
+        """
+        from agents.panda.model import CAMERA
+        from agents.panda.video import write_video
+
+        camera = CAMERA if camera is None else camera
+        frames = [self.agent.render_frames(batch.X[n], condition, height=height, width=width, camera=camera)
+                  for batch, condition in zip(batches, conditions) for n in range(batch.N)]
+        return write_video(np.concatenate(frames), Path(path), fps=1.0 / self.agent.dt)
 
     def end_effector_path(self, samples: SampleBatch, condition: int) -> np.ndarray:
         """World positions of the centre end-effector point, (N, T, 3), metres."""

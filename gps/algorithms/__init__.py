@@ -9,10 +9,11 @@ from gps.errors import UserError
 
 def algorithm_classes() -> dict[str, tuple[type, type]]:
     """Name → (config class, algorithm class)."""
+    from gps.algorithms.badmm import BADMM, BADMMConfig
     from gps.algorithms.mdgps import MDGPS, MDGPSConfig
     from gps.algorithms.traj_opt import TrajOpt, TrajOptConfig
 
-    return {"traj_opt": (TrajOptConfig, TrajOpt), "mdgps": (MDGPSConfig, MDGPS)}
+    return {"traj_opt": (TrajOptConfig, TrajOpt), "mdgps": (MDGPSConfig, MDGPS), "badmm": (BADMMConfig, BADMM)}
 
 
 def build_algorithm(name: str, config: Any, task: Any):

@@ -1,0 +1,479 @@
+"""BADMM guided policy search (Levine, Finn, Darrell & Abbeel, JMLR 2016, §4 and Appendix).
+
+The constraint "policy and local controller take the same actions" is enforced by Bregman ADMM.
+Per condition i and time step t there is a dual variable λ_t ∈ R^dU on the mismatch of the mean
+actions and a penalty weight ν_t > 0 on a KL divergence between the two. The Lagrangian is
+
+    Σ_t E_p[l(x_t, u_t)] + λ_tᵀ (E_π[u_t] − E_p[u_t]) + ν_t · KL,
+
+and each iteration, after fitting dynamics and costs, alternates ``inner_iterations`` times:
+
+(a) C-step — per condition, KL-constrained LQR against the *previous* (sampled) controller, the
+    trust region KL(p ‖ p_prev) ≤ ε as in TrajOpt, on the augmented cost
+        l(x, u) + ν_t · (−log π̄_i(u | x)) − λ_tᵀ u,
+    π̄_i the global policy linearised around condition i's samples (:func:`augmented_cost`).
+    The shared solver normalises only by η + ω (its scalar entropy weight), so the −ν_t H(p) part of
+    ν_t KL(p ‖ π̄) is not represented: the C-step penalises E_p[−log π̄] only (documented deviation).
+(b) S-step — fit π_θ to the new controllers. The policy's part of the Lagrangian is
+    Σ_t λ_tᵀ E_π[u_t] + ν_t KL(π ‖ p); for a Gaussian π with mean μ_θ(x) its mean terms are
+    0.5 ν_t (μ_θ − μ_p + P⁻¹λ_t/ν_t)ᵀ P (μ_θ − μ_p + P⁻¹λ_t/ν_t) + const, P = Σ_p⁻¹, so the regression
+    target is μ_p(x) − Σ_p λ_t / ν_t with precision ν_t P. ν_t P is passed to the trainer as
+    precision P and per-row weight ν_t (the trainer sets the policy covariance from the precisions,
+    which must stay the controllers' own, not ν-scaled).
+(c) re-linearise π̄ and take a dual step on λ, with the expectations under the new controller's
+    state marginals μ_x,t (from the C-step's forward pass):
+        λ_t ← λ_t + α ν_t P_t (E_π̄[u_t] − E_p[u_t]),   E_π̄[u_t] = K̄_t μ_x,t + k̄_t, E_p[u_t] = K_t μ_x,t + k_t,
+    α = ``dual_step``. P_t (the controller's precision, as in Berkeley GPS ``_policy_dual_step``) makes
+    λ a cost per unit action, so the S-step's target shift Σ_p λ/ν is in action units.
+
+After the inner loop the penalty weights follow a schedule: per step, ν_t is multiplied by
+``policy_weight_growth`` where the policy–controller KL (``trajectory_kl`` of the controller against
+the re-linearised policy, under the controller's marginals) is above ``kl_policy_target`` and divided
+by it where below, clipped to [min_policy_weight, max_policy_weight].
+
+The step multiplier (the trust region's size) is adapted per condition as in TrajOpt, from the task
+cost's predicted versus actual improvement of the sampled controllers (Laplace estimates).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from gps.algorithms.base import IterationReport
+from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_arrays, dynamics_from_arrays,
+                                       dynamics_to_arrays, priors_from_arrays, priors_to_arrays,
+                                       quadratic_costs_from_arrays, quadratic_costs_to_arrays, read_state,
+                                       require, write_state)
+from gps.algorithms.global_policy import (GlobalPolicyConfig, ObservingPolicy, build_global_policy,
+                                          controller_targets, observed_indices, policy_inputs)
+from gps.algorithms.initial import InitialControllerConfig, initial_controllers
+from gps.algorithms.mdgps import POLICY_FILE, load_policy_into
+from gps.algorithms.traj_opt import DynamicsFitter, LastIteration, laplace_costs, sample_costs
+from gps.controllers.linear_gaussian import LinearGaussianController
+from gps.costs.base import QuadraticCost
+from gps.dynamics.mixture_prior import NormalisedMixture
+from gps.dynamics.prior import DynamicsPrior, DynamicsPriorConfig
+from gps.errors import UserError
+from gps.policy_opt.linearization import PolicyLinearizationConfig, fit_policy_prior, linearize_policy
+from gps.policy_opt.policy import GlobalPolicy, PolicyInputs
+from gps.policy_opt.trainer import PolicyTrainer, SStepResult
+from gps.samples import SampleBatch
+from gps.task import Task
+from gps.traj_opt.batch import ControllerBatch
+from gps.traj_opt.dual import KLConstrainedLQR
+from gps.traj_opt.forward import Marginals
+from gps.traj_opt.kl import trajectory_kl
+from gps.traj_opt.lqr import kl_cost
+from gps.traj_opt.step_size import StepSizeConfig, adapt_step_mult, kl_target
+
+
+@dataclass(frozen=True)
+class BADMMConfig:
+    """Settings of BADMM.
+
+    Args:
+        dynamics: the GMM dynamics prior (one per condition).
+        lqr: the KL-constrained LQR and its dual search on η (the trust region to the previous controller).
+        step_size: KL step per time step and its adaptation bounds.
+        initial_controller: the first local controllers.
+        policy: the global policy network and its S-step (``sstep.iterations`` per inner iteration).
+        policy_linearization: the GMM prior and regression that linearise the policy.
+        sample_on_policy: after the first iteration, sample from the global policy instead of the
+            local controllers.
+        initial_eta: η warm start at the first C-step.
+        initial_step_mult: the step multiplier at the first C-step.
+        inner_iterations: C-step / S-step / dual-step alternations per iteration.
+        initial_policy_weight: ν_t at the start, for every t and condition.
+        policy_weight_growth: factor (> 1) ν_t is multiplied or divided by once per iteration.
+        min_policy_weight, max_policy_weight: bounds of ν_t (min > 0: ν_t weights the S-step rows).
+        kl_policy_target: the per-step policy–controller KL (nats) the ν schedule aims at.
+        dual_step: α in λ_t ← λ_t + α ν_t P_t (E_π̄[u_t] − E_p[u_t]).
+    """
+
+    dynamics: DynamicsPriorConfig = field(default_factory=DynamicsPriorConfig)
+    lqr: KLConstrainedLQR = field(default_factory=KLConstrainedLQR)
+    step_size: StepSizeConfig = field(default_factory=StepSizeConfig)
+    initial_controller: InitialControllerConfig = field(default_factory=InitialControllerConfig)
+    policy: GlobalPolicyConfig = field(default_factory=GlobalPolicyConfig)
+    policy_linearization: PolicyLinearizationConfig = field(default_factory=PolicyLinearizationConfig)
+    sample_on_policy: bool = False
+    initial_eta: float = 1.0
+    initial_step_mult: float = 1.0
+    inner_iterations: int = 4
+    initial_policy_weight: float = 0.01
+    policy_weight_growth: float = 2.0
+    min_policy_weight: float = 1e-4
+    max_policy_weight: float = 1e3
+    kl_policy_target: float = 0.5
+    dual_step: float = 0.1
+
+    def __post_init__(self) -> None:
+        if isinstance(self.inner_iterations, bool) or not isinstance(self.inner_iterations, int):
+            raise TypeError(f"inner_iterations must be an int, got {self.inner_iterations!r}")
+        if self.inner_iterations < 1:
+            raise ValueError(f"inner_iterations must be at least 1, got {self.inner_iterations}")
+        if not isinstance(self.sample_on_policy, bool):
+            raise TypeError(f"sample_on_policy must be a bool, got {self.sample_on_policy!r}")
+        for name in ("initial_eta", "initial_step_mult", "initial_policy_weight", "policy_weight_growth",
+                     "min_policy_weight", "max_policy_weight", "kl_policy_target", "dual_step"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+                raise TypeError(f"{name} must be a finite float, got {value!r}")
+        for name in ("initial_eta", "initial_step_mult", "min_policy_weight", "kl_policy_target"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not self.dual_step >= 0:
+            raise ValueError(f"dual_step must be non-negative, got {self.dual_step}")
+        if not self.policy_weight_growth > 1:
+            raise ValueError(f"policy_weight_growth must be > 1, got {self.policy_weight_growth}")
+        if not self.min_policy_weight <= self.initial_policy_weight <= self.max_policy_weight:
+            raise ValueError(f"need min_policy_weight ≤ initial_policy_weight ≤ max_policy_weight, got "
+                             f"{self.min_policy_weight}, {self.initial_policy_weight}, {self.max_policy_weight}")
+
+
+@dataclass(frozen=True)
+class BADMMState:
+    """The algorithm's state between iterations.
+
+    Args:
+        controllers: the local controllers from the last C-step (sampled unless on-policy).
+        eta: (M,) last C-step multipliers.
+        step_mult: (M,) step multipliers, one per condition.
+        priors: dynamics priors, one per condition.
+        policy: the global policy (its weights are updated in place by each S-step).
+        dual: λ, (M, T, dU), the multipliers on E_π[u_t] − E_p[u_t].
+        policy_weight: ν, (M, T), the BADMM penalty weights.
+        policy_prior: the mixture over [x; μ_θ] from the last linearisation; None before it.
+        last: the previous iteration's sampled controllers, dynamics and costs; None before iteration 1.
+    """
+
+    controllers: tuple[LinearGaussianController, ...]
+    eta: np.ndarray
+    step_mult: np.ndarray
+    priors: tuple[DynamicsPrior, ...]
+    policy: GlobalPolicy
+    dual: np.ndarray
+    policy_weight: np.ndarray
+    policy_prior: NormalisedMixture | None = None
+    last: LastIteration | None = None
+
+
+# -- the pieces, as functions ------------------------------------------------------------------------------
+
+
+def policy_quadratic_cost(linearization: LinearGaussianController) -> QuadraticCost:
+    """−log π̄(u | x) as a :class:`QuadraticCost` in z = [x; u], dropping the log-det constant.
+
+    0.5 (u − K̄x − k̄)ᵀ P̄ (u − K̄x − k̄): the homogeneous form of :func:`gps.traj_opt.lqr.kl_cost`
+    (layout [x; 1; u]) with its "1" row and column moved into c and const.
+
+    Returns:
+        C (T, dX+dU, dX+dU), c (T, dX+dU), const (T,).
+    """
+    homogeneous = kl_cost(ControllerBatch.stack([linearization]))[0]  # (T, dX+1+dU, dX+1+dU)
+    dX = linearization.dX
+    keep = np.r_[0:dX, dX + 1:homogeneous.shape[-1]]
+    C = homogeneous[:, keep][:, :, keep]
+    c = homogeneous[:, keep, dX]
+    const = 0.5 * homogeneous[:, dX, dX]
+    return QuadraticCost(C=0.5 * (C + np.swapaxes(C, -1, -2)), c=c, const=const)
+
+
+def augmented_cost(task_cost: QuadraticCost, linearization: LinearGaussianController, policy_weight: np.ndarray,
+                   dual: np.ndarray) -> QuadraticCost:
+    """The C-step's cost l(x, u) + ν_t (−log π̄(u | x)) − λ_tᵀ u for one condition.
+
+    Args:
+        task_cost: the task's quadratic cost, C (T, dX+dU, dX+dU).
+        linearization: π̄, K̄ (T, dU, dX).
+        policy_weight: ν, (T,).
+        dual: λ, (T, dU).
+    """
+    policy_cost = policy_quadratic_cost(linearization)
+    weight = np.asarray(policy_weight, dtype=np.float64)
+    dU = linearization.dU
+    c = task_cost.c + weight[:, None] * policy_cost.c
+    c[:, -dU:] -= dual
+    return QuadraticCost(C=task_cost.C + weight[:, None, None] * policy_cost.C, c=c,
+                         const=task_cost.const + weight * policy_cost.const)
+
+
+def action_mismatch(samples: Sequence[SampleBatch], controllers: Sequence[LinearGaussianController],
+                    policy_mean: np.ndarray) -> np.ndarray:
+    """E_π[u_t] − E_p[u_t] per condition and step, averaged over the sampled states: (M, T, dU).
+
+    Args:
+        samples: M batches of N_i samples, X (N_i, T, dX).
+        controllers: M controllers p.
+        policy_mean: μ_θ(o) at every sampled (n, t), (num, dU), rows in the order of :func:`policy_inputs`.
+    """
+    mismatch, start = [], 0
+    for batch, controller in zip(samples, controllers):
+        rows = batch.N * batch.T
+        policy_action = policy_mean[start:start + rows].reshape(batch.N, batch.T, -1)
+        controller_action = np.einsum("tux,ntx->ntu", controller.K, batch.X) + controller.k[None]
+        mismatch.append((policy_action - controller_action).mean(axis=0))
+        start += rows
+    return np.stack(mismatch)
+
+
+def dual_step(dual: np.ndarray, policy_weight: np.ndarray, precision: np.ndarray, mismatch: np.ndarray,
+              step: float) -> np.ndarray:
+    """λ_t + α ν_t P_t (E_π[u_t] − E_p[u_t]).
+
+    Args:
+        dual: λ, (M, T, dU).
+        policy_weight: ν, (M, T).
+        precision: the controllers' P_t = Σ_t⁻¹, (M, T, dU, dU).
+        mismatch: E_π[u_t] − E_p[u_t], (M, T, dU), from :func:`action_mismatch`.
+        step: α ≥ 0.
+    Returns:
+        The new λ, (M, T, dU).
+    """
+    return dual + step * policy_weight[..., None] * np.einsum("mtuv,mtv->mtu", precision, mismatch)
+
+
+def scheduled_policy_weight(policy_weight: np.ndarray, kl_policy: np.ndarray, config: BADMMConfig) -> np.ndarray:
+    """ν_t × growth where the per-step KL (M, T) is above ``kl_policy_target``, ÷ growth where below; clipped."""
+    growth = config.policy_weight_growth
+    factor = np.where(kl_policy > config.kl_policy_target, growth, 1.0 / growth)
+    return np.clip(policy_weight * factor, config.min_policy_weight, config.max_policy_weight)
+
+
+def dual_targets(samples: Sequence[SampleBatch], controllers: Sequence[LinearGaussianController], dual: np.ndarray,
+                 policy_weight: np.ndarray):
+    """The S-step targets μ_p(x) − Σ_p λ_t / ν_t, precisions P_t and row weights ν_t.
+
+    Args:
+        samples: M batches of N_i samples.
+        controllers: M controllers p.
+        dual: λ, (M, T, dU).
+        policy_weight: ν, (M, T).
+    Returns:
+        mean (num, dU), precision (num, dU, dU), weight (num,), rows in the order of :func:`policy_inputs`.
+    """
+    mean, precision = controller_targets(list(samples), tuple(controllers))
+    shifts, weights = [], []
+    for m, (batch, controller) in enumerate(zip(samples, controllers)):
+        # (T, dU) per condition, repeated over its N samples.
+        shift = np.einsum("tuv,tv->tu", controller.cov, dual[m]) / policy_weight[m][:, None]
+        shifts.append(np.broadcast_to(shift[None], (batch.N,) + shift.shape).reshape(-1, shift.shape[-1]))
+        weights.append(np.broadcast_to(policy_weight[m][None], (batch.N, batch.T)).reshape(-1))
+    return mean - np.concatenate(shifts), precision, np.concatenate(weights)
+
+
+def linearize_global_policy(policy: GlobalPolicy, inputs: PolicyInputs, samples: Sequence[SampleBatch],
+                            previous: NormalisedMixture | None, seed: int | None,
+                            config: PolicyLinearizationConfig, policy_mean: np.ndarray | None = None):
+    """π̄_i per condition around its samples; the mixture prior is refitted unless ``seed`` is None.
+
+    Args:
+        policy_mean: μ_θ(o) at the samples, (num, dU), if already computed.
+    Returns:
+        (prior, linearizations): the mixture over [x; μ_θ] and M controllers K̄ (T, dU, dX).
+    """
+    flat_mean = policy.mean_actions(inputs) if policy_mean is None else policy_mean
+    means, start = [], 0
+    for batch in samples:
+        means.append(flat_mean[start:start + batch.N * batch.T].reshape(batch.N, batch.T, -1))
+        start += batch.N * batch.T
+    X = [batch.X for batch in samples]
+    prior = previous if seed is None else fit_policy_prior(X, means, seed, previous, config)
+    linearizations = tuple(linearize_policy(x, mu, policy.covariance, prior, config) for x, mu in zip(X, means))
+    return prior, linearizations
+
+
+def _seed(seed: int, iteration: int, stream: int) -> int:
+    return int(np.random.SeedSequence([seed, iteration, stream]).generate_state(1)[0])
+
+
+class BADMM:
+    """BADMM guided policy search with the shared iteration interface of ``TrajOpt`` and ``MDGPS``."""
+
+    name = "badmm"
+
+    def __init__(self, config: BADMMConfig, task: Task) -> None:
+        self.config = config
+        self.task = task
+        self.n_conditions = task.agent.n_conditions
+        self.fitter = DynamicsFitter(config.dynamics, per_condition=True)
+        try:
+            self.observed = observed_indices(task.agent.layout, config.policy.observed_state)
+        except ValueError as error:
+            raise UserError(f"algorithm.policy.{error}") from None
+
+    # -- the iteration ----------------------------------------------------------------------------------
+
+    def initial_state(self) -> BADMMState:
+        M, agent = self.n_conditions, self.task.agent
+        try:
+            policy = build_global_policy(self.config.policy, self.task)
+        except ValueError as error:
+            raise UserError(str(error)) from None
+        return BADMMState(controllers=initial_controllers(self.config.initial_controller, self.task),
+                          eta=np.full(M, self.config.initial_eta), step_mult=np.full(M, self.config.initial_step_mult),
+                          priors=self.fitter.empty_priors(M), policy=policy, dual=np.zeros((M, agent.T, agent.dU)),
+                          policy_weight=np.full((M, agent.T), self.config.initial_policy_weight))
+
+    def global_policy(self, state: BADMMState) -> ObservingPolicy | None:
+        """The trained global policy as the agent rolls it out; None before the first S-step."""
+        return ObservingPolicy(state.policy, self.observed) if state.policy.normalization_fitted else None
+
+    def sampling_policies(self, state: BADMMState):
+        policy = self.global_policy(state)
+        if self.config.sample_on_policy and policy is not None:
+            return [policy] * self.n_conditions
+        return list(state.controllers)
+
+    def iterate(self, state: BADMMState, samples: list[SampleBatch], iteration: int,
+                seed: int) -> tuple[BADMMState, IterationReport]:
+        config = self.config
+        seconds = {"dynamics": 0.0, "cost": 0.0, "policy_fit": 0.0, "cstep": 0.0, "sstep": 0.0}
+        clock = time.perf_counter()
+        priors, dynamics = self.fitter.update(state.priors, samples, seed, iteration)
+        seconds["dynamics"] = time.perf_counter() - clock
+
+        clock = time.perf_counter()
+        costs, sample_cost = sample_costs(self.task, samples)
+        seconds["cost"] = time.perf_counter() - clock
+
+        policy, trainer = state.policy, PolicyTrainer(config.policy.sstep)
+        inputs = policy_inputs(samples, self.observed, policy.uses_images)
+        sstep_streams = config.inner_iterations + 1
+        if not policy.normalization_fitted:
+            # The first iteration catches the untrained policy up with the initial controllers (λ = 0).
+            clock = time.perf_counter()
+            mean, precision = controller_targets(samples, state.controllers)
+            trainer.train(policy, inputs, mean, precision, iteration=sstep_streams * iteration)
+            seconds["sstep"] += time.perf_counter() - clock
+
+        clock = time.perf_counter()
+        policy_prior, linearizations = linearize_global_policy(policy, inputs, samples, state.policy_prior,
+                                                               _seed(seed, iteration, 2), config.policy_linearization)
+        seconds["policy_fit"] += time.perf_counter() - clock
+
+        step_mult = state.step_mult
+        if state.last is not None:
+            step_mult = self.adapted_step_mult(state, dynamics, costs)
+        targets = kl_target(step_mult, self.task.agent.T, config.step_size)
+
+        dual, policy_weight, eta = state.dual, state.policy_weight, state.eta
+        backward_passes = np.zeros(self.n_conditions, dtype=int)
+        for inner in range(config.inner_iterations):
+            clock = time.perf_counter()
+            augmented = [augmented_cost(cost, linearization, weight, multiplier)
+                         for cost, linearization, weight, multiplier in zip(costs, linearizations, policy_weight, dual)]
+            results = [self.cstep(dynamics[m], augmented[m], state.controllers[m], targets[m], eta[m],
+                                  policy_weight[m]) for m in range(self.n_conditions)]
+            controllers = tuple(result.controllers[0] for result in results)
+            eta = np.concatenate([result.eta for result in results])
+            kl = np.concatenate([result.kl for result in results])
+            marginals = Marginals(mean=np.concatenate([result.marginals.mean for result in results]),
+                                  cov=np.concatenate([result.marginals.cov for result in results]),
+                                  dX=results[0].marginals.dX)
+            backward_passes += np.concatenate([result.backward_passes for result in results])
+            seconds["cstep"] += time.perf_counter() - clock
+
+            clock = time.perf_counter()
+            mean, precision, weights = dual_targets(samples, controllers, dual, policy_weight)
+            sstep = trainer.train(policy, inputs, mean, precision, weights,
+                                  iteration=sstep_streams * iteration + 1 + inner)
+            seconds["sstep"] += time.perf_counter() - clock
+
+            clock = time.perf_counter()
+            policy_mean = policy.mean_actions(inputs)
+            _, linearizations = linearize_global_policy(policy, inputs, samples, policy_prior, None,
+                                                        config.policy_linearization, policy_mean)
+            controller_batch = ControllerBatch.stack(controllers)
+            linearization_batch = ControllerBatch.stack(linearizations)
+            dual = dual_step(dual, policy_weight, controller_batch.inv_cov,
+                             action_mismatch(samples, controllers, policy_mean), config.dual_step)
+            seconds["policy_fit"] += time.perf_counter() - clock
+
+        # How far the trained policy is from the final controllers, per step, under their marginals.
+        kl_policy = trajectory_kl(marginals, controller_batch, linearization_batch, per_step=True)
+        new_policy_weight = scheduled_policy_weight(policy_weight, kl_policy, config)
+
+        new_state = BADMMState(controllers=controllers, eta=eta, step_mult=step_mult, priors=priors, policy=policy,
+                               dual=dual, policy_weight=new_policy_weight, policy_prior=policy_prior,
+                               last=LastIteration(controllers=state.controllers, dynamics=dynamics,
+                                                  costs=tuple(costs)))
+        metrics = {"kl": kl.tolist(), "kl_target": targets.tolist(), "eta": eta.tolist(),
+                   "step_mult": np.asarray(step_mult).tolist(), "cstep_backward_passes": backward_passes.tolist(),
+                   "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.sum(axis=1).tolist(),
+                   "policy_weight": policy_weight.mean(axis=1).tolist()}
+        return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
+
+    def cstep(self, dynamics, cost: QuadraticCost, previous: LinearGaussianController, kl_target: float,
+              eta: float, policy_weight: np.ndarray):
+        """One condition's C-step: the shared solver with entropy weight ω = mean_t ν_t.
+
+        The solver minimises E[C] + η KL(p ‖ p_prev) − ω H(p); with the augmented cost and ω = ν this is
+        E[l − λᵀu] + ν KL(p ‖ π̄) + η KL(p ‖ p_prev), BADMM's C-step, exactly when ν_t is constant in t
+        (ω is one scalar per solve, hence one solve per condition).
+        """
+        solver = dataclasses.replace(self.config.lqr, entropy_weight=float(np.mean(policy_weight)))
+        return solver.solve([dynamics], [cost], [previous], np.array([kl_target]), np.array([eta]))
+
+    def adapted_step_mult(self, state: BADMMState, dynamics, costs) -> np.ndarray:
+        """Per condition, as TrajOpt: the task cost's predicted versus actual improvement of the
+        controllers sampled this iteration over those sampled the iteration before (Laplace estimates)."""
+        last = state.last
+        previous = laplace_costs(last.dynamics, last.controllers, last.costs)
+        predicted = laplace_costs(last.dynamics, state.controllers, last.costs)
+        actual = laplace_costs(dynamics, state.controllers, costs)
+        return adapt_step_mult(state.step_mult, previous, predicted, actual, self.config.step_size)
+
+    # -- checkpoints -------------------------------------------------------------------------------------
+
+    def save_checkpoint(self, state: BADMMState, folder: Path) -> None:
+        arrays: dict[str, np.ndarray] = {"eta": state.eta, "step_mult": np.asarray(state.step_mult),
+                                         "dual": state.dual, "policy_weight": state.policy_weight}
+        arrays.update(controllers_to_arrays(state.controllers, "controller"))
+        arrays.update(priors_to_arrays(state.priors, "prior"))
+        if state.policy_prior is not None:
+            arrays.update(state.policy_prior.to_arrays("policy_prior/"))
+        if state.last is not None:
+            arrays.update(controllers_to_arrays(state.last.controllers, "last/controller"))
+            arrays.update(dynamics_to_arrays(state.last.dynamics, "last/dynamics"))
+            arrays.update(quadratic_costs_to_arrays(state.last.costs, "last/cost"))
+        meta = {"algorithm": self.name, "n_conditions": self.n_conditions, "has_last": state.last is not None,
+                "has_policy_prior": state.policy_prior is not None}
+        write_state(folder, arrays, meta)
+        state.policy.save(folder / POLICY_FILE)
+
+    def load_checkpoint(self, folder: Path) -> BADMMState:
+        arrays, meta = read_state(folder)
+        if meta.get("algorithm") != self.name:
+            raise UserError(f"checkpoint is from algorithm {meta.get('algorithm')!r}, not {self.name!r}")
+        M = self.n_conditions
+        if meta.get("n_conditions") != M:
+            raise UserError(f"checkpoint has {meta.get('n_conditions')} conditions, the task has {M}")
+        agent = self.task.agent
+        shape = (agent.T, agent.dU, agent.layout.dim)
+        policy = load_policy_into(build_global_policy(self.config.policy, self.task), folder / POLICY_FILE)
+        policy_prior = None
+        if meta.get("has_policy_prior"):
+            try:
+                policy_prior = NormalisedMixture.from_arrays(arrays, "policy_prior/")
+            except (KeyError, ValueError) as error:
+                raise UserError(f"checkpoint policy prior is malformed ({error})") from None
+        last = None
+        if meta.get("has_last"):
+            last = LastIteration(controllers=controllers_from_arrays(arrays, "last/controller", M, shape),
+                                 dynamics=dynamics_from_arrays(arrays, "last/dynamics", M),
+                                 costs=quadratic_costs_from_arrays(arrays, "last/cost", M))
+        policy_weight = require(arrays, "policy_weight", (M, agent.T))
+        if not (policy_weight > 0).all():
+            raise UserError("checkpoint array 'policy_weight' has entries ≤ 0")
+        return BADMMState(controllers=controllers_from_arrays(arrays, "controller", M, shape),
+                          eta=require(arrays, "eta", (M,)), step_mult=require(arrays, "step_mult", (M,)),
+                          priors=priors_from_arrays(arrays, "prior", M, self.config.dynamics), policy=policy,
+                          dual=require(arrays, "dual", (M, agent.T, agent.dU)), policy_weight=policy_weight,
+                          policy_prior=policy_prior, last=last)

@@ -1,0 +1,130 @@
+"""Evaluating and exporting a run's global policy: noiseless rollouts, success rates, TorchScript."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gps.algorithms.global_policy import ObservingPolicy, build_global_policy, observed_indices
+from gps.algorithms.mdgps import POLICY_FILE, load_policy_into
+from gps.errors import UserError
+from gps.experiment import ExperimentConfig, config_from_json
+from gps.io import atomic_write_json, load_json, read_jsonl
+from gps.runner import CONFIG_FILE, METRICS_FILE, SUCCESS_DISTANCE, checkpoint_path
+
+EVAL_FILE = "eval.json"
+EXPORT_FILE = "policy_torchscript.pt"
+
+
+def load_run(run_dir: Path) -> tuple[ExperimentConfig, int]:
+    """The run's config and its last completed iteration."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise UserError(f"run folder {run_dir} does not exist")
+    saved = load_json(run_dir / CONFIG_FILE, "run config")
+    if not isinstance(saved, dict):
+        raise UserError(f"run config {run_dir / CONFIG_FILE} is malformed")
+    config = config_from_json(saved)
+    records = read_jsonl(run_dir / METRICS_FILE)
+    if not records:
+        raise UserError(f"run {run_dir} has no completed iteration")
+    return config, int(records[-1]["iteration"])
+
+
+def policy_config(config: ExperimentConfig):
+    policy = getattr(config.algorithm, "policy", None)
+    if policy is None:
+        raise UserError(f"run uses algorithm {config.algorithm_name!r}, which trains no global policy; "
+                        "evaluate a run of mdgps or badmm")
+    return policy
+
+
+def load_trained_policy(run_dir: Path, config: ExperimentConfig, iteration: int, task: Any):
+    """The global policy saved at ``iteration``, rebuilt for ``task`` (its shapes must match)."""
+    path = checkpoint_path(Path(run_dir), iteration) / POLICY_FILE
+    if not path.is_file():
+        raise UserError(f"run {run_dir} has no trained policy at iteration {iteration} ({path} is missing)")
+    try:
+        policy = build_global_policy(policy_config(config), task)
+    except ValueError as error:
+        raise UserError(str(error)) from None
+    return load_policy_into(policy, path)
+
+
+def _summary(distances: np.ndarray, costs: np.ndarray) -> dict:
+    return {"episodes": int(distances.size), "success_rate": float(np.mean(distances < SUCCESS_DISTANCE)),
+            "mean_final_distance": float(distances.mean()), "max_final_distance": float(distances.max()),
+            "mean_cost": float(costs.mean())}
+
+
+def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, seed: int = 0,
+                 initial_joint_noise: float = 0.02, video: Path | None = None,
+                 camera: str | None = None) -> dict:
+    """Roll out the run's global policy without exploration noise and write ``RUN_DIR/eval.json``.
+
+    Args:
+        conditions: ``train``, ``test`` (held-out targets) or ``all``.
+        episodes: episodes per condition; the first starts exactly at the condition's initial
+            state, the others at joint angles perturbed by N(0, initial_joint_noise²) rad, drawn from
+            ``seed``.
+        video: if given, an ``.mp4`` or ``.gif`` of every episode rendered offscreen.
+        camera: the camera of the video (default: the task's).
+    Returns:
+        The evaluation record: per condition and overall success rate (final distance < 0.05 m),
+        mean and max final distance (m), mean cost.
+    """
+    run_dir = Path(run_dir)
+    config, iteration = load_run(run_dir)
+    policy_config(config)
+    if video is not None and video.suffix.lower() not in (".mp4", ".gif"):
+        raise UserError(f"--video {video}: the file must end in .mp4 or .gif")
+    try:
+        task = config.task.build(conditions=conditions, episodes=episodes, seed=seed,
+                                 initial_joint_noise=initial_joint_noise)
+    except (ValueError, TypeError) as error:
+        raise UserError(f"cannot build the task's {conditions} conditions: {error}") from None
+    policy = load_trained_policy(run_dir, config, iteration, task)
+    rollout_policy = ObservingPolicy(policy, observed_indices(task.agent.layout, config.algorithm.policy.observed_state))
+    agent = task.agent
+    batches, distances, costs = [], [], []
+    for condition in range(agent.n_conditions):
+        batch = agent.sample(rollout_policy, condition, np.zeros((1, agent.T, agent.dU)))
+        batches.append(batch)
+        distances.append(float(task.final_distance(batch)[0]))
+        costs.append(float(task.cost.evaluate(batch).l.sum()))
+    distances_by_condition = np.array(distances).reshape(-1, episodes)
+    costs_by_condition = np.array(costs).reshape(-1, episodes)
+    record = {
+        "run": str(run_dir), "iteration": iteration, "conditions": conditions, "episodes_per_condition": episodes,
+        "seed": seed, "initial_joint_noise": initial_joint_noise, "success_distance": SUCCESS_DISTANCE,
+        "per_condition": [_summary(d, c) for d, c in zip(distances_by_condition, costs_by_condition)],
+        "overall": _summary(distances_by_condition.ravel(), costs_by_condition.ravel()),
+    }
+    if video is not None:
+        writer = getattr(task, "write_video", None)
+        if writer is None:
+            raise UserError(f"task {config.task_name!r} cannot render videos")
+        try:
+            writer(batches, list(range(agent.n_conditions)), Path(video), camera=camera)
+        except ValueError as error:
+            raise UserError(f"--video: {error}") from None
+        record["video"] = str(video)
+    atomic_write_json(run_dir / EVAL_FILE, record)
+    return record
+
+
+def export_run(run_dir: Path, out: Path | None = None) -> Path:
+    """Write the run's global policy as TorchScript (normalisation included) for torch alone."""
+    run_dir = Path(run_dir)
+    config, iteration = load_run(run_dir)
+    policy_config(config)
+    try:
+        task = config.task.build()
+    except (ValueError, TypeError) as error:
+        raise UserError(f"cannot build the task: {error}") from None
+    policy = load_trained_policy(run_dir, config, iteration, task)
+    path = Path(out) if out is not None else run_dir / EXPORT_FILE
+    policy.export_torchscript(path)
+    return path
