@@ -88,3 +88,83 @@ def random_reach_conditions(n: int, seed: int) -> tuple[ReachCondition, ...]:
         if 0.3 < np.linalg.norm(target - start) < 0.5 and target[0] > 0.3 and 0.12 < target[2] < 0.5 and abs(target[1]) < 0.4:
             conditions.append(_condition_from_configurations(kinematics, initial, goal))
     return tuple(conditions)
+
+
+def solve_tcp_ik(kinematics, initial_qpos: np.ndarray, target: np.ndarray, iterations: int = 200,
+                 damping: float = 1e-2, tolerance: float = 1e-3) -> tuple[np.ndarray, float]:
+    """Joint angles that put the tool centre point on ``target``: damped least squares on its position.
+
+    Starts from ``initial_qpos`` and clips every iterate to the joint limits, so the answer is
+    always within them.
+
+    Args:
+        kinematics: an ``agents.panda.kinematics.PandaKinematics``.
+        initial_qpos: the starting joint angles, rad, (7,).
+        target: the TCP position to reach, metres (world), (3,).
+        iterations: at most this many Gauss-Newton steps.
+        damping: λ of the step Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e.
+        tolerance: stop once the residual is below this, metres.
+    Returns:
+        (q, residual): the joint angles (7,), rad, and |TCP(q) − target|, metres.
+    """
+    import pinocchio as pin
+
+    model, data = kinematics.model, kinematics.data
+    frame = kinematics._point_frames[0]
+    lower, upper = kinematics.lower_limits, kinematics.upper_limits
+    target = np.asarray(target, dtype=np.float64)
+    q = np.clip(np.asarray(initial_qpos, dtype=np.float64).copy(), lower, upper)
+    residual = np.inf
+    for _ in range(iterations):
+        pin.framesForwardKinematics(model, data, q)
+        error = target - data.oMf[frame].translation
+        residual = float(np.linalg.norm(error))
+        if residual < tolerance:
+            break
+        pin.computeJointJacobians(model, data, q)
+        J = pin.getFrameJacobian(model, data, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+        step = J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(3), error)
+        q = np.clip(q + step, lower, upper)
+    return q, residual
+
+
+def planar_reach_conditions(n: int, seed: int, height: float = 0.25, x_range: tuple[float, float] = (0.35, 0.65),
+                            y_range: tuple[float, float] = (-0.3, 0.3), min_separation: float = 0.0,
+                            exclude: tuple[ReachCondition, ...] = ()) -> tuple[ReachCondition, ...]:
+    """``n`` conditions whose targets lie on the horizontal plane z = ``height`` (objects on a table).
+
+    A fixed camera cannot tell where along its ray a point lies; with every target on one known
+    plane, the target's image position determines it. Targets are uniform in
+    ``x_range`` × ``y_range`` (metres, world); the training initial configurations are used in turn,
+    and a target is kept only if damped-least-squares IK from that configuration reaches it within
+    the joint limits with a residual below 1 mm (see :func:`solve_tcp_ik`). A target closer than
+    ``min_separation`` (metres) to an earlier one or to one of ``exclude`` is redrawn.
+    Deterministic given ``seed``.
+    """
+    from agents.panda.kinematics import PandaKinematics
+
+    if n <= 0:
+        raise ValueError(f"planar_reach_conditions: n must be positive, got {n}")
+    if not (x_range[0] < x_range[1] and y_range[0] < y_range[1]):
+        raise ValueError(f"planar_reach_conditions: empty ranges x {x_range}, y {y_range}")
+    kinematics = PandaKinematics()
+    rng = np.random.default_rng(seed)
+    ready = np.array(READY_QPOS)
+    taken = [np.asarray(c.target) for c in exclude]
+    conditions: list[ReachCondition] = []
+    attempts = 0
+    while len(conditions) < n:
+        attempts += 1
+        if attempts > 1000 * n:
+            raise ValueError(f"planar_reach_conditions: could not place {n} reachable targets "
+                             f"(min_separation {min_separation} m too large?)")
+        initial = ready + np.array(_TRAINING_OFFSETS[len(conditions) % len(_TRAINING_OFFSETS)][0])
+        target = np.array([rng.uniform(*x_range), rng.uniform(*y_range), float(height)])
+        if any(np.linalg.norm(target - other) < min_separation for other in taken):
+            continue
+        _, residual = solve_tcp_ik(kinematics, initial, target)
+        if residual >= 1e-3:
+            continue
+        taken.append(target)
+        conditions.append(ReachCondition(tuple(initial.tolist()), tuple(target.tolist())))
+    return tuple(conditions)

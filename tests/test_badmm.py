@@ -1,0 +1,155 @@
+"""BADMM: the augmented C-step cost, the dual pieces, a CLI run with exact resume, and learning on the point mass."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gps.algorithms.badmm import (BADMM, BADMMConfig, action_mismatch, augmented_cost, dual_step,
+                                  policy_quadratic_cost, scheduled_policy_weight)
+from gps.cli import main
+from gps.controllers.linear_gaussian import LinearGaussianController
+from gps.costs.base import QuadraticCost
+from gps.samples import SampleBatch, StateLayout
+
+BADMM_KEYS = {"kl", "kl_target", "eta", "step_mult", "cstep_backward_passes", "policy_loss", "kl_policy",
+              "policy_weight", "policy_final_distance"}
+SECONDS_KEYS = {"dynamics", "cost", "policy_fit", "cstep", "sstep"}
+
+T, dX, dU = 5, 3, 2
+
+
+def random_controller(rng: np.random.Generator) -> LinearGaussianController:
+    A = rng.normal(size=(T, dU, dU))
+    return LinearGaussianController.from_covariance(rng.normal(size=(T, dU, dX)), rng.normal(size=(T, dU)),
+                                                    A @ np.swapaxes(A, -1, -2) + 0.5 * np.eye(dU))
+
+
+def random_cost(rng: np.random.Generator) -> QuadraticCost:
+    A = rng.normal(size=(T, dX + dU, dX + dU))
+    return QuadraticCost(C=A @ np.swapaxes(A, -1, -2), c=rng.normal(size=(T, dX + dU)), const=rng.normal(size=T))
+
+
+def evaluate(cost: QuadraticCost, z: np.ndarray) -> np.ndarray:
+    """0.5 zᵀCz + cᵀz + const per step, z (T, dX+dU)."""
+    return 0.5 * np.einsum("ti,tij,tj->t", z, cost.C, z) + np.einsum("ti,ti->t", cost.c, z) + cost.const
+
+
+def test_augmented_cost_with_zero_weight_and_dual_is_the_task_cost():
+    rng = np.random.default_rng(0)
+    task_cost, policy = random_cost(rng), random_controller(rng)
+    augmented = augmented_cost(task_cost, policy, np.zeros(T), np.zeros((T, dU)))
+    np.testing.assert_allclose(augmented.C, task_cost.C)
+    np.testing.assert_allclose(augmented.c, task_cost.c)
+    np.testing.assert_allclose(augmented.const, task_cost.const)
+
+
+def test_dual_term_has_gradient_minus_lambda_in_u():
+    rng = np.random.default_rng(1)
+    task_cost, policy = random_cost(rng), random_controller(rng)
+    dual = rng.normal(size=(T, dU))
+    base = augmented_cost(task_cost, policy, np.full(T, 0.3), np.zeros((T, dU)))
+    with_dual = augmented_cost(task_cost, policy, np.full(T, 0.3), dual)
+    np.testing.assert_allclose(with_dual.C, base.C)
+    np.testing.assert_allclose(with_dual.c[:, :dX], base.c[:, :dX])
+    np.testing.assert_allclose(with_dual.c[:, dX:] - base.c[:, dX:], -dual)  # ∇_u (−λᵀu) = −λ
+
+
+def test_policy_cost_is_the_gaussian_quadratic_form():
+    rng = np.random.default_rng(2)
+    policy = random_controller(rng)
+    cost = policy_quadratic_cost(policy)
+    x, u = rng.normal(size=(T, dX)), rng.normal(size=(T, dU))
+    residual = u - np.einsum("tux,tx->tu", policy.K, x) - policy.k
+    expected = 0.5 * np.einsum("ti,tij,tj->t", residual, policy.inv_cov, residual)
+    np.testing.assert_allclose(evaluate(cost, np.concatenate([x, u], axis=-1)), expected, rtol=1e-10, atol=1e-10)
+
+
+def test_dual_step_moves_lambda_along_the_precision_weighted_mismatch():
+    rng = np.random.default_rng(3)
+    controller = random_controller(rng)
+    X = rng.normal(size=(4, T, dX))
+    batch = SampleBatch(X=X, U=np.zeros((4, T, dU)), noise=np.zeros((4, T, dU)),
+                        layout=StateLayout((("joint_pos", 2), ("joint_vel", 1))))
+    controller_mean = np.einsum("tux,ntx->ntu", controller.K, X) + controller.k
+    offset = rng.normal(size=(T, dU))
+    policy_mean = (controller_mean + offset).reshape(-1, dU)
+    mismatch = action_mismatch([batch], [controller], policy_mean)
+    np.testing.assert_allclose(mismatch[0], offset, atol=1e-12)
+    weight = np.full((1, T), 0.5)
+    new = dual_step(np.zeros((1, T, dU)), weight, controller.inv_cov[None], mismatch, step=0.2)
+    np.testing.assert_allclose(new[0], 0.1 * np.einsum("tuv,tv->tu", controller.inv_cov, offset))
+
+
+def test_policy_weight_schedule_grows_above_and_shrinks_below_target_within_bounds():
+    config = BADMMConfig(initial_policy_weight=0.01, policy_weight_growth=2.0, min_policy_weight=0.006,
+                         max_policy_weight=0.015, kl_policy_target=1.0)
+    weight = scheduled_policy_weight(np.full((1, 3), 0.01), np.array([[5.0, 0.1, 1.0]]), config)
+    np.testing.assert_allclose(weight, [[0.015, 0.006, 0.006]])
+
+
+@pytest.mark.parametrize("bad", [{"inner_iterations": 0}, {"policy_weight_growth": 1.0}, {"min_policy_weight": 0.0},
+                                 {"initial_policy_weight": 1e4}, {"dual_step": -1.0}, {"kl_policy_target": 0.0}])
+def test_config_rejects_bad_values(bad):
+    with pytest.raises((ValueError, TypeError)):
+        BADMMConfig(**bad)
+
+
+def read_metrics(run_dir: Path) -> list[dict]:
+    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def write_experiment(folder: Path, iterations: int) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "experiment.toml").write_text(f'task = "point_mass"\nalgorithm = "badmm"\niterations = {iterations}\n')
+    return folder
+
+
+@pytest.fixture(scope="module")
+def learning_run(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("badmm")
+    run_dir = root / "run"
+    assert main(["--quiet", "run", str(write_experiment(root / "exp", 6)), "--out", str(run_dir), "--seed", "0"]) == 0
+    return run_dir
+
+
+def test_cli_run_writes_the_badmm_metrics(learning_run):
+    records = read_metrics(learning_run)
+    assert [r["iteration"] for r in records] == list(range(6))
+    for record in records:
+        assert BADMM_KEYS <= set(record)
+        assert SECONDS_KEYS <= set(record["seconds"])
+        assert len(record["policy_weight"]) == len(record["kl_policy"]) == 2
+    with np.load(learning_run / "checkpoints" / "iteration_0005" / "state.npz", allow_pickle=False) as arrays:
+        assert arrays["dual"].shape == (2, 40, 2) and arrays["policy_weight"].shape == (2, 40)
+
+
+def test_resume_matches_uninterrupted_run(tmp_path, learning_run):
+    run_dir = tmp_path / "run"
+    exp = write_experiment(tmp_path / "exp", 6)
+    assert main(["--quiet", "run", str(exp), "--out", str(run_dir), "--seed", "0", "--iterations", "3"]) == 0
+    assert main(["--quiet", "resume", str(run_dir), "--iterations", "6"]) == 0
+    strip = lambda records: [{k: v for k, v in r.items() if k != "seconds"} for r in records]  # noqa: E731
+    assert strip(read_metrics(run_dir)) == strip(read_metrics(learning_run))
+
+
+def test_global_policy_learns_to_reach_on_the_point_mass(learning_run):
+    records = read_metrics(learning_run)
+    first, last = np.mean(records[0]["final_distance"]), np.mean(records[-1]["policy_final_distance"])
+    assert last < 0.05 and last < 0.1 * first
+
+
+def test_checkpoint_from_another_algorithm_is_refused(learning_run):
+    from gps.errors import UserError
+    from hyperparams import point_mass
+
+    task = point_mass.task.build()
+    algorithm = BADMM(point_mass.algorithms["badmm"], task)
+    state = algorithm.load_checkpoint(learning_run / "checkpoints" / "iteration_0005")
+    assert state.dual.shape == (2, 40, 2)
+    from gps.algorithms.traj_opt import TrajOpt
+    with pytest.raises(UserError, match="badmm"):
+        TrajOpt(point_mass.algorithms["traj_opt"], task).load_checkpoint(learning_run / "checkpoints" / "iteration_0005")

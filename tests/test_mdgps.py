@@ -1,0 +1,170 @@
+"""MDGPS end to end on the point mass, policy linearisation, and ``gps eval`` / ``gps export``."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import warnings
+
+import hyperparams
+from gps.cli import main
+from gps.policy_opt.linearization import PolicyLinearizationConfig, fit_policy_prior, linearize_policy
+
+HYPERPARAMS = textwrap.dedent("""
+    from agents.linear_system import PointMassConfig, PointMassTaskConfig
+    from gps.algorithms.global_policy import GlobalPolicyConfig
+    from gps.algorithms.initial import InitialControllerConfig
+    from gps.algorithms.mdgps import MDGPSConfig
+    from gps.algorithms.traj_opt import TrajOptConfig
+    from gps.dynamics.prior import DynamicsPriorConfig
+    from gps.policy_opt.networks import NetworkConfig
+    from gps.policy_opt.trainer import SStepConfig
+    from gps.traj_opt.step_size import StepSizeConfig
+
+    task = PointMassTaskConfig(system=PointMassConfig(T=30, initial_positions=((0.5, -0.3), (-0.4, 0.6), (0.3, 0.5))))
+    _dynamics = DynamicsPriorConfig(max_clusters=4)
+    algorithms = {
+        "mdgps": MDGPSConfig(
+            dynamics=_dynamics, step_size=StepSizeConfig(base_kl_step=2.0),
+            initial_controller=InitialControllerConfig(noise_fraction=0.1),
+            policy=GlobalPolicyConfig(network=NetworkConfig(kind="mlp", hidden=(32, 32)),
+                                      observed_state=("joint_pos", "joint_vel"),
+                                      sstep=SStepConfig(iterations=300, batch_size=64, learning_rate=3e-3,
+                                                        num_threads=1)),
+        ),
+        "traj_opt": TrajOptConfig(dynamics=_dynamics),
+    }
+""")
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory):
+    root = tmp_path_factory.mktemp("mdgps")
+    package = root / "extra_hyperparams"
+    package.mkdir()
+    (package / "point_mass_mdgps_test.py").write_text(HYPERPARAMS)
+    original = list(hyperparams.__path__)
+    hyperparams.__path__.append(str(package))
+    exp = root / "exp"
+    exp.mkdir()
+    (exp / "experiment.toml").write_text('task = "point_mass_mdgps_test"\nalgorithm = "mdgps"\niterations = 4\n')
+    yield root, exp
+    hyperparams.__path__[:] = original
+
+
+@pytest.fixture(scope="module")
+def finished_run(experiment) -> Path:
+    root, exp = experiment
+    run_dir = root / "run"
+    assert main(["--quiet", "run", str(exp), "--out", str(run_dir), "--seed", "1"]) == 0
+    return run_dir
+
+
+def read_metrics(run_dir: Path) -> list[dict]:
+    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def without_seconds(records):
+    return [{k: v for k, v in r.items() if k != "seconds"} for r in records]
+
+
+def test_mdgps_metrics_and_learning(finished_run):
+    records = read_metrics(finished_run)
+    assert len(records) == 4
+    for record in records:
+        assert {"policy_final_distance", "policy_cost", "policy_loss", "kl_policy"} <= set(record)
+        assert {"sampling", "dynamics", "cstep", "sstep", "policy_eval", "total"} <= set(record["seconds"])
+        assert len(record["policy_final_distance"]) == 3
+        assert np.isfinite(record["policy_loss"])
+    first, last = records[0], records[-1]
+    assert max(last["final_distance"]) < 0.5 * min(first["final_distance"])
+    assert np.mean(last["policy_final_distance"]) < 0.5 * np.mean([0.5831, 0.7211, 0.5831])  # the start distances
+    assert len(set(last["step_mult"])) == 1  # one shared step multiplier
+
+
+def test_mdgps_resume_matches_uninterrupted(experiment, finished_run):
+    root, exp = experiment
+    run_dir = root / "resumed"
+    assert main(["--quiet", "run", str(exp), "--out", str(run_dir), "--seed", "1", "--iterations", "2"]) == 0
+    assert main(["--quiet", "resume", str(run_dir), "--iterations", "4"]) == 0
+    assert without_seconds(read_metrics(run_dir)) == without_seconds(read_metrics(finished_run))
+
+
+def test_eval_writes_success_rates(finished_run):
+    assert main(["--quiet", "eval", str(finished_run), "--conditions", "train", "--episodes", "2"]) == 0
+    record = json.loads((finished_run / "eval.json").read_text())
+    assert len(record["per_condition"]) == 3 and record["overall"]["episodes"] == 6
+    for summary in record["per_condition"] + [record["overall"]]:
+        assert {"success_rate", "mean_final_distance", "max_final_distance", "mean_cost"} <= set(summary)
+        assert 0.0 <= summary["success_rate"] <= 1.0
+        assert summary["max_final_distance"] >= summary["mean_final_distance"]
+
+
+def test_export_runs_with_torch_alone(finished_run, tmp_path):
+    out = tmp_path / "policy.pt"
+    assert main(["--quiet", "export", str(finished_run), "--out", str(out)]) == 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # torch.jit is deprecated in favour of torch.export
+        scripted = torch.jit.load(str(out))
+    obs = torch.tensor([[0.3, -0.2, 0.0, 0.1]], dtype=torch.float32)
+    action = scripted(obs)
+    assert action.shape == (1, 2) and torch.isfinite(action).all()
+
+
+def test_eval_of_a_run_without_policy_is_one_line_exit_2(experiment, tmp_path, capsys):
+    root, exp = experiment
+    traj_exp = tmp_path / "traj"
+    traj_exp.mkdir()
+    (traj_exp / "experiment.toml").write_text('task = "point_mass_mdgps_test"\nalgorithm = "traj_opt"\niterations = 1\n')
+    run_dir = tmp_path / "traj_run"
+    assert main(["--quiet", "run", str(traj_exp), "--out", str(run_dir)]) == 0
+    capsys.readouterr()
+    assert main(["eval", str(run_dir)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "trains no global policy" in err and len(err.splitlines()) == 1
+    assert not (run_dir / "eval.json").exists()
+
+
+def test_eval_with_corrupt_or_mismatched_policy(finished_run, tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    shutil.copytree(finished_run, run_dir)
+    (run_dir / "eval.json").unlink(missing_ok=True)
+    last = sorted((run_dir / "checkpoints").glob("iteration_*"))[-1]
+    config = json.loads((run_dir / "config.json").read_text())
+    config["algorithm"]["policy"]["network"]["hidden"] = [16]
+    (run_dir / "config.json").write_text(json.dumps(config))
+    assert main(["eval", str(run_dir)]) == 2
+    assert "does not fit" in capsys.readouterr().err
+    shutil.copy(finished_run / "config.json", run_dir / "config.json")
+    (last / "policy.safetensors").write_bytes(b"garbage")
+    assert main(["eval", str(run_dir)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "policy file" in err and len(err.splitlines()) == 1
+    assert not (run_dir / "eval.json").exists()
+
+
+def test_eval_video_needs_a_known_suffix(finished_run, capsys):
+    assert main(["eval", str(finished_run), "--video", str(finished_run / "clip.avi")]) == 2
+    assert ".mp4 or .gif" in capsys.readouterr().err
+
+
+def test_linearisation_recovers_a_linear_policy():
+    rng = np.random.default_rng(0)
+    N, T, dX, dU = 6, 12, 4, 2
+    A = rng.standard_normal((dU, dX))
+    b = rng.standard_normal(dU)
+    X = rng.standard_normal((N, T, dX))
+    mean = X @ A.T + b
+    config = PolicyLinearizationConfig(max_clusters=2, min_points_per_cluster=20, regularization=1e-9)
+    prior = fit_policy_prior([X], [mean], seed=0, previous=None, config=config)
+    policy_cov = 0.1 * np.eye(dU)
+    linearized = linearize_policy(X, mean, policy_cov, prior, config)
+    np.testing.assert_allclose(linearized.K, np.broadcast_to(A, (T, dU, dX)), atol=1e-4)
+    np.testing.assert_allclose(linearized.k, np.broadcast_to(b, (T, dU)), atol=1e-4)
+    np.testing.assert_allclose(linearized.cov, np.broadcast_to(policy_cov, (T, dU, dU)), atol=1e-4)
