@@ -10,9 +10,9 @@ import numpy as np
 from gps.algorithms.global_policy import ObservingPolicy, build_global_policy, observed_indices
 from gps.algorithms.mdgps import POLICY_FILE, load_policy_into
 from gps.errors import UserError
-from gps.experiment import ExperimentConfig, config_from_json
-from gps.io import atomic_write_json, load_json, read_jsonl
-from gps.runner import CONFIG_FILE, METRICS_FILE, SUCCESS_DISTANCE, checkpoint_path
+from gps.experiment import ExperimentConfig
+from gps.io import atomic_write_json
+from gps.runner import SUCCESS_DISTANCE, checkpoint_path, read_run
 
 EVAL_FILE = "eval.json"
 EXPORT_FILE = "policy_torchscript.pt"
@@ -20,17 +20,8 @@ EXPORT_FILE = "policy_torchscript.pt"
 
 def load_run(run_dir: Path) -> tuple[ExperimentConfig, int]:
     """The run's config and its last completed iteration."""
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise UserError(f"run folder {run_dir} does not exist")
-    saved = load_json(run_dir / CONFIG_FILE, "run config")
-    if not isinstance(saved, dict):
-        raise UserError(f"run config {run_dir / CONFIG_FILE} is malformed")
-    config = config_from_json(saved)
-    records = read_jsonl(run_dir / METRICS_FILE)
-    if not records:
-        raise UserError(f"run {run_dir} has no completed iteration")
-    return config, int(records[-1]["iteration"])
+    config, last = read_run(run_dir)
+    return config, int(last["iteration"])
 
 
 def policy_config(config: ExperimentConfig):

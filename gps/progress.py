@@ -35,23 +35,20 @@ class ProgressDisplay:
         if self.quiet:
             return
         seconds = record["seconds"]
-        title = (f"iteration {record['iteration']}  ·  episodes {record['episodes_total']}  ·  "
-                 + "  ".join(f"{name} {value:.2f}s" for name, value in seconds.items()))
+        title = (f"iteration {record['iteration']} · {record['episodes_total']} episodes · "
+                 + " ".join(f"{name} {value:.2f}s" for name, value in seconds.items()))
         table = Table(title=title, title_justify="left", show_edge=False, pad_edge=False)
-        columns = [("cond", "cost", "final dist [m]")]
-        for column in ("condition", "cost", "final dist [m]", "kl / target", "eta", "step mult"):
+        for column in ("cond", "cost", "dist [m]", "kl/target", "eta", "step"):
             table.add_column(column, justify="right")
-        for key in ("policy_final_distance",):
-            if key in record:
-                table.add_column("policy dist [m]", justify="right")
+        if "policy_final_distance" in record:
+            table.add_column("policy dist [m]", justify="right")
         for m, cost in enumerate(record["cost"]):
             row = [str(m), f"{cost:.2f}", f"{record['final_distance'][m]:.4f}",
-                   f"{record['kl'][m]:.2f} / {record['kl_target'][m]:.2f}", f"{record['eta'][m]:.3g}",
-                   f"{record['step_mult'][m]:.3g}"]
+                   f"{record['kl'][m]:.1f}/{record['kl_target'][m]:.1f}", f"{record['eta'][m]:.2g}",
+                   f"{record['step_mult'][m]:.2g}"]
             if "policy_final_distance" in record:
                 row.append(f"{record['policy_final_distance'][m]:.4f}")
             table.add_row(*row)
-        del columns
         self.console.print(table)
 
     def evaluation(self, record: dict) -> None:

@@ -190,8 +190,8 @@ def start_run(config: ExperimentConfig, run_dir: Path, overrides: list[str], exp
     return run_dir
 
 
-def resume_run(run_dir: Path, iterations: int | None, display: ProgressDisplay) -> Path:
-    """Continue a run from its last completed iteration."""
+def read_run(run_dir: Path) -> tuple[ExperimentConfig, dict]:
+    """A run folder's saved config and its last ``metrics.jsonl`` record (the last completed iteration)."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise UserError(f"run folder {run_dir} does not exist")
@@ -201,10 +201,17 @@ def resume_run(run_dir: Path, iterations: int | None, display: ProgressDisplay) 
     config = config_from_json(saved)
     records = read_jsonl(run_dir / METRICS_FILE)
     if not records:
-        raise UserError(f"run {run_dir} has no completed iteration to resume from ({METRICS_FILE} is empty)")
+        raise UserError(f"run {run_dir} has no completed iteration ({METRICS_FILE} is empty)")
     last = records[-1]
     if not isinstance(last, dict) or not isinstance(last.get("iteration"), int):
         raise UserError(f"{run_dir / METRICS_FILE}: last line has no iteration number")
+    return config, last
+
+
+def resume_run(run_dir: Path, iterations: int | None, display: ProgressDisplay) -> Path:
+    """Continue a run from its last completed iteration."""
+    run_dir = Path(run_dir)
+    config, last = read_run(run_dir)
     stop = iterations if iterations is not None else config.iterations
     run = _build(run_dir, config, display)
     state = run.load_checkpoint(last["iteration"])

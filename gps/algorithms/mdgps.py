@@ -23,7 +23,7 @@ from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_a
 from gps.algorithms.global_policy import (GlobalPolicyConfig, ObservingPolicy, build_global_policy,
                                           controller_targets, observed_indices, policy_inputs)
 from gps.algorithms.initial import InitialControllerConfig, initial_controllers
-from gps.algorithms.traj_opt import DynamicsFitter, laplace_costs, sample_costs
+from gps.algorithms.traj_opt import DynamicsFitter, fit_local_models, laplace_costs
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
@@ -154,13 +154,8 @@ class MDGPS:
     def iterate(self, state: MDGPSState, samples: list[SampleBatch], iteration: int,
                 seed: int) -> tuple[MDGPSState, IterationReport]:
         seconds: dict[str, float] = {}
-        clock = time.perf_counter()
-        priors, dynamics = self.fitter.update(state.priors, samples, seed, iteration)
-        seconds["dynamics"] = time.perf_counter() - clock
-
-        clock = time.perf_counter()
-        costs, sample_cost = sample_costs(self.task, samples)
-        seconds["cost"] = time.perf_counter() - clock
+        priors, dynamics, costs, sample_cost = fit_local_models(self.fitter, self.task, state.priors, samples,
+                                                                seed, iteration, seconds)
 
         policy, trainer = state.policy, PolicyTrainer(self.config.policy.sstep)
         inputs = policy_inputs(samples, self.observed, policy.uses_images)

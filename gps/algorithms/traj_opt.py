@@ -127,6 +127,23 @@ class DynamicsFitter:
         return priors, dynamics
 
 
+def fit_local_models(fitter: DynamicsFitter, task: Task, priors, samples: list[SampleBatch], seed: int,
+                     iteration: int, seconds: dict[str, float]):
+    """What every algorithm fits first: priors and dynamics, then the cost expansions.
+
+    Returns:
+        (priors, dynamics, quadratic costs, mean sample cost (M,)); records ``seconds["dynamics"]``
+        and ``seconds["cost"]``.
+    """
+    started = time.perf_counter()
+    priors, dynamics = fitter.update(priors, samples, seed, iteration)
+    seconds["dynamics"] = time.perf_counter() - started
+    started = time.perf_counter()
+    costs, sample_cost = sample_costs(task, samples)
+    seconds["cost"] = time.perf_counter() - started
+    return priors, dynamics, costs, sample_cost
+
+
 def _mixture_seed(seed: int, iteration: int, condition: int) -> int:
     return int(np.random.SeedSequence([seed, iteration, 1, condition]).generate_state(1)[0])
 
@@ -156,14 +173,8 @@ class TrajOpt:
                 seed: int) -> tuple[TrajOptState, IterationReport]:
         """Fit dynamics to the samples, adapt the step, and solve the KL-constrained LQR."""
         seconds: dict[str, float] = {}
-        started = time.perf_counter()
-        priors, dynamics = self.fitter.update(state.priors, samples, seed, iteration)
-        seconds["dynamics"] = time.perf_counter() - started
-
-        started = time.perf_counter()
-        costs, sample_cost = sample_costs(self.task, samples)
-        seconds["cost"] = time.perf_counter() - started
-
+        priors, dynamics, costs, sample_cost = fit_local_models(self.fitter, self.task, state.priors, samples,
+                                                                seed, iteration, seconds)
         started = time.perf_counter()
         step_mult = state.step_mult
         if state.last is not None:

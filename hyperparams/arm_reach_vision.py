@@ -1,0 +1,69 @@
+"""Hyperparameters of arm_reach_vision: MDGPS distils the Panda reach into a visuomotor (image) policy.
+
+The task: the arm and costs of arm_reach, but every target lies on the horizontal plane
+z = 0.30 m (like objects on a table), x 0.35–0.55 m, |y| < 0.25 m. One fixed camera cannot tell
+where along its ray a point lies; with the targets on a known plane the target's position in the
+image determines it. Training conditions are 16 such targets (seed 7), each reachable by inverse
+kinematics from its initial configuration (the 4 initial configurations of arm_reach in turn); the
+8 held-out test conditions (seed 1234, ``gps eval --conditions test``) lie at least 3 cm from every
+training target.
+
+What each part sees: the local controllers (C-step) use the full state — joint angles and
+velocities and the end-effector points relative to the target. The global policy sees ONLY the
+48×48 RGB image of the fixed ``workspace`` camera and the joint angles and velocities; the
+target position reaches it only through the image (a conv net with a spatial-softmax layer,
+whose keypoints must find the red target sphere).
+
+Sizes are chosen so a 12-iteration run fits well inside 30 minutes on 2 CPU cores: 48×48
+images, three 16-channel 3×3 convolutions (the first with stride 2, so 24×24 feature maps and
+16 keypoints), batch 64, 1000 S-step gradient steps per iteration on 1 torch thread
+(≈17 ms per step; 2 threads are many times slower on a shared 2-core machine).
+"""
+
+import dataclasses
+
+from agents.panda.camera import CameraConfig
+from agents.panda.conditions import planar_reach_conditions
+from gps.algorithms.global_policy import GlobalPolicyConfig
+from gps.algorithms.mdgps import MDGPSConfig
+from gps.policy_opt.linearization import PolicyLinearizationConfig
+from gps.policy_opt.networks import NetworkConfig
+from gps.policy_opt.trainer import SStepConfig
+from hyperparams import arm_reach
+
+#: The table plane and the region of it the targets are drawn from, metres (all in the camera's view).
+PLANE_HEIGHT = 0.30
+X_RANGE = (0.35, 0.55)
+Y_RANGE = (-0.25, 0.25)
+NUM_TRAIN = 16
+NUM_TEST = 8
+
+_train = planar_reach_conditions(NUM_TRAIN, seed=7, height=PLANE_HEIGHT, x_range=X_RANGE, y_range=Y_RANGE)
+_test = planar_reach_conditions(NUM_TEST, seed=1234, height=PLANE_HEIGHT, x_range=X_RANGE, y_range=Y_RANGE,
+                                min_separation=0.03, exclude=_train)
+
+task = dataclasses.replace(
+    arm_reach.task,
+    agent=dataclasses.replace(arm_reach.task.agent, conditions=_train, camera=CameraConfig(height=48, width=48)),
+    samples_per_condition=5,
+    test_conditions=_test,
+)
+
+_traj_opt = arm_reach.algorithms["traj_opt"]
+
+algorithms = {
+    "mdgps": MDGPSConfig(
+        dynamics=_traj_opt.dynamics,
+        lqr=_traj_opt.lqr,
+        step_size=dataclasses.replace(_traj_opt.step_size, base_kl_step=1.0, max_step_mult=10.0),
+        initial_controller=_traj_opt.initial_controller,
+        policy=GlobalPolicyConfig(
+            network=NetworkConfig(kind="visuomotor", conv_channels=(16, 16, 16), kernel_size=3, first_stride=2,
+                                  num_kp=None, hidden=(128, 128)),
+            observed_state=("joint_pos", "joint_vel"),
+            sstep=SStepConfig(learning_rate=1e-3, batch_size=64, iterations=1000, num_threads=1),
+        ),
+        policy_linearization=PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0),
+        sample_on_policy=False,
+    ),
+}
