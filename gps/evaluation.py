@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from gps.algorithms.global_policy import ObservingPolicy, build_global_policy, observed_indices
-from gps.algorithms.mdgps import POLICY_FILE, load_policy_into
+from gps.algorithms.global_policy import POLICY_FILE, load_policy_into
 from gps.errors import UserError
 from gps.experiment import ExperimentConfig
 from gps.io import atomic_write_json

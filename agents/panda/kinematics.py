@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from agents.panda.assets import package_dirs, panda_urdf_path
+from agents.panda.assets import panda_urdf_path
 from agents.panda.model import EE_SITES, FINGER_JOINTS, HAND_BODY
 
 

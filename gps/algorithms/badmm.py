@@ -47,24 +47,21 @@ import numpy as np
 
 from gps.algorithms.base import IterationReport
 from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_arrays, dynamics_from_arrays,
-                                       dynamics_to_arrays, priors_from_arrays, priors_to_arrays,
-                                       quadratic_costs_from_arrays, quadratic_costs_to_arrays, read_state,
-                                       require, write_state)
-from gps.algorithms.global_policy import (GlobalPolicyConfig, ObservingPolicy, build_global_policy,
-                                          controller_targets, observed_indices, policy_inputs)
+                                       dynamics_to_arrays, quadratic_costs_from_arrays, quadratic_costs_to_arrays,
+                                       require)
+from gps.algorithms.global_policy import (GlobalPolicyAlgorithm, GlobalPolicyConfig, controller_targets,
+                                          linearize_global_policy, policy_inputs, stream_seed)
 from gps.algorithms.initial import InitialControllerConfig, initial_controllers
-from gps.algorithms.mdgps import POLICY_FILE, load_policy_into
-from gps.algorithms.traj_opt import DynamicsFitter, LastIteration, laplace_costs, sample_costs
+from gps.algorithms.traj_opt import LastIteration, laplace_costs, sample_costs
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.mixture_prior import NormalisedMixture
 from gps.dynamics.prior import DynamicsPrior, DynamicsPriorConfig
 from gps.errors import UserError
-from gps.policy_opt.linearization import PolicyLinearizationConfig, fit_policy_prior, linearize_policy
-from gps.policy_opt.policy import GlobalPolicy, PolicyInputs
-from gps.policy_opt.trainer import PolicyTrainer, SStepResult
+from gps.policy_opt.linearization import PolicyLinearizationConfig
+from gps.policy_opt.policy import GlobalPolicy
+from gps.policy_opt.trainer import PolicyTrainer
 from gps.samples import SampleBatch
-from gps.task import Task
 from gps.traj_opt.batch import ControllerBatch
 from gps.traj_opt.dual import KLConstrainedLQR
 from gps.traj_opt.forward import Marginals
@@ -268,68 +265,18 @@ def dual_targets(samples: Sequence[SampleBatch], controllers: Sequence[LinearGau
     return mean - np.concatenate(shifts), precision, np.concatenate(weights)
 
 
-def linearize_global_policy(policy: GlobalPolicy, inputs: PolicyInputs, samples: Sequence[SampleBatch],
-                            previous: NormalisedMixture | None, seed: int | None,
-                            config: PolicyLinearizationConfig, policy_mean: np.ndarray | None = None):
-    """π̄_i per condition around its samples; the mixture prior is refitted unless ``seed`` is None.
-
-    Args:
-        policy_mean: μ_θ(o) at the samples, (num, dU), if already computed.
-    Returns:
-        (prior, linearizations): the mixture over [x; μ_θ] and M controllers K̄ (T, dU, dX).
-    """
-    flat_mean = policy.mean_actions(inputs) if policy_mean is None else policy_mean
-    means, start = [], 0
-    for batch in samples:
-        means.append(flat_mean[start:start + batch.N * batch.T].reshape(batch.N, batch.T, -1))
-        start += batch.N * batch.T
-    X = [batch.X for batch in samples]
-    prior = previous if seed is None else fit_policy_prior(X, means, seed, previous, config)
-    linearizations = tuple(linearize_policy(x, mu, policy.covariance, prior, config) for x, mu in zip(X, means))
-    return prior, linearizations
-
-
-def _seed(seed: int, iteration: int, stream: int) -> int:
-    return int(np.random.SeedSequence([seed, iteration, stream]).generate_state(1)[0])
-
-
-class BADMM:
+class BADMM(GlobalPolicyAlgorithm):
     """BADMM guided policy search with the shared iteration interface of ``TrajOpt`` and ``MDGPS``."""
 
     name = "badmm"
 
-    def __init__(self, config: BADMMConfig, task: Task) -> None:
-        self.config = config
-        self.task = task
-        self.n_conditions = task.agent.n_conditions
-        self.fitter = DynamicsFitter(config.dynamics, per_condition=True)
-        try:
-            self.observed = observed_indices(task.agent.layout, config.policy.observed_state)
-        except ValueError as error:
-            raise UserError(f"algorithm.policy.{error}") from None
-
-    # -- the iteration ----------------------------------------------------------------------------------
-
     def initial_state(self) -> BADMMState:
         M, agent = self.n_conditions, self.task.agent
-        try:
-            policy = build_global_policy(self.config.policy, self.task)
-        except ValueError as error:
-            raise UserError(str(error)) from None
+        policy = self.new_policy()
         return BADMMState(controllers=initial_controllers(self.config.initial_controller, self.task),
                           eta=np.full(M, self.config.initial_eta), step_mult=np.full(M, self.config.initial_step_mult),
                           priors=self.fitter.empty_priors(M), policy=policy, dual=np.zeros((M, agent.T, agent.dU)),
                           policy_weight=np.full((M, agent.T), self.config.initial_policy_weight))
-
-    def global_policy(self, state: BADMMState) -> ObservingPolicy | None:
-        """The trained global policy as the agent rolls it out; None before the first S-step."""
-        return ObservingPolicy(state.policy, self.observed) if state.policy.normalization_fitted else None
-
-    def sampling_policies(self, state: BADMMState):
-        policy = self.global_policy(state)
-        if self.config.sample_on_policy and policy is not None:
-            return [policy] * self.n_conditions
-        return list(state.controllers)
 
     def iterate(self, state: BADMMState, samples: list[SampleBatch], iteration: int,
                 seed: int) -> tuple[BADMMState, IterationReport]:
@@ -355,7 +302,7 @@ class BADMM:
 
         clock = time.perf_counter()
         policy_prior, linearizations = linearize_global_policy(policy, inputs, samples, state.policy_prior,
-                                                               _seed(seed, iteration, 2), config.policy_linearization)
+                                                               stream_seed(seed, iteration, 2), config.policy_linearization)
         seconds["policy_fit"] += time.perf_counter() - clock
 
         step_mult = state.step_mult
@@ -433,47 +380,23 @@ class BADMM:
     # -- checkpoints -------------------------------------------------------------------------------------
 
     def save_checkpoint(self, state: BADMMState, folder: Path) -> None:
-        arrays: dict[str, np.ndarray] = {"eta": state.eta, "step_mult": np.asarray(state.step_mult),
-                                         "dual": state.dual, "policy_weight": state.policy_weight}
-        arrays.update(controllers_to_arrays(state.controllers, "controller"))
-        arrays.update(priors_to_arrays(state.priors, "prior"))
-        if state.policy_prior is not None:
-            arrays.update(state.policy_prior.to_arrays("policy_prior/"))
+        arrays: dict[str, np.ndarray] = {"dual": state.dual, "policy_weight": state.policy_weight}
         if state.last is not None:
             arrays.update(controllers_to_arrays(state.last.controllers, "last/controller"))
             arrays.update(dynamics_to_arrays(state.last.dynamics, "last/dynamics"))
             arrays.update(quadratic_costs_to_arrays(state.last.costs, "last/cost"))
-        meta = {"algorithm": self.name, "n_conditions": self.n_conditions, "has_last": state.last is not None,
-                "has_policy_prior": state.policy_prior is not None}
-        write_state(folder, arrays, meta)
-        state.policy.save(folder / POLICY_FILE)
+        self.save_common(state, folder, arrays, {"has_last": state.last is not None})
 
     def load_checkpoint(self, folder: Path) -> BADMMState:
-        arrays, meta = read_state(folder)
-        if meta.get("algorithm") != self.name:
-            raise UserError(f"checkpoint is from algorithm {meta.get('algorithm')!r}, not {self.name!r}")
-        M = self.n_conditions
-        if meta.get("n_conditions") != M:
-            raise UserError(f"checkpoint has {meta.get('n_conditions')} conditions, the task has {M}")
-        agent = self.task.agent
-        shape = (agent.T, agent.dU, agent.layout.dim)
-        policy = load_policy_into(build_global_policy(self.config.policy, self.task), folder / POLICY_FILE)
-        policy_prior = None
-        if meta.get("has_policy_prior"):
-            try:
-                policy_prior = NormalisedMixture.from_arrays(arrays, "policy_prior/")
-            except (KeyError, ValueError) as error:
-                raise UserError(f"checkpoint policy prior is malformed ({error})") from None
+        arrays, meta, fields = self.load_common(folder)
+        M, agent = self.n_conditions, self.task.agent
         last = None
         if meta.get("has_last"):
-            last = LastIteration(controllers=controllers_from_arrays(arrays, "last/controller", M, shape),
+            last = LastIteration(controllers=controllers_from_arrays(arrays, "last/controller", M, self.controller_shape),
                                  dynamics=dynamics_from_arrays(arrays, "last/dynamics", M),
                                  costs=quadratic_costs_from_arrays(arrays, "last/cost", M))
         policy_weight = require(arrays, "policy_weight", (M, agent.T))
         if not (policy_weight > 0).all():
             raise UserError("checkpoint array 'policy_weight' has entries ≤ 0")
-        return BADMMState(controllers=controllers_from_arrays(arrays, "controller", M, shape),
-                          eta=require(arrays, "eta", (M,)), step_mult=require(arrays, "step_mult", (M,)),
-                          priors=priors_from_arrays(arrays, "prior", M, self.config.dynamics), policy=policy,
-                          dual=require(arrays, "dual", (M, agent.T, agent.dU)), policy_weight=policy_weight,
-                          policy_prior=policy_prior, last=last)
+        return BADMMState(**fields, dual=require(arrays, "dual", (M, agent.T, agent.dU)),
+                          policy_weight=policy_weight, last=last)

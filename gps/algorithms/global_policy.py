@@ -3,10 +3,18 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
+from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_arrays, priors_from_arrays,
+                                       priors_to_arrays, read_state, require, write_state)
+from gps.algorithms.traj_opt import DynamicsFitter
 from gps.controllers.linear_gaussian import LinearGaussianController
+from gps.dynamics.mixture_prior import NormalisedMixture
+from gps.errors import UserError
+from gps.policy_opt.linearization import PolicyLinearizationConfig, fit_policy_prior, linearize_policy
 from gps.policy_opt.networks import NetworkConfig
 from gps.policy_opt.policy import GlobalPolicy, PolicyInputs
 from gps.policy_opt.trainer import SStepConfig
@@ -14,6 +22,7 @@ from gps.samples import SampleBatch, StateLayout
 from gps.task import Task
 
 FULL_STATE = ("joint_pos", "joint_vel", "ee_points", "ee_point_vel")
+POLICY_FILE = "policy.safetensors"
 
 
 @dataclass(frozen=True)
@@ -101,3 +110,115 @@ def controller_targets(samples: list[SampleBatch], controllers: tuple[LinearGaus
         precisions.append(np.broadcast_to(controller.inv_cov[None], (batch.N,) + controller.inv_cov.shape)
                           .reshape(-1, controller.dU, controller.dU))
     return np.concatenate(means), np.concatenate(precisions)
+
+
+def linearize_global_policy(policy: GlobalPolicy, inputs: PolicyInputs, samples: Sequence[SampleBatch],
+                            previous: NormalisedMixture | None, seed: int | None,
+                            config: PolicyLinearizationConfig, policy_mean: np.ndarray | None = None):
+    """π̄_i per condition around its samples; the mixture prior is refitted unless ``seed`` is None.
+
+    Args:
+        policy_mean: μ_θ(o) at the samples, (num, dU), if already computed.
+    Returns:
+        (prior, linearizations): the mixture over [x; μ_θ] and M controllers K̄ (T, dU, dX).
+    """
+    flat_mean = policy.mean_actions(inputs) if policy_mean is None else policy_mean
+    means, start = [], 0
+    for batch in samples:
+        means.append(flat_mean[start:start + batch.N * batch.T].reshape(batch.N, batch.T, -1))
+        start += batch.N * batch.T
+    X = [batch.X for batch in samples]
+    prior = previous if seed is None else fit_policy_prior(X, means, seed, previous, config)
+    linearizations = tuple(linearize_policy(x, mu, policy.covariance, prior, config) for x, mu in zip(X, means))
+    return prior, linearizations
+
+
+def stream_seed(seed: int, iteration: int, stream: int) -> int:
+    """A 32-bit seed for one random stream of one iteration (resuming needs no RNG state)."""
+    return int(np.random.SeedSequence([seed, iteration, stream]).generate_state(1)[0])
+
+
+def load_policy_into(policy: GlobalPolicy, path: Path) -> GlobalPolicy:
+    """Load saved weights into a policy of the expected shape; a mismatch or corrupt file is a UserError."""
+    if not path.is_file():
+        raise UserError(f"policy file {path} is missing")
+    try:
+        policy.load_state(path)
+    except (ValueError, OSError, RuntimeError) as error:
+        raise UserError(f"policy file {path} does not fit this task's policy or is corrupt ({error})") from None
+    return policy
+
+
+class GlobalPolicyAlgorithm:
+    """What MDGPS and BADMM share: local models per condition, a global policy, their checkpoints.
+
+    Subclasses set ``name`` and implement ``initial_state`` and ``iterate``; their states carry the
+    fields ``controllers``, ``eta``, ``step_mult``, ``priors``, ``policy`` and ``policy_prior``.
+    """
+
+    name = "global_policy"
+
+    def __init__(self, config, task: Task) -> None:
+        self.config = config
+        self.task = task
+        self.n_conditions = task.agent.n_conditions
+        self.fitter = DynamicsFitter(config.dynamics, per_condition=True)
+        try:
+            self.observed = observed_indices(task.agent.layout, config.policy.observed_state)
+        except ValueError as error:
+            raise UserError(f"algorithm.policy.{error}") from None
+
+    def new_policy(self) -> GlobalPolicy:
+        try:
+            return build_global_policy(self.config.policy, self.task)
+        except ValueError as error:
+            raise UserError(str(error)) from None
+
+    def global_policy(self, state) -> ObservingPolicy | None:
+        """The trained global policy as the agent rolls it out; None before the first S-step."""
+        return ObservingPolicy(state.policy, self.observed) if state.policy.normalization_fitted else None
+
+    def sampling_policies(self, state):
+        policy = self.global_policy(state)
+        if self.config.sample_on_policy and policy is not None:
+            return [policy] * self.n_conditions
+        return list(state.controllers)
+
+    def save_common(self, state, folder: Path, arrays: dict[str, np.ndarray], meta: dict) -> None:
+        """Write the shared fields plus ``arrays``/``meta`` (the subclass's own) and the policy."""
+        arrays = {"eta": state.eta, "step_mult": np.asarray(state.step_mult), **arrays}
+        arrays.update(controllers_to_arrays(state.controllers, "controller"))
+        arrays.update(priors_to_arrays(state.priors, "prior"))
+        if state.policy_prior is not None:
+            arrays.update(state.policy_prior.to_arrays("policy_prior/"))
+        meta = {"algorithm": self.name, "n_conditions": self.n_conditions,
+                "has_policy_prior": state.policy_prior is not None, **meta}
+        write_state(folder, arrays, meta)
+        state.policy.save(folder / POLICY_FILE)
+
+    def load_common(self, folder: Path) -> tuple[dict[str, np.ndarray], dict, dict]:
+        """Read a checkpoint: (arrays, meta, the shared state fields as keyword arguments)."""
+        arrays, meta = read_state(folder)
+        if meta.get("algorithm") != self.name:
+            raise UserError(f"checkpoint is from algorithm {meta.get('algorithm')!r}, not {self.name!r}")
+        M = self.n_conditions
+        if meta.get("n_conditions") != M:
+            raise UserError(f"checkpoint has {meta.get('n_conditions')} conditions, the task has {M}")
+        policy_prior = None
+        if meta.get("has_policy_prior"):
+            try:
+                policy_prior = NormalisedMixture.from_arrays(arrays, "policy_prior/")
+            except (KeyError, ValueError) as error:
+                raise UserError(f"checkpoint policy prior is malformed ({error})") from None
+        fields = {
+            "controllers": controllers_from_arrays(arrays, "controller", M, self.controller_shape),
+            "eta": require(arrays, "eta", (M,)), "step_mult": require(arrays, "step_mult", (M,)),
+            "priors": priors_from_arrays(arrays, "prior", M, self.config.dynamics),
+            "policy": load_policy_into(self.new_policy(), folder / POLICY_FILE), "policy_prior": policy_prior,
+        }
+        return arrays, meta, fields
+
+    @property
+    def controller_shape(self) -> tuple[int, int, int]:
+        agent = self.task.agent
+        return agent.T, agent.dU, agent.layout.dim

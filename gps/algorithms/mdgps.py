@@ -17,31 +17,28 @@ import numpy as np
 
 from gps.algorithms.base import IterationReport
 from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_arrays, dynamics_from_arrays,
-                                       dynamics_to_arrays, priors_from_arrays, priors_to_arrays,
-                                       quadratic_costs_from_arrays, quadratic_costs_to_arrays, read_state,
-                                       require, write_state)
-from gps.algorithms.global_policy import (GlobalPolicyConfig, ObservingPolicy, build_global_policy,
-                                          controller_targets, observed_indices, policy_inputs)
+                                       dynamics_to_arrays, quadratic_costs_from_arrays, quadratic_costs_to_arrays)
+from gps.algorithms.global_policy import (POLICY_FILE, GlobalPolicyAlgorithm, GlobalPolicyConfig,
+                                          controller_targets, linearize_global_policy, load_policy_into,
+                                          policy_inputs, stream_seed)
 from gps.algorithms.initial import InitialControllerConfig, initial_controllers
-from gps.algorithms.traj_opt import DynamicsFitter, fit_local_models, laplace_costs
+from gps.algorithms.traj_opt import fit_local_models, laplace_costs
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
 from gps.dynamics.mixture_prior import NormalisedMixture
 from gps.dynamics.prior import DynamicsPrior, DynamicsPriorConfig
-from gps.errors import UserError
-from gps.policy_opt.linearization import PolicyLinearizationConfig, fit_policy_prior, linearize_policy
+from gps.policy_opt.linearization import PolicyLinearizationConfig
 from gps.policy_opt.policy import GlobalPolicy
 from gps.policy_opt.trainer import PolicyTrainer
 from gps.samples import SampleBatch
-from gps.task import Task
-from gps.traj_opt.batch import ControllerBatch, DynamicsBatch
+from gps.traj_opt.batch import ControllerBatch
 from gps.traj_opt.dual import KLConstrainedLQR
-from gps.traj_opt.forward import forward_pass
 from gps.traj_opt.kl import trajectory_kl
 from gps.traj_opt.step_size import StepSizeConfig, adapt_step_mult, kl_target
 
-POLICY_FILE = "policy.safetensors"
+__all__ = ["MDGPS", "MDGPSConfig", "MDGPSState", "POLICY_FILE", "load_policy_into"]
+
 
 
 @dataclass(frozen=True)
@@ -110,46 +107,18 @@ class MDGPSState:
     last: LastMDGPSIteration | None = None
 
 
-def _seed(seed: int, iteration: int, stream: int) -> int:
-    return int(np.random.SeedSequence([seed, iteration, stream]).generate_state(1)[0])
-
-
-class MDGPS:
+class MDGPS(GlobalPolicyAlgorithm):
     """Mirror-descent GPS with the shared iteration interface of ``TrajOpt``."""
 
     name = "mdgps"
-
-    def __init__(self, config: MDGPSConfig, task: Task) -> None:
-        self.config = config
-        self.task = task
-        self.n_conditions = task.agent.n_conditions
-        self.fitter = DynamicsFitter(config.dynamics, per_condition=True)
-        try:
-            self.observed = observed_indices(task.agent.layout, config.policy.observed_state)
-        except ValueError as error:
-            raise UserError(f"algorithm.policy.{error}") from None
 
     # -- the iteration ----------------------------------------------------------------------------------
 
     def initial_state(self) -> MDGPSState:
         M = self.n_conditions
-        try:
-            policy = build_global_policy(self.config.policy, self.task)
-        except ValueError as error:
-            raise UserError(str(error)) from None
         return MDGPSState(controllers=initial_controllers(self.config.initial_controller, self.task),
                           eta=np.full(M, self.config.initial_eta), step_mult=np.full(M, self.config.initial_step_mult),
-                          priors=self.fitter.empty_priors(M), policy=policy)
-
-    def global_policy(self, state: MDGPSState) -> ObservingPolicy | None:
-        """The trained global policy as the agent rolls it out; None before the first S-step."""
-        return ObservingPolicy(state.policy, self.observed) if state.policy.normalization_fitted else None
-
-    def sampling_policies(self, state: MDGPSState):
-        policy = self.global_policy(state)
-        if self.config.sample_on_policy and policy is not None:
-            return [policy] * self.n_conditions
-        return list(state.controllers)
+                          priors=self.fitter.empty_priors(M), policy=self.new_policy())
 
     def iterate(self, state: MDGPSState, samples: list[SampleBatch], iteration: int,
                 seed: int) -> tuple[MDGPSState, IterationReport]:
@@ -168,7 +137,7 @@ class MDGPS:
 
         clock = time.perf_counter()
         policy_prior, linearizations = self.linearize(policy, inputs, samples, state.policy_prior,
-                                                      _seed(seed, iteration, 2))
+                                                      stream_seed(seed, iteration, 2))
         seconds["policy_fit"] = time.perf_counter() - clock
 
         clock = time.perf_counter()
@@ -208,16 +177,7 @@ class MDGPS:
     def linearize(self, policy: GlobalPolicy, inputs, samples: list[SampleBatch],
                   previous: NormalisedMixture | None, seed: int | None):
         """Refit the policy prior (unless ``seed`` is None: reuse ``previous``) and linearise per condition."""
-        config = self.config.policy_linearization
-        flat_mean = policy.mean_actions(inputs)
-        means, start = [], 0
-        for batch in samples:
-            means.append(flat_mean[start:start + batch.N * batch.T].reshape(batch.N, batch.T, -1))
-            start += batch.N * batch.T
-        X = [batch.X for batch in samples]
-        prior = previous if seed is None else fit_policy_prior(X, means, seed, previous, config)
-        linearizations = tuple(linearize_policy(x, mu, policy.covariance, prior, config) for x, mu in zip(X, means))
-        return prior, linearizations
+        return linearize_global_policy(policy, inputs, samples, previous, seed, self.config.policy_linearization)
 
     def adapted_step_mult(self, state: MDGPSState, linearizations, dynamics, costs) -> np.ndarray:
         """One multiplier for all conditions, from improvements averaged over conditions.
@@ -237,53 +197,20 @@ class MDGPS:
     # -- checkpoints -------------------------------------------------------------------------------------
 
     def save_checkpoint(self, state: MDGPSState, folder: Path) -> None:
-        arrays: dict[str, np.ndarray] = {"eta": state.eta, "step_mult": np.asarray(state.step_mult)}
-        arrays.update(controllers_to_arrays(state.controllers, "controller"))
-        arrays.update(priors_to_arrays(state.priors, "prior"))
-        if state.policy_prior is not None:
-            arrays.update(state.policy_prior.to_arrays("policy_prior/"))
+        arrays: dict[str, np.ndarray] = {}
         if state.last is not None:
             arrays.update(controllers_to_arrays(state.last.linearizations, "last/linearization"))
             arrays.update(dynamics_to_arrays(state.last.dynamics, "last/dynamics"))
             arrays.update(quadratic_costs_to_arrays(state.last.costs, "last/cost"))
-        meta = {"algorithm": self.name, "n_conditions": self.n_conditions, "has_last": state.last is not None,
-                "has_policy_prior": state.policy_prior is not None}
-        write_state(folder, arrays, meta)
-        state.policy.save(folder / POLICY_FILE)
+        self.save_common(state, folder, arrays, {"has_last": state.last is not None})
 
     def load_checkpoint(self, folder: Path) -> MDGPSState:
-        arrays, meta = read_state(folder)
-        if meta.get("algorithm") != self.name:
-            raise UserError(f"checkpoint is from algorithm {meta.get('algorithm')!r}, not {self.name!r}")
+        arrays, meta, fields = self.load_common(folder)
         M = self.n_conditions
-        if meta.get("n_conditions") != M:
-            raise UserError(f"checkpoint has {meta.get('n_conditions')} conditions, the task has {M}")
-        agent = self.task.agent
-        shape = (agent.T, agent.dU, agent.layout.dim)
-        policy = load_policy_into(build_global_policy(self.config.policy, self.task), folder / POLICY_FILE)
-        policy_prior = None
-        if meta.get("has_policy_prior"):
-            try:
-                policy_prior = NormalisedMixture.from_arrays(arrays, "policy_prior/")
-            except (KeyError, ValueError) as error:
-                raise UserError(f"checkpoint policy prior is malformed ({error})") from None
         last = None
         if meta.get("has_last"):
-            last = LastMDGPSIteration(linearizations=controllers_from_arrays(arrays, "last/linearization", M, shape),
-                                      dynamics=dynamics_from_arrays(arrays, "last/dynamics", M),
-                                      costs=quadratic_costs_from_arrays(arrays, "last/cost", M))
-        return MDGPSState(controllers=controllers_from_arrays(arrays, "controller", M, shape),
-                          eta=require(arrays, "eta", (M,)), step_mult=require(arrays, "step_mult", (M,)),
-                          priors=priors_from_arrays(arrays, "prior", M, self.config.dynamics), policy=policy,
-                          policy_prior=policy_prior, last=last)
-
-
-def load_policy_into(policy: GlobalPolicy, path: Path) -> GlobalPolicy:
-    """Load saved weights into a policy of the expected shape; a mismatch or corrupt file is a UserError."""
-    if not path.is_file():
-        raise UserError(f"policy file {path} is missing")
-    try:
-        policy.load_state(path)
-    except (ValueError, OSError, RuntimeError) as error:
-        raise UserError(f"policy file {path} does not fit this task's policy or is corrupt ({error})") from None
-    return policy
+            last = LastMDGPSIteration(
+                linearizations=controllers_from_arrays(arrays, "last/linearization", M, self.controller_shape),
+                dynamics=dynamics_from_arrays(arrays, "last/dynamics", M),
+                costs=quadratic_costs_from_arrays(arrays, "last/cost", M))
+        return MDGPSState(**fields, last=last)
