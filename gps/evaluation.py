@@ -13,6 +13,7 @@ from gps.errors import UserError
 from gps.experiment import ExperimentConfig
 from gps.io import atomic_write_json
 from gps.runner import SUCCESS_DISTANCE, checkpoint_path, read_run
+from gps.threads import single_threaded
 
 EVAL_FILE = "eval.json"
 EXPORT_FILE = "policy_torchscript.pt"
@@ -80,11 +81,12 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
     rollout_policy = ObservingPolicy(policy, observed_indices(task.agent.layout, config.algorithm.policy.observed_state))
     agent = task.agent
     batches, distances, costs = [], [], []
-    for condition in range(agent.n_conditions):
-        batch = agent.sample(rollout_policy, condition, np.zeros((1, agent.T, agent.dU)))
-        batches.append(batch)
-        distances.append(float(task.final_distance(batch)[0]))
-        costs.append(float(task.cost.evaluate(batch).l.sum()))
+    with single_threaded():
+        for condition in range(agent.n_conditions):
+            batch = agent.sample(rollout_policy, condition, np.zeros((1, agent.T, agent.dU)))
+            batches.append(batch)
+            distances.append(float(task.final_distance(batch)[0]))
+            costs.append(float(task.cost.evaluate(batch).l.sum()))
     distances_by_condition = np.array(distances).reshape(-1, episodes)
     costs_by_condition = np.array(costs).reshape(-1, episodes)
     record = {

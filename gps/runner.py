@@ -23,6 +23,7 @@ from gps.plots import plot_curves, plot_end_effector_paths
 from gps.progress import ProgressDisplay
 from gps.samples import SampleBatch
 from gps.task import Task
+from gps.threads import single_threaded
 
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.jsonl"
@@ -96,7 +97,7 @@ class Run:
         agent = self.task.agent
         for iteration in range(start, stop):
             started = time.perf_counter()
-            with self.display.phase(f"iteration {iteration}: sampling"):
+            with self.display.phase(f"iteration {iteration}: sampling"), single_threaded():
                 samples = self.sample(state, iteration)
             sampling_seconds = time.perf_counter() - started
             # The control core works on many small matrices, where a second BLAS thread only adds
@@ -112,7 +113,7 @@ class Run:
             global_policy = getattr(self.algorithm, "global_policy", None)
             if global_policy is not None and global_policy(state) is not None:
                 clock = time.perf_counter()
-                with self.display.phase(f"iteration {iteration}: evaluating the global policy"):
+                with self.display.phase(f"iteration {iteration}: evaluating the global policy"), single_threaded():
                     policy_metrics = self.evaluate_policy(global_policy(state))
                 seconds["policy_eval"] = time.perf_counter() - clock
             record = {

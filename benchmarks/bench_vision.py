@@ -1,0 +1,109 @@
+"""arm_reach_vision end to end: wall time, seconds per phase, and the image policy's success rates.
+
+Runs ``gps run experiments/arm_reach_vision`` (through the same runner; or reads a finished run
+folder given as RUN_DIR) and prints:
+* per phase (sampling incl. rendering, dynamics, cost, policy_fit, cstep, sstep, policy_eval,
+  total) the median and the summed seconds over the iterations, and the first iteration's S-step
+  (which runs twice: catch-up and regular);
+* the total training time (sum of the iterations' ``seconds.total``; and the wall time when it ran
+  the experiment here);
+* the success rate (final distance < 0.05 m) of ``gps eval`` on the training conditions
+  (``--episodes 2``: the second episode starts from perturbed joint angles) and on the held-out test
+  conditions;
+* the machine load (``os.getloadavg``) before and after, since another job on a 2-core machine
+  changes every figure.
+
+Torch runs with one intra-op thread (``OMP_NUM_THREADS=1`` unless set): with two, the per-step
+policy rollouts of ``policy_eval`` and ``gps eval`` fight the software renderer's threads and are
+~9x slower on 2 cores.
+
+Usage: python benchmarks/bench_vision.py [RUN_DIR] [--seed 0] [--iterations N] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from gps.cli import main as gps_main  # noqa: E402
+from gps.experiment import load_experiment  # noqa: E402
+from gps.progress import ProgressDisplay  # noqa: E402
+from gps.runner import start_run  # noqa: E402
+
+PHASES = ("sampling", "dynamics", "cost", "policy_fit", "cstep", "sstep", "policy_eval", "total")
+
+
+
+def evaluate(run_dir: Path, conditions: str, episodes: int) -> dict:
+    started = time.perf_counter()
+    if gps_main(["--quiet", "eval", str(run_dir), "--conditions", conditions, "--episodes", str(episodes)]) != 0:
+        raise SystemExit(f"gps eval {run_dir} --conditions {conditions} failed")
+    record = json.loads((run_dir / "eval.json").read_text())
+    record["eval_seconds"] = time.perf_counter() - started
+    return record
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir", type=Path, nargs="?", help="a finished run to read instead of training one")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--iterations", type=int, default=None, help="default: the experiment's")
+    parser.add_argument("--out", type=Path, default=None, help="run folder (default: a temporary one)")
+    args = parser.parse_args()
+
+    load_before = os.getloadavg()
+    wall = None
+    if args.run_dir is None:
+        experiment = ROOT / "experiments" / "arm_reach_vision"
+        config, applied = load_experiment(experiment, iterations=args.iterations, seed=args.seed)
+        run_dir = args.out or Path(tempfile.mkdtemp(prefix="bench_vision_")) / f"seed{args.seed}"
+        started = time.perf_counter()
+        start_run(config, run_dir, applied, experiment, ProgressDisplay(quiet=True))
+        wall = time.perf_counter() - started
+    else:
+        run_dir = args.run_dir
+    records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+    print(f"run {run_dir}: {len(records)} iterations")
+    print(f"{'phase':<12} {'median s':>9} {'sum s':>9} {'share':>6}")
+    total = sum(r["seconds"]["total"] for r in records)
+    for phase in PHASES:
+        values = [r["seconds"][phase] for r in records if phase in r["seconds"]]
+        if values:
+            print(f"{phase:<12} {statistics.median(values):9.2f} {sum(values):9.1f} {sum(values) / total:6.1%}")
+    print(f"iteration 0 S-step (catch-up + regular): {records[0]['seconds'].get('sstep', float('nan')):.1f} s")
+    print(f"training time (sum of seconds.total): {total:.1f} s = {total / 60:.1f} min"
+          + (f"; wall {wall:.1f} s" if wall is not None else ""))
+    last = records[-1]
+    if "policy_final_distance" in last:
+        distances = last["policy_final_distance"]
+        print(f"last iteration: policy success on training conditions (noiseless, runner) "
+              f"{sum(d < 0.05 for d in distances)}/{len(distances)}, mean distance {statistics.mean(distances):.4f} m, "
+              f"policy_loss {last.get('policy_loss', float('nan')):.3f}")
+
+    for conditions, episodes in (("train", 2), ("test", 1)):
+        record = evaluate(run_dir, conditions, episodes)
+        overall = record["overall"]
+        print(f"gps eval --conditions {conditions} --episodes {episodes}: success {overall['success_rate']:.1%} "
+              f"of {overall['episodes']} episodes, mean final distance {overall['mean_final_distance']:.4f} m, "
+              f"max {overall['max_final_distance']:.4f} m ({record['eval_seconds']:.1f} s)")
+    load_after = os.getloadavg()
+    print(f"load average (1, 5, 15 min) before {tuple(round(v, 2) for v in load_before)}, "
+          f"after {tuple(round(v, 2) for v in load_after)} on {os.cpu_count()} cores")
+
+
+if __name__ == "__main__":
+    main()
