@@ -186,3 +186,11 @@ def test_resume_of_a_folder_that_is_not_a_run(tmp_path, capsys):
 def test_debug_shows_traceback(tmp_path):
     with pytest.raises(Exception):
         main(["--debug", "run", str(tmp_path / "missing")])
+
+
+def test_unknown_camera_is_one_line_exit_2(tmp_path, capsys):
+    exp = Path(__file__).resolve().parents[1] / "experiments" / "arm_reach"
+    code, err = run_cli(["run", str(exp), "--out", str(tmp_path / "out"),
+                         "--set", 'task.agent.camera={"height": 32, "width": 32, "camera": "nope"}'], capsys)
+    assert code == 2 and "camera 'nope' is not in the model" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()
