@@ -94,9 +94,9 @@ class Run:
 
     def train(self, state: Any, start: int, stop: int, episodes_total: int, steps_total: int) -> None:
         """Run iterations ``start .. stop-1``, appending one metrics line per completed iteration."""
-        agent = self.task.agent
         for iteration in range(start, stop):
             started = time.perf_counter()
+            rendering_before = getattr(self.task.agent, "rendering_seconds", None)
             with self.display.phase(f"iteration {iteration}: sampling"), single_threaded():
                 samples = self.sample(state, iteration)
             sampling_seconds = time.perf_counter() - started
@@ -109,6 +109,10 @@ class Run:
             steps_total += sum(batch.N * batch.T for batch in samples)
             final_distance = [float(self.task.final_distance(batch).mean()) for batch in samples]
             seconds = {"sampling": sampling_seconds, **report.seconds}
+            if rendering_before is not None and self.task.agent.rendering_seconds > rendering_before:
+                # part of "sampling": the camera images of the rollouts
+                seconds = {"sampling": sampling_seconds,
+                           "rendering": self.task.agent.rendering_seconds - rendering_before, **report.seconds}
             policy_metrics = {}
             global_policy = getattr(self.algorithm, "global_policy", None)
             if global_policy is not None and global_policy(state) is not None:
@@ -132,7 +136,6 @@ class Run:
             self.prune_checkpoints(iteration)
             self.display.iteration(record)
             self.write_plots(samples, iteration)
-        del agent
 
     def evaluate_policy(self, policy) -> dict:
         """Noiseless rollouts of the global policy, one per training condition."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import time
+from time import perf_counter
 from dataclasses import dataclass, field
 
 import mujoco
@@ -139,6 +140,7 @@ class PandaReachAgent:
         self._target_mocap = int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, TARGET_BODY)])
         self._initial_qpos = np.array([c.initial_qpos for c in self.config.conditions])  # (M, 7), rad
         self._targets = np.array([c.target for c in self.config.conditions])  # (M, 3), metres
+        self.rendering_seconds = 0.0  # total time spent rendering rollout images (a counter, for timing)
         self.camera_renderer = CameraRenderer(model, self.config.camera) if self.config.camera is not None else None
         # Video frames: their own MjData (a replay never disturbs a rollout) and
         # one renderer per (height, width, camera), made on first use.
@@ -221,7 +223,9 @@ class PandaReachAgent:
             if render is None:
                 u = policy.act(t, x, noise[t])
             else:
+                clock = perf_counter()
                 image = render(data, out=images[t])  # the kinematics are current after observe
+                self.rendering_seconds += perf_counter() - clock
                 # "state": joint angles and velocities, x[joint_pos] and x[joint_vel] (contiguous, 0:14)
                 u = policy.act(t, x, noise[t], observation={"image": image, "state": x[0:14]})
             u_applied = U[t]
