@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gps.algorithms.badmm import (BADMM, BADMMConfig, action_mismatch, augmented_cost, dual_step,
-                                  policy_quadratic_cost, scheduled_policy_weight)
+from gps.algorithms.badmm import (BADMM, BADMMConfig, action_mismatch, augmented_cost, covariance_kl, dual_step,
+                                  dual_targets, policy_quadratic_cost, scheduled_policy_weight)
 from gps.cli import main
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
@@ -91,8 +91,48 @@ def test_policy_weight_schedule_grows_above_and_shrinks_below_target_within_boun
     np.testing.assert_allclose(weight, [[0.015, 0.006, 0.006]])
 
 
+def test_policy_weight_schedule_keeps_weights_inside_the_dead_band():
+    config = BADMMConfig(policy_weight_growth=2.0, kl_policy_target=1.0, kl_policy_band=2.0)
+    weight = scheduled_policy_weight(np.full((1, 5), 0.01), np.array([[2.5, 1.9, 1.0, 0.6, 0.4]]), config)
+    np.testing.assert_allclose(weight, [[0.02, 0.01, 0.01, 0.01, 0.005]])
+
+
+def test_covariance_kl_is_the_whole_kl_when_the_means_agree():
+    from gps.traj_opt.batch import ControllerBatch
+    from gps.traj_opt.forward import Marginals
+    from gps.traj_opt.kl import trajectory_kl
+
+    rng = np.random.default_rng(5)
+    p, q = random_controller(rng), random_controller(rng)
+    same_mean = LinearGaussianController.from_covariance(p.K, p.k, q.cov)
+    A = rng.normal(size=(T, dX + dU, dX + dU))
+    marginals = Marginals(mean=rng.normal(size=(1, T, dX + dU)), cov=(A @ np.swapaxes(A, -1, -2))[None], dX=dX)
+    batch, reference = ControllerBatch.stack([p]), ControllerBatch.stack([same_mean])
+    expected = trajectory_kl(marginals, batch, reference, per_step=True)
+    np.testing.assert_allclose(covariance_kl(batch, reference), expected, rtol=1e-9, atol=1e-12)
+    assert (covariance_kl(batch, ControllerBatch.stack([p])) < 1e-9).all()
+    assert (trajectory_kl(marginals, batch, ControllerBatch.stack([q]), per_step=True)
+            >= covariance_kl(batch, ControllerBatch.stack([q])) - 1e-9).all()
+
+
+def test_dual_targets_clip_row_weights_at_a_multiple_of_the_median_but_shift_with_the_true_weight():
+    rng = np.random.default_rng(4)
+    controller = random_controller(rng)
+    X = rng.normal(size=(2, T, dX))
+    batch = SampleBatch(X=X, U=np.zeros((2, T, dU)), noise=np.zeros((2, T, dU)),
+                        layout=StateLayout((("joint_pos", 2), ("joint_vel", 1))))
+    weight = np.array([[1.0, 1.0, 1.0, 4.0, 100.0]])
+    dual = rng.normal(size=(1, T, dU))
+    mean, _, clipped = dual_targets([batch], [controller], dual, weight, max_weight_ratio=2.0)
+    np.testing.assert_allclose(clipped.reshape(2, T), np.tile([1.0, 1.0, 1.0, 2.0, 2.0], (2, 1)))
+    unclipped_mean, _, raw = dual_targets([batch], [controller], dual, weight)
+    np.testing.assert_allclose(raw.reshape(2, T), np.tile(weight[0], (2, 1)))
+    np.testing.assert_allclose(mean, unclipped_mean)
+
+
 @pytest.mark.parametrize("bad", [{"inner_iterations": 0}, {"policy_weight_growth": 1.0}, {"min_policy_weight": 0.0},
-                                 {"initial_policy_weight": 1e4}, {"dual_step": -1.0}, {"kl_policy_target": 0.0}])
+                                 {"initial_policy_weight": 1e4}, {"dual_step": -1.0}, {"kl_policy_target": 0.0},
+                                 {"kl_policy_band": 0.5}, {"final_sstep_iterations": -1}, {"max_weight_ratio": 0.5}])
 def test_config_rejects_bad_values(bad):
     with pytest.raises((ValueError, TypeError)):
         BADMMConfig(**bad)

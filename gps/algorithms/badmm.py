@@ -91,6 +91,16 @@ class BADMMConfig:
         min_policy_weight, max_policy_weight: bounds of ν_t (min > 0: ν_t weights the S-step rows).
         kl_policy_target: the per-step policy–controller KL (nats) the ν schedule aims at.
         dual_step: α in λ_t ← λ_t + α ν_t P_t (E_π̄[u_t] − E_p[u_t]).
+        kl_policy_band: dead band (≥ 1) of the ν schedule: ν_t grows where the KL is above
+            ``kl_policy_target × band``, shrinks where below ``kl_policy_target / band``, else is kept.
+        final_sstep_iterations: gradient steps of the last inner iteration's S-step (the policy the
+            iteration hands on); None: ``policy.sstep.iterations`` like the others.
+        max_weight_ratio: S-step row weights ν_t, scaled to median 1, are clipped at this (Berkeley
+            GPS ``policy_opt``: at most twice the robust median); None: no clipping.
+        schedule_on_mean_kl: drive the ν schedule by the mean-action part of the policy–controller KL
+            only, i.e. without 0.5 [log det Σ̄ − log det Σ − dU + tr(Σ̄⁻¹Σ)]. The policy's covariance is one
+            closed-form matrix for all states and steps while the controllers' vary with t, so that
+            part has a floor (several nats per step on the reach) that neither ν nor λ can remove.
     """
 
     dynamics: DynamicsPriorConfig = field(default_factory=DynamicsPriorConfig)
@@ -109,12 +119,18 @@ class BADMMConfig:
     max_policy_weight: float = 1e3
     kl_policy_target: float = 0.5
     dual_step: float = 0.1
+    kl_policy_band: float = 1.0
+    final_sstep_iterations: int | None = None
+    max_weight_ratio: float | None = None
+    schedule_on_mean_kl: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.inner_iterations, bool) or not isinstance(self.inner_iterations, int):
             raise TypeError(f"inner_iterations must be an int, got {self.inner_iterations!r}")
         if self.inner_iterations < 1:
             raise ValueError(f"inner_iterations must be at least 1, got {self.inner_iterations}")
+        if not isinstance(self.schedule_on_mean_kl, bool):
+            raise TypeError(f"schedule_on_mean_kl must be a bool, got {self.schedule_on_mean_kl!r}")
         if not isinstance(self.sample_on_policy, bool):
             raise TypeError(f"sample_on_policy must be a bool, got {self.sample_on_policy!r}")
         for name in ("initial_eta", "initial_step_mult", "initial_policy_weight", "policy_weight_growth",
@@ -125,6 +141,17 @@ class BADMMConfig:
         for name in ("initial_eta", "initial_step_mult", "min_policy_weight", "kl_policy_target"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if isinstance(self.kl_policy_band, bool) or not isinstance(self.kl_policy_band, (int, float)) \
+                or not self.kl_policy_band >= 1:
+            raise ValueError(f"kl_policy_band must be a float ≥ 1, got {self.kl_policy_band!r}")
+        if self.final_sstep_iterations is not None and (
+                isinstance(self.final_sstep_iterations, bool) or not isinstance(self.final_sstep_iterations, int)
+                or self.final_sstep_iterations < 0):
+            raise ValueError(f"final_sstep_iterations must be None or an int ≥ 0, got {self.final_sstep_iterations!r}")
+        if self.max_weight_ratio is not None and (
+                isinstance(self.max_weight_ratio, bool) or not isinstance(self.max_weight_ratio, (int, float))
+                or not self.max_weight_ratio >= 1):
+            raise ValueError(f"max_weight_ratio must be None or a float ≥ 1, got {self.max_weight_ratio!r}")
         if not self.dual_step >= 0:
             raise ValueError(f"dual_step must be non-negative, got {self.dual_step}")
         if not self.policy_weight_growth > 1:
@@ -237,14 +264,24 @@ def dual_step(dual: np.ndarray, policy_weight: np.ndarray, precision: np.ndarray
 
 
 def scheduled_policy_weight(policy_weight: np.ndarray, kl_policy: np.ndarray, config: BADMMConfig) -> np.ndarray:
-    """ν_t × growth where the per-step KL (M, T) is above ``kl_policy_target``, ÷ growth where below; clipped."""
-    growth = config.policy_weight_growth
-    factor = np.where(kl_policy > config.kl_policy_target, growth, 1.0 / growth)
+    """ν_t × growth where the per-step KL (M, T) is above ``kl_policy_target × kl_policy_band``, ÷ growth
+    where at or below ``kl_policy_target / kl_policy_band``, unchanged between; clipped to the bounds."""
+    growth, band = config.policy_weight_growth, config.kl_policy_band
+    upper, lower = config.kl_policy_target * band, config.kl_policy_target / band
+    factor = np.where(kl_policy > upper, growth, np.where(kl_policy <= lower, 1.0 / growth, 1.0))
     return np.clip(policy_weight * factor, config.min_policy_weight, config.max_policy_weight)
 
 
+def covariance_kl(controller: ControllerBatch, reference: ControllerBatch) -> np.ndarray:
+    """The covariance part of KL(p(u|x) ‖ p̄(u|x)) per step, (B, T):
+    0.5 [log det Σ̄ − log det Σ − dU + tr(Σ̄⁻¹ Σ)] (≥ 0; zero iff Σ = Σ̄)."""
+    dU = controller.K.shape[2]
+    return 0.5 * (reference.logdet_cov - controller.logdet_cov - dU
+                  + (reference.inv_cov * controller.cov).sum(axis=(-1, -2)))
+
+
 def dual_targets(samples: Sequence[SampleBatch], controllers: Sequence[LinearGaussianController], dual: np.ndarray,
-                 policy_weight: np.ndarray):
+                 policy_weight: np.ndarray, max_weight_ratio: float | None = None):
     """The S-step targets μ_p(x) − Σ_p λ_t / ν_t, precisions P_t and row weights ν_t.
 
     Args:
@@ -252,6 +289,8 @@ def dual_targets(samples: Sequence[SampleBatch], controllers: Sequence[LinearGau
         controllers: M controllers p.
         dual: λ, (M, T, dU).
         policy_weight: ν, (M, T).
+        max_weight_ratio: if given, the row weights are scaled to median 1 and clipped at this
+            (Berkeley GPS ``policy_opt``: ``min(w, 2 median)``); the target shift keeps the true ν.
     Returns:
         mean (num, dU), precision (num, dU, dU), weight (num,), rows in the order of :func:`policy_inputs`.
     """
@@ -262,7 +301,10 @@ def dual_targets(samples: Sequence[SampleBatch], controllers: Sequence[LinearGau
         shift = np.einsum("tuv,tv->tu", controller.cov, dual[m]) / policy_weight[m][:, None]
         shifts.append(np.broadcast_to(shift[None], (batch.N,) + shift.shape).reshape(-1, shift.shape[-1]))
         weights.append(np.broadcast_to(policy_weight[m][None], (batch.N, batch.T)).reshape(-1))
-    return mean - np.concatenate(shifts), precision, np.concatenate(weights)
+    weights = np.concatenate(weights)
+    if max_weight_ratio is not None:
+        weights = np.minimum(weights / np.median(weights), max_weight_ratio)
+    return mean - np.concatenate(shifts), precision, weights
 
 
 class BADMM(GlobalPolicyAlgorithm):
@@ -328,8 +370,13 @@ class BADMM(GlobalPolicyAlgorithm):
             seconds["cstep"] += time.perf_counter() - clock
 
             clock = time.perf_counter()
-            mean, precision, weights = dual_targets(samples, controllers, dual, policy_weight)
-            sstep = trainer.train(policy, inputs, mean, precision, weights,
+            mean, precision, weights = dual_targets(samples, controllers, dual, policy_weight,
+                                                    config.max_weight_ratio)
+            inner_trainer = trainer
+            if inner == config.inner_iterations - 1 and config.final_sstep_iterations is not None:
+                inner_trainer = PolicyTrainer(dataclasses.replace(config.policy.sstep,
+                                                                  iterations=config.final_sstep_iterations))
+            sstep = inner_trainer.train(policy, inputs, mean, precision, weights,
                                   iteration=sstep_streams * iteration + 1 + inner)
             seconds["sstep"] += time.perf_counter() - clock
 
@@ -345,7 +392,9 @@ class BADMM(GlobalPolicyAlgorithm):
 
         # How far the trained policy is from the final controllers, per step, under their marginals.
         kl_policy = trajectory_kl(marginals, controller_batch, linearization_batch, per_step=True)
-        new_policy_weight = scheduled_policy_weight(policy_weight, kl_policy, config)
+        kl_policy_mean = np.maximum(kl_policy - covariance_kl(controller_batch, linearization_batch), 0.0)
+        new_policy_weight = scheduled_policy_weight(
+            policy_weight, kl_policy_mean if config.schedule_on_mean_kl else kl_policy, config)
 
         new_state = BADMMState(controllers=controllers, eta=eta, step_mult=step_mult, priors=priors, policy=policy,
                                dual=dual, policy_weight=new_policy_weight, policy_prior=policy_prior,
@@ -354,6 +403,7 @@ class BADMM(GlobalPolicyAlgorithm):
         metrics = {"kl": kl.tolist(), "kl_target": targets.tolist(), "eta": eta.tolist(),
                    "step_mult": np.asarray(step_mult).tolist(), "cstep_backward_passes": backward_passes.tolist(),
                    "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.sum(axis=1).tolist(),
+                   "kl_policy_mean": kl_policy_mean.sum(axis=1).tolist(),
                    "policy_weight": policy_weight.mean(axis=1).tolist()}
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
