@@ -295,3 +295,23 @@ def test_adapt_step_mult_examples():
     assert kl_target(np.array([0.5, 2.0]), 100, StepSizeConfig(base_kl_step=0.2)).tolist() == [10.0, 40.0]
     with pytest.raises(ValueError):
         StepSizeConfig(min_step_mult=2.0, max_step_mult=1.0)
+
+
+def test_overflowing_value_function_never_returns_nan():
+    """Strongly unstable dynamics overflow the backward pass: an error or finite controllers, never NaN."""
+    T = 400
+    A = 3.0 * np.eye(4)
+    B = np.vstack([np.zeros((2, 2)), 1e-3 * np.eye(2)])
+    dynamics = make_dynamics(T, A, B)
+    cost = make_cost(T, np.ones(4), 1e-2 * np.ones(2))
+    reference = random_controller(np.random.default_rng(0), T, 2, 4)
+    solver = KLConstrainedLQR(max_iterations=10)
+    with np.errstate(all="raise"):  # the solver must not leak floating-point warnings either
+        try:
+            result = solver.solve([dynamics], [cost], [reference], np.array([10.0 * T]), np.array([1e-6]))
+        except TrajOptError as error:
+            assert "condition 0" in str(error)
+            return
+    controller = result.controllers[0]
+    for array in (controller.K, controller.k, controller.cov):
+        assert np.isfinite(array).all()

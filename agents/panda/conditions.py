@@ -168,3 +168,24 @@ def planar_reach_conditions(n: int, seed: int, height: float = 0.25, x_range: tu
         taken.append(target)
         conditions.append(ReachCondition(tuple(initial.tolist()), tuple(target.tolist())))
     return tuple(conditions)
+
+
+def spread_reach_conditions(n: int, seed: int, pool: int = 400) -> tuple[ReachCondition, ...]:
+    """``n`` conditions whose targets cover the workspace of :func:`random_reach_conditions`.
+
+    Draws ``pool`` random conditions and keeps ``n`` of them by farthest-point selection on the
+    targets (each pick is the pool target farthest from those already kept, starting from the one
+    nearest the pool's centroid), so that training targets reach into the corners of the workspace
+    that held-out targets drawn from the same distribution may occupy. Deterministic given ``seed``.
+    """
+    if not 0 < n <= pool:
+        raise ValueError(f"spread_reach_conditions: need 0 < n <= pool, got n={n}, pool={pool}")
+    candidates = random_reach_conditions(pool, seed)
+    targets = np.array([c.target for c in candidates])
+    chosen = [int(np.argmin(np.linalg.norm(targets - targets.mean(axis=0), axis=1)))]
+    nearest = np.linalg.norm(targets - targets[chosen[0]], axis=1)
+    while len(chosen) < n:
+        pick = int(np.argmax(nearest))
+        chosen.append(pick)
+        nearest = np.minimum(nearest, np.linalg.norm(targets - targets[pick], axis=1))
+    return tuple(candidates[i] for i in chosen)

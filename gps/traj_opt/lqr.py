@@ -125,27 +125,32 @@ def lqr_backward(F_tilde: np.ndarray, cost_tilde: np.ndarray, kl_cost_tilde: np.
     value_times_F = np.empty((B, n, m))
     value = np.zeros((B, n, n))
     scratch = np.empty((B, n, n))
-    for t in range(T - 1, -1, -1):
-        np.matmul(value, F_tilde[:, t], out=value_times_F)
-        np.matmul(F_tilde_T[:, t], value_times_F, out=Q)
-        Q += cost_tilde[:, t]
-        if kl_cost_tilde is not None:
-            Q += eta_column * kl_cost_tilde[:, t]
-        Q_uu = Q[:, n:, n:]
-        try:
-            chol[:, t] = np.linalg.cholesky(Q_uu)
-        except np.linalg.LinAlgError:
-            bad = _not_positive_definite(Q_uu)
-            failed |= bad
-            Q_uu[bad] = np.eye(dU)  # a view into Q: the rest of this entry's recursion stays finite
-            chol[:, t] = np.linalg.cholesky(Q_uu)
-        precision[:, t] = Q_uu
-        cov[:, t] = np.linalg.inv(Q_uu)
-        np.matmul(cov[:, t], Q[:, n:, :n], out=gains[:, t])
-        np.matmul(Q[:, :n, n:], gains[:, t], out=scratch)
-        np.subtract(Q[:, :n, :n], scratch, out=value)
-        np.add(value, np.swapaxes(value, -1, -2), out=scratch)
-        np.multiply(scratch, 0.5, out=value)
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is detected in the loop and marked failed
+        for t in range(T - 1, -1, -1):
+            np.matmul(value, F_tilde[:, t], out=value_times_F)
+            np.matmul(F_tilde_T[:, t], value_times_F, out=Q)
+            Q += cost_tilde[:, t]
+            if kl_cost_tilde is not None:
+                Q += eta_column * kl_cost_tilde[:, t]
+            Q_uu = Q[:, n:, n:]
+            try:
+                chol[:, t] = np.linalg.cholesky(Q_uu)
+                # LAPACK factors NaN without complaint: a value function that overflowed (unstable
+                # dynamics at a small η) is a failure too, not a controller.
+                bad = ~np.isfinite(chol[:, t]).all(axis=(-2, -1)) | ~np.isfinite(Q[:, :n, :]).all(axis=(-2, -1))
+            except np.linalg.LinAlgError:
+                bad = _not_positive_definite(Q_uu)
+            if bad.any():
+                failed |= bad
+                Q[bad] = np.eye(m)  # the rest of this entry's recursion stays finite; it is redone at a larger η
+                chol[:, t] = np.linalg.cholesky(Q_uu)
+            precision[:, t] = Q_uu
+            cov[:, t] = np.linalg.inv(Q_uu)
+            np.matmul(cov[:, t], Q[:, n:, :n], out=gains[:, t])
+            np.matmul(Q[:, :n, n:], gains[:, t], out=scratch)
+            np.subtract(Q[:, :n, :n], scratch, out=value)
+            np.add(value, np.swapaxes(value, -1, -2), out=scratch)
+            np.multiply(scratch, 0.5, out=value)
     scale = normaliser[:, None, None, None]
     precision = 0.5 * (precision + np.swapaxes(precision, -1, -2)) / scale
     cov = 0.5 * (cov + np.swapaxes(cov, -1, -2)) * scale
