@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from gps.algorithms import build_algorithm
 from gps.algorithms.base import Algorithm
@@ -100,10 +99,9 @@ class Run:
             with self.display.phase(f"iteration {iteration}: sampling"), single_threaded():
                 samples = self.sample(state, iteration)
             sampling_seconds = time.perf_counter() - started
-            # The control core works on many small matrices, where a second BLAS thread only adds
-            # synchronisation: one thread is ~2.5x faster for the GMM refit on 2 cores (measured).
-            with self.display.phase(f"iteration {iteration}: dynamics and C-step"), \
-                    threadpool_limits(limits=1, user_api="blas"):
+            # The control core works on many small matrices, where a second thread only adds
+            # synchronisation (see gps.threads); the S-step sets its own torch threads.
+            with self.display.phase(f"iteration {iteration}: dynamics, C-step, S-step"), single_threaded():
                 state, report = self.algorithm.iterate(state, samples, iteration, self.config.seed)
             episodes_total += sum(batch.N for batch in samples)
             steps_total += sum(batch.N * batch.T for batch in samples)

@@ -14,10 +14,16 @@ velocities and the end-effector points relative to the target. The global policy
 target position reaches it only through the image (a conv net with a spatial-softmax layer,
 whose keypoints must find the red target sphere).
 
-Sizes are chosen so a 12-iteration run fits well inside 30 minutes on 2 CPU cores: 48×48
-images, three 16-channel 3×3 convolutions (the first with stride 2, so 24×24 feature maps and
-16 keypoints), batch 64, 1000 S-step gradient steps per iteration on 1 torch thread
-(≈17 ms per step; 2 threads are many times slower on a shared 2-core machine).
+Sizes are chosen so the run (20 iterations, experiments/arm_reach_vision) fits well inside 30
+minutes on 2 CPU cores: 48×48 images, three 16-channel 3×3 convolutions (the first with stride 2,
+so 24×24 feature maps and 16 keypoints), a (128, 128) head, batch 64, 1000 S-step gradient steps
+per iteration on 1 torch thread (≈17–22 ms per step; 2 threads are several times slower on a
+shared 2-core machine), 5 samples per condition from the local controllers (off-policy).
+Measured (seed 0, 15 iterations, load ≈2–4): ≈45 s per iteration, of which S-step ≈22 s,
+sampling with rendering ≈10.5 s, policy evaluation ≈3.3 s, policy linearisation ≈2.6 s,
+dynamics ≈2.2 s, C-step ≈0.7 s. Run with ``OMP_NUM_THREADS=1``: torch's default of 2 threads makes
+the per-step policy rollouts (``policy_eval``, ``gps eval``) ~9x slower, as they contend with the
+software renderer.
 """
 
 import dataclasses

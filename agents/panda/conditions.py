@@ -107,22 +107,16 @@ def solve_tcp_ik(kinematics, initial_qpos: np.ndarray, target: np.ndarray, itera
     Returns:
         (q, residual): the joint angles (7,), rad, and |TCP(q) − target|, metres.
     """
-    import pinocchio as pin
-
-    model, data = kinematics.model, kinematics.data
-    frame = kinematics._point_frames[0]
     lower, upper = kinematics.lower_limits, kinematics.upper_limits
     target = np.asarray(target, dtype=np.float64)
     q = np.clip(np.asarray(initial_qpos, dtype=np.float64).copy(), lower, upper)
     residual = np.inf
     for _ in range(iterations):
-        pin.framesForwardKinematics(model, data, q)
-        error = target - data.oMf[frame].translation
+        position, J = kinematics.tcp_position_and_jacobian(q)
+        error = target - position
         residual = float(np.linalg.norm(error))
         if residual < tolerance:
             break
-        pin.computeJointJacobians(model, data, q)
-        J = pin.getFrameJacobian(model, data, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
         step = J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(3), error)
         q = np.clip(q + step, lower, upper)
     return q, residual

@@ -57,3 +57,14 @@ class PandaKinematics:
         """Joint-space inertia matrix M(q) (composite rigid body algorithm), kg·m², (7, 7)."""
         M = pin.crba(self.model, self.data, np.asarray(q, dtype=float))
         return np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
+
+    def tcp_position_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World position of the tool centre point (the first end-effector point), metres, (3,),
+        and its positional Jacobian with respect to the joint angles, m/rad, (3, 7)."""
+        q = np.asarray(q, dtype=float)
+        frame = self._point_frames[0]
+        pin.framesForwardKinematics(self.model, self.data, q)
+        position = self.data.oMf[frame].translation.copy()
+        pin.computeJointJacobians(self.model, self.data, q)
+        jacobian = pin.getFrameJacobian(self.model, self.data, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+        return position, np.array(jacobian)
