@@ -1,14 +1,17 @@
 """Hyperparameters of arm_reach_mdgps: MDGPS distils the Panda reach into a state MLP policy.
 
 The arm and costs are arm_reach's; one policy must reach any target in the workspace, so it trains
-on 12 conditions (random targets, seed 7) and is tested on the 8 held-out targets of arm_reach
-(seed 1234, ``gps eval --conditions test``). The policy observes the full state — joint angles and
+on 16 conditions whose targets cover that workspace (farthest-point selection from 400 random
+targets, seed 7) and is tested on 8 held-out random targets (seed 1234, ``gps eval --conditions
+test``). With 12 or 20 purely random training targets, held-out targets in the workspace's corners
+(13–32 cm from the nearest training target) were missed on some seeds (62–75 % held-out success);
+covering the corners gave 100 % on seeds 0 and 1. The policy observes the full state — joint angles and
 velocities and the end-effector points relative to the target — and never the target itself.
 """
 
 import dataclasses
 
-from agents.panda.conditions import default_test_conditions, random_reach_conditions
+from agents.panda.conditions import default_test_conditions, spread_reach_conditions
 from gps.algorithms.global_policy import FULL_STATE, GlobalPolicyConfig
 from gps.algorithms.mdgps import MDGPSConfig
 from gps.policy_opt.linearization import PolicyLinearizationConfig
@@ -18,7 +21,7 @@ from hyperparams import arm_reach
 
 task = dataclasses.replace(
     arm_reach.task,
-    agent=dataclasses.replace(arm_reach.task.agent, conditions=random_reach_conditions(12, seed=7)),
+    agent=dataclasses.replace(arm_reach.task.agent, conditions=spread_reach_conditions(16, seed=7)),
     test_conditions=default_test_conditions(8),
 )
 
