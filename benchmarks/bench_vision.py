@@ -13,9 +13,9 @@ folder given as RUN_DIR) and prints:
 * the machine load (``os.getloadavg``) before and after, since another job on a 2-core machine
   changes every figure.
 
-Torch runs with one intra-op thread (``OMP_NUM_THREADS=1`` unless set): with two, the per-step
-policy rollouts of ``policy_eval`` and ``gps eval`` fight the software renderer's threads and are
-~9x slower on 2 cores.
+The runner already keeps torch on one thread outside the S-step (``gps.threads``); with two, the
+per-step policy rollouts of ``policy_eval`` and ``gps eval`` fight the software renderer's threads
+and were ~9x slower on 2 cores.
 
 Usage: python benchmarks/bench_vision.py [RUN_DIR] [--seed 0] [--iterations N] [--out DIR]
 """
@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import os
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import argparse  # noqa: E402

@@ -21,9 +21,9 @@ per iteration on 1 torch thread (≈17–22 ms per step; 2 threads are several t
 shared 2-core machine), 5 samples per condition from the local controllers (off-policy).
 Measured (seed 0, 15 iterations, load ≈2–4): ≈45 s per iteration, of which S-step ≈22 s,
 sampling with rendering ≈10.5 s, policy evaluation ≈3.3 s, policy linearisation ≈2.6 s,
-dynamics ≈2.2 s, C-step ≈0.7 s. Run with ``OMP_NUM_THREADS=1``: torch's default of 2 threads makes
-the per-step policy rollouts (``policy_eval``, ``gps eval``) ~9x slower, as they contend with the
-software renderer.
+dynamics ≈2.2 s, C-step ≈0.7 s. The runner and ``gps eval`` run torch on one thread
+(``gps.threads.single_threaded``): with torch's default of 2, the per-step policy rollouts
+(``policy_eval``, ``gps eval``) were ~9x slower, contending with the software renderer.
 """
 
 import dataclasses
