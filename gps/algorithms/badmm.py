@@ -52,7 +52,7 @@ from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_a
 from gps.algorithms.global_policy import (GlobalPolicyAlgorithm, GlobalPolicyConfig, controller_targets,
                                           linearize_global_policy, policy_inputs, stream_seed)
 from gps.algorithms.initial import InitialControllerConfig, initial_controllers
-from gps.algorithms.traj_opt import LastIteration, laplace_costs, sample_costs
+from gps.algorithms.traj_opt import LastIteration, controller_step_mult, sample_costs
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.mixture_prior import NormalisedMixture
@@ -67,7 +67,7 @@ from gps.traj_opt.dual import KLConstrainedLQR
 from gps.traj_opt.forward import Marginals
 from gps.traj_opt.kl import trajectory_kl
 from gps.traj_opt.lqr import kl_cost
-from gps.traj_opt.step_size import StepSizeConfig, adapt_step_mult, kl_target
+from gps.traj_opt.step_size import StepSizeConfig, kl_target
 
 
 @dataclass(frozen=True)
@@ -421,11 +421,8 @@ class BADMM(GlobalPolicyAlgorithm):
     def adapted_step_mult(self, state: BADMMState, dynamics, costs) -> np.ndarray:
         """Per condition, as TrajOpt: the task cost's predicted versus actual improvement of the
         controllers sampled this iteration over those sampled the iteration before (Laplace estimates)."""
-        last = state.last
-        previous = laplace_costs(last.dynamics, last.controllers, last.costs)
-        predicted = laplace_costs(last.dynamics, state.controllers, last.costs)
-        actual = laplace_costs(dynamics, state.controllers, costs)
-        return adapt_step_mult(state.step_mult, previous, predicted, actual, self.config.step_size)
+        return controller_step_mult(state.last, state.controllers, dynamics, costs, state.step_mult,
+                                    self.config.step_size)
 
     # -- checkpoints -------------------------------------------------------------------------------------
 

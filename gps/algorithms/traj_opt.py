@@ -91,6 +91,20 @@ def laplace_costs(dynamics, controllers, costs) -> np.ndarray:
     return expected_cost(marginals, CostBatch.stack(costs))
 
 
+def controller_step_mult(last: "LastIteration", controllers, dynamics, costs, step_mult: np.ndarray,
+                         config: StepSizeConfig) -> np.ndarray:
+    """Per condition (M,): the next step multiplier from the last C-step's improvement.
+
+    previous: the controllers sampled at the last iteration under its dynamics and cost; predicted:
+    ``controllers`` (that C-step's output, sampled now) under the same; actual: ``controllers``
+    under this iteration's dynamics and cost (all Laplace estimates of the expected cost).
+    """
+    previous = laplace_costs(last.dynamics, last.controllers, last.costs)
+    predicted = laplace_costs(last.dynamics, controllers, last.costs)
+    actual = laplace_costs(dynamics, controllers, costs)
+    return adapt_step_mult(step_mult, previous, predicted, actual, config)
+
+
 def sample_costs(task: Task, samples: list[SampleBatch]):
     """Per condition: the quadratic cost expansion and the mean total cost of the samples."""
     quadratic, totals = [], []
@@ -193,11 +207,8 @@ class TrajOpt:
 
     def adapted_step_mult(self, state: TrajOptState, dynamics, costs) -> np.ndarray:
         """Rescale the step from predicted versus actual improvement of the last C-step."""
-        last = state.last
-        previous = laplace_costs(last.dynamics, last.controllers, last.costs)
-        predicted = laplace_costs(last.dynamics, state.controllers, last.costs)
-        actual = laplace_costs(dynamics, state.controllers, costs)
-        return adapt_step_mult(state.step_mult, previous, predicted, actual, self.config.step_size)
+        return controller_step_mult(state.last, state.controllers, dynamics, costs, state.step_mult,
+                                    self.config.step_size)
 
     # -- checkpoints -------------------------------------------------------------------------------------
 
