@@ -112,11 +112,11 @@ class Run:
                 seconds = {"sampling": sampling_seconds,
                            "rendering": self.task.agent.rendering_seconds - rendering_before, **report.seconds}
             policy_metrics = {}
-            global_policy = getattr(self.algorithm, "global_policy", None)
-            if global_policy is not None and global_policy(state) is not None:
+            global_policy = getattr(self.algorithm, "global_policy", lambda state: None)(state)
+            if global_policy is not None:
                 clock = time.perf_counter()
                 with self.display.phase(f"iteration {iteration}: evaluating the global policy"), single_threaded():
-                    policy_metrics = self.evaluate_policy(global_policy(state))
+                    policy_metrics = self.evaluate_policy(global_policy)
                 seconds["policy_eval"] = time.perf_counter() - clock
             record = {
                 "iteration": iteration,

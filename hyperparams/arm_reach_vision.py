@@ -31,11 +31,9 @@ import dataclasses
 from agents.panda.camera import CameraConfig
 from agents.panda.conditions import planar_reach_conditions
 from gps.algorithms.global_policy import GlobalPolicyConfig
-from gps.algorithms.mdgps import MDGPSConfig
-from gps.policy_opt.linearization import PolicyLinearizationConfig
 from gps.policy_opt.networks import NetworkConfig
 from gps.policy_opt.trainer import SStepConfig
-from hyperparams import arm_reach
+from hyperparams import arm_reach, arm_reach_mdgps
 
 #: The table plane and the region of it the targets are drawn from, metres (all in the camera's view).
 PLANE_HEIGHT = 0.30
@@ -55,21 +53,15 @@ task = dataclasses.replace(
     test_conditions=_test,
 )
 
-_traj_opt = arm_reach.algorithms["traj_opt"]
-
 algorithms = {
-    "mdgps": MDGPSConfig(
-        dynamics=_traj_opt.dynamics,
-        lqr=_traj_opt.lqr,
-        step_size=dataclasses.replace(_traj_opt.step_size, base_kl_step=1.0, max_step_mult=10.0),
-        initial_controller=_traj_opt.initial_controller,
+    # arm_reach_mdgps's MDGPS settings; only the policy differs.
+    "mdgps": dataclasses.replace(
+        arm_reach_mdgps.algorithms["mdgps"],
         policy=GlobalPolicyConfig(
             network=NetworkConfig(kind="visuomotor", conv_channels=(16, 16, 16), kernel_size=3, first_stride=2,
                                   num_kp=None, hidden=(128, 128)),
             observed_state=("joint_pos", "joint_vel"),
             sstep=SStepConfig(learning_rate=1e-3, batch_size=64, iterations=1000, num_threads=1),
         ),
-        policy_linearization=PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0),
-        sample_on_policy=False,
     ),
 }

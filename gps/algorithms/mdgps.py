@@ -155,8 +155,10 @@ class MDGPS(GlobalPolicyAlgorithm):
         seconds["sstep"] = sstep_seconds
 
         # How far the trained policy is from the new controllers, under their own marginals.
+        clock = time.perf_counter()
         _, after = self.linearize(policy, inputs, samples, policy_prior, seed=None)
         kl_policy = trajectory_kl(result.marginals, ControllerBatch.stack(controllers), ControllerBatch.stack(after))
+        seconds["policy_fit"] += time.perf_counter() - clock
 
         new_state = MDGPSState(controllers=controllers, eta=result.eta, step_mult=step_mult, priors=priors,
                                policy=policy, policy_prior=policy_prior,

@@ -11,11 +11,64 @@ fitted on and D their dimension, m = strength, n0 = strength · max(P − D − 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from gps.dynamics.gmm import GaussianMixtureModel
 from gps.dynamics.niw import NormalInverseWishart
+
+
+@dataclass(frozen=True)
+class MixturePriorConfig:
+    """Settings of a GMM → NIW prior (shared by the dynamics prior and the policy linearisation).
+
+    Args:
+        max_clusters: upper bound on the number of mixture clusters.
+        min_points_per_cluster: K = clip(floor(points / this), 1, max_clusters).
+        strength: pseudo-observation count of the prior (m ≈ n0 ≈ strength).
+        regularization: added to the input block of each step's joint covariance before conditioning.
+        std_floor: lower bound on the per-dimension std used to normalise points (data units).
+        mixture_max_iterations: EM iteration cap for a cold fit (k-means initialisation).
+        mixture_warm_max_iterations: EM iteration cap for a refit warm-started from the previous mixture;
+            a few steps suffice because consecutive fits see similar points, and each scikit-learn EM
+            step costs ~50 ms at T=100, D=71, K=20 (see benchmarks/bench_dynamics.py).
+        mixture_tolerance: EM stops when the mean log-likelihood per point improves by less.
+        mixture_reg_covar: added to each cluster covariance's diagonal (normalised units).
+    """
+
+    max_clusters: int = 20
+    min_points_per_cluster: int = 40
+    strength: float = 1.0
+    regularization: float = 1e-6
+    std_floor: float = 1e-6
+    mixture_max_iterations: int = 100
+    mixture_warm_max_iterations: int = 5
+    mixture_tolerance: float = 1e-3
+    mixture_reg_covar: float = 1e-6
+
+    #: integer fields that must be ≥ 1
+    _COUNTS: ClassVar[tuple[str, ...]] = ("max_clusters", "min_points_per_cluster", "mixture_max_iterations", "mixture_warm_max_iterations")
+    #: real fields, with whether 0 is allowed
+    _REALS: ClassVar[tuple[tuple[str, bool], ...]] = (("strength", False), ("regularization", True), ("std_floor", False), ("mixture_tolerance", False),
+              ("mixture_reg_covar", True))
+
+    def __post_init__(self) -> None:
+        self._check_counts(self._COUNTS)
+        name_of = type(self).__name__
+        for name, allow_zero in self._REALS:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+                raise ValueError(f"{name_of}.{name} must be a number, got {value!r}")
+            if not np.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+                bound = "≥ 0" if allow_zero else "> 0"
+                raise ValueError(f"{name_of}.{name} must be finite and {bound}, got {value!r}")
+
+    def _check_counts(self, names: tuple[str, ...]) -> None:
+        for name in names:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{type(self).__name__}.{name} must be an integer ≥ 1, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -47,25 +100,25 @@ class NormalisedMixture:
                    n_points=int(np.asarray(arrays[f"{prefix}n_points"])))
 
 
-def fit_normalised_mixture(points: np.ndarray, seed: int, previous: NormalisedMixture | None, *, max_clusters: int,
-                           min_points_per_cluster: int, std_floor: float, max_iterations: int,
-                           warm_max_iterations: int, tolerance: float, reg_covar: float) -> NormalisedMixture:
+def fit_normalised_mixture(points: np.ndarray, seed: int, previous: NormalisedMixture | None,
+                           config: MixturePriorConfig) -> NormalisedMixture:
     """Fit a mixture to ``points`` (P, D) normalised per dimension, warm-started from ``previous``.
 
     K = clip(P // min_points_per_cluster, 1, max_clusters). When ``previous`` has the same K, its
     clusters are re-expressed in the new normalisation and EM continues from them for at most
-    ``warm_max_iterations``; otherwise EM starts from k-means.
+    ``mixture_warm_max_iterations``; otherwise EM starts from k-means.
     """
     mean = points.mean(axis=0)
-    std = np.maximum(points.std(axis=0), std_floor)
-    n_clusters = int(np.clip(points.shape[0] // min_points_per_cluster, 1, max_clusters))
+    std = np.maximum(points.std(axis=0), config.std_floor)
+    n_clusters = int(np.clip(points.shape[0] // config.min_points_per_cluster, 1, config.max_clusters))
     warm = None
     if previous is not None and previous.mixture.n_clusters == n_clusters and previous.mean.shape == mean.shape:
         # Old normalised z = (y − a)/s ⇒ new z' = (y − a')/s' = z · s/s' + (a − a')/s'.
         warm = previous.mixture.affine_transformed(previous.std / std, (previous.mean - mean) / std)
+    max_iterations = config.mixture_max_iterations if warm is None else config.mixture_warm_max_iterations
     mixture = GaussianMixtureModel.fit((points - mean) / std, n_clusters, seed, previous=warm,
-                                       max_iterations=max_iterations if warm is None else warm_max_iterations,
-                                       tolerance=tolerance, reg_covar=reg_covar)
+                                       max_iterations=max_iterations, tolerance=config.mixture_tolerance,
+                                       reg_covar=config.mixture_reg_covar)
     return NormalisedMixture(mixture=mixture, mean=mean, std=std, n_points=int(points.shape[0]))
 
 

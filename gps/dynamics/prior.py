@@ -21,54 +21,25 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from gps.dynamics.gmm import GaussianMixtureModel
-from gps.dynamics.mixture_prior import NormalisedMixture, fit_normalised_mixture, mixture_niw_prior
+from gps.dynamics.mixture_prior import (MixturePriorConfig, NormalisedMixture, fit_normalised_mixture,
+                                        mixture_niw_prior)
 from gps.dynamics.niw import NormalInverseWishart
 
 
 @dataclass(frozen=True)
-class DynamicsPriorConfig:
-    """Settings of the GMM dynamics prior.
+class DynamicsPriorConfig(MixturePriorConfig):
+    """Settings of the GMM dynamics prior: the shared mixture-prior settings (see
+    :class:`MixturePriorConfig`; ``regularization`` acts on the (x, u) block) plus the buffer.
 
     Args:
         max_trajectories: trajectories kept in the buffer (the most recent).
-        max_clusters: upper bound on the number of mixture clusters.
-        min_points_per_cluster: K = clip(floor(tuples / this), 1, max_clusters).
-        strength: pseudo-observation count of the prior (m ≈ n0 ≈ strength).
-        regularization: added to the (x, u) block of the joint covariance in the dynamics fit.
-        std_floor: lower bound on the per-dimension std used to normalise tuples (data units).
-        mixture_max_iterations: EM iteration cap for a cold fit (k-means initialisation).
-        mixture_warm_max_iterations: EM iteration cap for a refit warm-started from the previous mixture;
-            a few steps suffice because consecutive buffers come from similar trajectories, and each
-            scikit-learn EM step costs ~50 ms at T=100, D=71, K=20 (see benchmarks/bench_dynamics.py).
-        mixture_tolerance: EM stops when the mean log-likelihood per tuple improves by less.
-        mixture_reg_covar: added to each cluster covariance's diagonal (normalised units).
     """
 
     max_trajectories: int = 20
-    max_clusters: int = 20
-    min_points_per_cluster: int = 40
-    strength: float = 1.0
-    regularization: float = 1e-6
-    std_floor: float = 1e-6
-    mixture_max_iterations: int = 100
-    mixture_warm_max_iterations: int = 5
-    mixture_tolerance: float = 1e-3
-    mixture_reg_covar: float = 1e-6
 
     def __post_init__(self) -> None:
-        for name in ("max_trajectories", "max_clusters", "min_points_per_cluster", "mixture_max_iterations",
-                     "mixture_warm_max_iterations"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"DynamicsPriorConfig.{name} must be an integer ≥ 1, got {value!r}")
-        for name, allow_zero in (("strength", False), ("regularization", True), ("std_floor", False),
-                                 ("mixture_tolerance", False), ("mixture_reg_covar", True)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-                raise ValueError(f"DynamicsPriorConfig.{name} must be a number, got {value!r}")
-            if not np.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
-                bound = "≥ 0" if allow_zero else "> 0"
-                raise ValueError(f"DynamicsPriorConfig.{name} must be finite and {bound}, got {value!r}")
+        self._check_counts(("max_trajectories",))
+        super().__post_init__()
 
 
 def transition_tuples(X: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -159,12 +130,7 @@ class DynamicsPrior:
         previous = None
         if self.mixture is not None:
             previous = NormalisedMixture(self.mixture, self.tuple_mean, self.tuple_std, self.n_points)
-        config = self.config
-        fitted = fit_normalised_mixture(
-            tuples, seed, previous, max_clusters=config.max_clusters,
-            min_points_per_cluster=config.min_points_per_cluster, std_floor=config.std_floor,
-            max_iterations=config.mixture_max_iterations, warm_max_iterations=config.mixture_warm_max_iterations,
-            tolerance=config.mixture_tolerance, reg_covar=config.mixture_reg_covar)
+        fitted = fit_normalised_mixture(tuples, seed, previous, self.config)
         return DynamicsPrior(config=self.config, X=X, U=U, mixture=fitted.mixture, tuple_mean=fitted.mean,
                              tuple_std=fitted.std)
 

@@ -14,47 +14,17 @@ from typing import Sequence
 import numpy as np
 
 from gps.controllers.linear_gaussian import LinearGaussianController
-from gps.dynamics.mixture_prior import NormalisedMixture, fit_normalised_mixture, mixture_niw_prior
+from gps.dynamics.mixture_prior import (MixturePriorConfig, NormalisedMixture, fit_normalised_mixture,
+                                        mixture_niw_prior)
 from gps.dynamics.niw import fit_linear_gaussian
 
 
 @dataclass(frozen=True)
-class PolicyLinearizationConfig:
-    """Settings of the policy prior (a GMM over [x; μ_θ(o)]) and the per-step regression.
+class PolicyLinearizationConfig(MixturePriorConfig):
+    """Settings of the policy prior (a GMM over [x; μ_θ(o)]) and the per-step regression: the shared
+    mixture-prior settings (``regularization`` acts on the x block), refitted warm for 2 EM steps."""
 
-    Args:
-        max_clusters: upper bound on the mixture's clusters.
-        min_points_per_cluster: K = clip(points // this, 1, max_clusters).
-        strength: pseudo-observation count of the prior.
-        regularization: added to the x block of each step's joint covariance.
-        std_floor: lower bound on the normalisation's per-dimension std.
-        mixture_max_iterations: EM cap for a cold fit.
-        mixture_warm_max_iterations: EM cap when warm-started from the last iteration's mixture.
-        mixture_tolerance: EM stopping tolerance (mean log-likelihood per point).
-        mixture_reg_covar: added to each cluster covariance (normalised units).
-    """
-
-    max_clusters: int = 20
-    min_points_per_cluster: int = 40
-    strength: float = 1.0
-    regularization: float = 1e-6
-    std_floor: float = 1e-6
-    mixture_max_iterations: int = 100
     mixture_warm_max_iterations: int = 2
-    mixture_tolerance: float = 1e-3
-    mixture_reg_covar: float = 1e-6
-
-    def __post_init__(self) -> None:
-        for name in ("max_clusters", "min_points_per_cluster", "mixture_max_iterations",
-                     "mixture_warm_max_iterations"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
-        for name in ("strength", "std_floor", "mixture_tolerance"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("regularization", "mixture_reg_covar"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
 
 
 def joint_points(X: np.ndarray, policy_mean: np.ndarray) -> np.ndarray:
@@ -67,11 +37,7 @@ def fit_policy_prior(X: Sequence[np.ndarray], policy_mean: Sequence[np.ndarray],
     """The mixture over the pooled [x; μ_θ] of every condition's samples (lists of (N, T, ·) arrays)."""
     points = np.concatenate([np.concatenate([x, mu], axis=-1).reshape(-1, x.shape[-1] + mu.shape[-1])
                              for x, mu in zip(X, policy_mean)])
-    return fit_normalised_mixture(
-        points, seed, previous, max_clusters=config.max_clusters,
-        min_points_per_cluster=config.min_points_per_cluster, std_floor=config.std_floor,
-        max_iterations=config.mixture_max_iterations, warm_max_iterations=config.mixture_warm_max_iterations,
-        tolerance=config.mixture_tolerance, reg_covar=config.mixture_reg_covar)
+    return fit_normalised_mixture(points, seed, previous, config)
 
 
 def linearize_policy(X: np.ndarray, policy_mean: np.ndarray, policy_covariance: np.ndarray,
