@@ -3,18 +3,33 @@
 Configurations are frozen dataclasses that validate their values in ``__post_init__``.
 This module adds what a dataclass alone does not check: unknown keys, wrong types
 (recursively through nested dataclasses, tuples and dicts), and ``--set a.b=value``
-overrides parsed as Python/JSON literals.
+overrides parsed as Python/JSON literals. Every float field of every config must be finite
+(``inf``, ``nan`` and overflowing literals such as ``1e999`` are refused), and every int must fit
+in 64 bits. An override that gives a table for a config merges it into the current value field by
+field; anything else replaces the value.
 """
 
 from __future__ import annotations
 
 import ast
 import dataclasses
+import math
+import re
 import types
 import typing
 from typing import Any, Mapping
 
 from gps.errors import UserError
+
+
+_INT_MIN, _INT_MAX = -(2**63), 2**63 - 1
+_INDEX = re.compile(r"[0-9]+")  # ASCII digits only: str.isdigit() also accepts '²'
+
+
+def _shown(value: Any, limit: int = 40) -> str:
+    """``repr(value)``, shortened: a 400-digit literal must not make a 400-character message."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}… ({len(text)} characters)"
 
 
 def _type_name(tp: Any) -> str:
@@ -78,11 +93,19 @@ def check_value(value: Any, tp: Any, where: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise UserError(f"{where}: expected a number, got {value!r}")
-        return float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an int beyond the float range
+            number = math.inf
+        if not math.isfinite(number):
+            raise UserError(f"{where}: expected a finite number, got {_shown(value)}")
+        return number
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise UserError(f"{where}: expected an integer, got {value!r}")
-        return value
+        if not _INT_MIN <= value <= _INT_MAX:
+            raise UserError(f"{where}: integer {_shown(value)} is out of range (it must fit in 64 bits)")
+        return int(value)
     if tp is bool:
         if not isinstance(value, bool):
             raise UserError(f"{where}: expected true or false, got {value!r}")
@@ -150,37 +173,89 @@ def parse_literal(text: str) -> Any:
         return text
 
 
-def apply_override(config: Any, dotted_key: str, value: Any, where: str = "--set", _full_key: str | None = None):
-    """Return a copy of ``config`` with the field at ``dotted_key`` replaced by ``value``.
+def _field_hint(config: Any, name: str) -> Any:
+    return _hints(type(config))[name]
 
-    Raises:
-        UserError: for an unknown key, a wrong type or a value its dataclass rejects.
+
+def _element_hint(tp: Any, index: int) -> Any:
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) is not tuple or not args:
+        return Any
+    if len(args) == 2 and args[1] is Ellipsis:
+        return args[0]
+    return args[index] if index < len(args) else Any
+
+
+def _assign(current: Any, value: Any, tp: Any, label: str) -> Any:
+    """``value`` checked against ``tp`` as the new value of a field that now holds ``current``.
+
+    A table given for a config is merged into ``current`` field by field; a list given for a
+    tuple merges element by element where both hold configs. A field annotated ``Any`` that
+    holds a config (the experiment's ``task`` and ``algorithm``) keeps that config's type.
     """
-    full_key = dotted_key if _full_key is None else _full_key
-    head, _, rest = dotted_key.partition(".")
-    if not dataclasses.is_dataclass(config):
-        raise UserError(f"{where} {full_key}: {type(config).__name__} has no fields to set")
+    if dataclasses.is_dataclass(current) and not isinstance(current, type):
+        if isinstance(value, Mapping):
+            for key, item in value.items():
+                if not isinstance(key, str):
+                    raise UserError(f"{label}: table keys must be field names, got {key!r}")
+                current = _set_path(current, [key], item, f"{label}.{key}")
+            return current
+        if tp is Any:
+            tp = type(current)
+    elif isinstance(current, tuple) and isinstance(value, (list, tuple)):
+        value = tuple(_assign(current[i], item, _element_hint(tp, i), f"{label}[{i}]") if i < len(current)
+                      else item for i, item in enumerate(value))
+    return check_value(value, tp, label)
+
+
+def _set_path(config: Any, parts: list[str], value: Any, label: str) -> Any:
+    """A copy of ``config`` with the value at path ``parts`` replaced; ``label`` names the whole key."""
+    head, rest = parts[0], parts[1:]
+    if isinstance(config, tuple):
+        if not _INDEX.fullmatch(head):
+            raise UserError(f"{label}: {head!r} is not an index of a list of {len(config)} entries")
+        index = int(head)
+        if index >= len(config):
+            raise UserError(f"{label}: index {index} out of range ({len(config)} entries)")
+        # The caller checks the new tuple against its annotation; a table merges into a config element.
+        element = _set_path(config[index], rest, value, label) if rest else _assign(config[index], value, Any, label)
+        return config[:index] + (element,) + config[index + 1:]
+    if not dataclasses.is_dataclass(config) or isinstance(config, type):
+        raise UserError(f"{label}: {type(config).__name__} has no fields to set")
     names = [f.name for f in dataclasses.fields(config) if f.init]
     if head not in names:
-        raise UserError(f"{where}: unknown key {head!r} in {full_key!r} (known: {', '.join(names)})")
-    current = getattr(config, head)
+        raise UserError(f"{label}: unknown key {head!r} (known: {', '.join(names)})")
+    current, tp = getattr(config, head), _field_hint(config, head)
     if rest:
-        if isinstance(current, tuple) and rest.split(".")[0].isdigit():
-            index_text, _, tail = rest.partition(".")
-            index = int(index_text)
-            if index >= len(current):
-                raise UserError(f"{where} {full_key}: index {index} out of range ({len(current)} entries)")
-            element = apply_override(current[index], tail, value, where, full_key) if tail else value
-            new_value: Any = current[:index] + (element,) + current[index + 1:]
-            new_value = check_value(new_value, _hints(type(config))[head], f"{where} {full_key}")
-        else:
-            new_value = apply_override(current, rest, value, where, full_key)
+        new_value = _set_path(current, rest, value, label)
+        if isinstance(current, tuple):
+            new_value = check_value(new_value, tp, label)
     else:
-        new_value = check_value(value, _hints(type(config))[head], f"{where} {full_key}")
+        new_value = _assign(current, value, tp, label)
     try:
         return dataclasses.replace(config, **{head: new_value})
     except (ValueError, TypeError) as error:
-        raise UserError(f"{where} {full_key}: {error}") from error
+        raise UserError(f"{label}: {error}") from error
+
+
+def split_key(dotted_key: str, where: str = "--set") -> list[str]:
+    """The parts of ``a.b.0.c``; an empty part (``a..b``, ``a.b.``, ``.a``) is an error."""
+    parts = dotted_key.split(".")
+    if any(not part or part != part.strip() for part in parts):
+        raise UserError(f"{where} {dotted_key!r}: a dotted key needs a name between every pair of dots, "
+                        "with no spaces around it")
+    return parts
+
+
+def apply_override(config: Any, dotted_key: str, value: Any, where: str = "--set"):
+    """Return a copy of ``config`` with the field at ``dotted_key`` replaced by ``value``.
+
+    A table (``{'l1': 0.2}``) given for a config changes only the fields it names.
+
+    Raises:
+        UserError: for an unknown or malformed key, a wrong type or a value its dataclass rejects.
+    """
+    return _set_path(config, split_key(dotted_key, where), value, f"{where} {dotted_key}")
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:

@@ -24,11 +24,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from gps.config import apply_override, check_dataclass, from_mapping, parse_assignment, to_mapping
+from gps.config import apply_override, check_dataclass, check_value, from_mapping, parse_assignment, split_key
+from gps.config import to_mapping
 from gps.errors import UserError
 
 EXPERIMENT_FILE = "experiment.toml"
 _EXPERIMENT_KEYS = {"task", "algorithm", "iterations", "seed", "set", "description"}
+# What config.json holds besides the config itself: the overrides applied and the experiment folder.
+_RUN_CONFIG_KEYS = ("task_name", "algorithm_name", "iterations", "seed", "task", "algorithm", "overrides",
+                    "experiment")
+# They pick the hyperparameter file and its algorithm entry: an override cannot change them.
+_FIXED_KEYS = {"task_name": "task", "algorithm_name": "algorithm"}
 
 
 @dataclass(frozen=True)
@@ -116,13 +122,20 @@ def read_experiment_file(exp_dir: Path) -> dict:
     for key in ("task", "algorithm"):
         if not isinstance(data.get(key), str):
             raise UserError(f"{path}: {key!r} must be a string naming the {key}")
+    if "description" in data and not isinstance(data["description"], str):
+        raise UserError(f"{path}: 'description' must be a string, got {data['description']!r}")
     if "set" in data and not isinstance(data["set"], dict):
         raise UserError(f"{path}: [set] must be a table of dotted keys")
     return data
 
 
 def apply_overrides(config: ExperimentConfig, overrides: Sequence[tuple[str, Any]], where: str) -> ExperimentConfig:
+    """Apply ``(dotted key, value)`` pairs in order; ``task_name`` and ``algorithm_name`` are refused."""
     for key, value in overrides:
+        head = split_key(key, where)[0]
+        if head in _FIXED_KEYS:
+            raise UserError(f"{where} {key}: cannot be overridden; it is the experiment's "
+                            f"{_FIXED_KEYS[head]!r} entry in {EXPERIMENT_FILE}")
         config = apply_override(config, key, value, where)
     return config
 
@@ -157,14 +170,29 @@ def load_experiment(exp_dir: Path, set_args: Sequence[str] = (), iterations: int
     return config, applied
 
 
-def config_from_json(data: Mapping[str, Any]) -> ExperimentConfig:
-    """Rebuild a run's saved config (``config.json``) strictly, for ``gps resume``."""
+def config_from_json(data: Mapping[str, Any], where: str = "config.json") -> ExperimentConfig:
+    """Rebuild a run's saved config (``config.json``) strictly, for ``gps resume``.
+
+    Every key must be known and every value of its type; the task and algorithm are rebuilt
+    field by field against the hyperparameter file's config classes.
+    """
+    unknown = [key for key in data if key not in _RUN_CONFIG_KEYS]
+    if unknown:
+        raise UserError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(_RUN_CONFIG_KEYS)})")
+    missing = [key for key in _RUN_CONFIG_KEYS[:6] if key not in data]
+    if missing:
+        raise UserError(f"{where}: missing key {missing[0]!r}")
+    task_name = check_value(data["task_name"], str, f"{where} task_name")
+    algorithm_name = check_value(data["algorithm_name"], str, f"{where} algorithm_name")
+    check_value(data.get("overrides", []), tuple[str, ...], f"{where} overrides")
+    check_value(data.get("experiment", ""), str, f"{where} experiment")
+    task_default, algorithm_default = hyperparameter_defaults(task_name, algorithm_name)
+    task = from_mapping(type(task_default), check_value(data["task"], dict, f"{where} task"), f"{where} task")
+    algorithm = from_mapping(type(algorithm_default), check_value(data["algorithm"], dict, f"{where} algorithm"),
+                             f"{where} algorithm")
     try:
-        task_name, algorithm_name = data["task_name"], data["algorithm_name"]
-        task_default, algorithm_default = hyperparameter_defaults(task_name, algorithm_name)
-        task = from_mapping(type(task_default), data["task"], "config.json task")
-        algorithm = from_mapping(type(algorithm_default), data["algorithm"], "config.json algorithm")
-        return ExperimentConfig(task_name=task_name, algorithm_name=algorithm_name, task=task,
-                                algorithm=algorithm, iterations=int(data["iterations"]), seed=int(data["seed"]))
-    except (KeyError, TypeError, ValueError) as error:
-        raise UserError(f"config.json is malformed ({type(error).__name__}: {error})") from None
+        return ExperimentConfig(task_name=task_name, algorithm_name=algorithm_name, task=task, algorithm=algorithm,
+                                iterations=check_value(data["iterations"], int, f"{where} iterations"),
+                                seed=check_value(data["seed"], int, f"{where} seed"))
+    except ValueError as error:
+        raise UserError(f"{where}: {error}") from None

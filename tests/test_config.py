@@ -81,3 +81,67 @@ def test_from_mapping_rejects_unknown_key():
 def test_check_dataclass_catches_wrong_type_in_constructed_config():
     with pytest.raises(UserError, match="count: expected an integer"):
         check_dataclass(Outer(count="3"))
+
+
+@pytest.mark.parametrize("value", [float("inf"), float("-inf"), float("nan"), 10**400])
+def test_floats_must_be_finite_everywhere(value):
+    with pytest.raises(UserError, match="inner.gain: expected a finite number"):
+        apply_override(Outer(), "inner.gain", value)
+    with pytest.raises(UserError, match=r"weights\[1\]: expected a finite number"):
+        from_mapping(Outer, {"weights": [1.0, value]})
+    with pytest.raises(UserError, match=r"config.weights\[0\]: expected a finite number"):
+        check_dataclass(Outer(weights=(value,)))  # as in a hyperparameter file
+
+
+def test_ints_must_fit_in_64_bits():
+    assert apply_override(Outer(), "count", 2**63 - 1).count == 2**63 - 1
+    with pytest.raises(UserError, match="out of range"):
+        apply_override(Outer(), "count", 2**63)
+
+
+def test_a_table_merges_into_the_current_config():
+    config = apply_override(Outer(inner=Inner(3.0, "b")), "inner", {"gain": 5})
+    assert config.inner == Inner(5.0, "b")
+    with pytest.raises(UserError, match="inner.gian: unknown key 'gian'"):
+        apply_override(Outer(), "inner", {"gian": 5})
+    with pytest.raises(UserError, match="expected Inner"):
+        apply_override(Outer(), "inner", 5)
+
+
+def test_a_list_of_tables_merges_element_by_element():
+    config = apply_override(Outer(points=(Inner(1.0, "b"), Inner(2.0))), "points", [{"gain": 4.0}, {}, {"mode": "b"}])
+    assert config.points == (Inner(4.0, "b"), Inner(2.0), Inner(1.0, "b"))
+
+
+def test_a_field_of_any_type_keeps_its_config_type():
+    @dataclass(frozen=True)
+    class Holder:
+        part: object = field(default_factory=Inner)
+
+    from typing import Any
+
+    Holder.__annotations__["part"] = Any
+    assert apply_override(Holder(), "part", {"gain": 2.0}).part == Inner(2.0)
+    with pytest.raises(UserError, match="expected Inner"):
+        apply_override(Holder(), "part", "not a config")
+
+
+@pytest.mark.parametrize("key, expected", [
+    ("inner.gain.", "a name between every pair of dots"),
+    ("inner..gain", "a name between every pair of dots"),
+    (".inner", "a name between every pair of dots"),
+    ("inner. gain", "a name between every pair of dots"),
+    ("points.².gain", "'²' is not an index"),
+    ("points.-1.gain", "'-1' is not an index"),
+    ("count.0", "int has no fields to set"),
+])
+def test_malformed_keys_are_refused(key, expected):
+    with pytest.raises(UserError, match=expected):
+        apply_override(Outer(), key, 1.0)
+
+
+def test_a_table_for_a_list_element_merges_into_it():
+    config = apply_override(Outer(points=(Inner(1.0, "b"), Inner(2.0))), "points.0", {"gain": 7.0})
+    assert config.points == (Inner(7.0, "b"), Inner(2.0))
+    with pytest.raises(UserError, match="expected a number"):
+        apply_override(Outer(), "weights.0", "heavy")
