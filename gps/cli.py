@@ -1,16 +1,23 @@
-"""The ``gps`` command line: run, resume (and, with a trained policy, eval and export)."""
+"""The ``gps`` command line: run, resume (and, with a trained policy, eval and export).
+
+Every failure is one line on stderr: bad input (including an OS error such as a read-only
+folder) exits 2 having written nothing, a run that cannot go on exits 1 keeping its completed
+iterations, and SIGINT or SIGTERM exit 130 or 143 saying what was saved.
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import Iterator, Sequence
 
-from gps.errors import RunError, UserError
+from gps.errors import RunError, RunInterrupted, Terminated, UserError, describe_os_error, interrupt_signal
 
-EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
 class _Parser(argparse.ArgumentParser):
@@ -39,13 +46,22 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="gps", description="Guided policy search for robot arms.")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
-    parser.add_argument("--quiet", action="store_true", help="print only errors")
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+def _global_flags(parser: argparse.ArgumentParser, default) -> None:
+    parser.add_argument("--debug", action="store_true", default=default, help="show tracebacks on errors")
+    parser.add_argument("--quiet", action="store_true", default=default, help="print only errors")
 
-    run = commands.add_parser("run", help="train an experiment in a new run folder")
+
+def build_parser() -> argparse.ArgumentParser:
+    """``gps [--debug] [--quiet] COMMAND ...``; the global flags may also follow the command."""
+    parser = _Parser(prog="gps", description="Guided policy search for robot arms.")
+    _global_flags(parser, False)
+    # The same flags after the command; SUPPRESS leaves the value from before it when absent.
+    flags = argparse.ArgumentParser(add_help=False)
+    _global_flags(flags, argparse.SUPPRESS)
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    command = lambda name, **kwargs: commands.add_parser(name, parents=[flags], **kwargs)  # noqa: E731
+
+    run = command("run", help="train an experiment in a new run folder")
     run.add_argument("experiment", type=Path, help="experiment folder holding experiment.toml")
     run.add_argument("--iterations", type=_positive_int, help="number of iterations (default: the experiment's)")
     run.add_argument("--seed", type=_non_negative_int, help="random seed (default: the experiment's)")
@@ -53,11 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a hyperparameter, e.g. --set algorithm.step_size.base_kl_step=0.5")
 
-    resume = commands.add_parser("resume", help="continue a run from its last completed iteration")
+    resume = command("resume", help="continue a run from its last completed iteration")
     resume.add_argument("run_dir", type=Path)
     resume.add_argument("--iterations", type=_positive_int, help="total iterations to reach")
 
-    evaluate = commands.add_parser("eval", help="evaluate a run's global policy without exploration noise")
+    evaluate = command("eval", help="evaluate a run's global policy without exploration noise")
     evaluate.add_argument("run_dir", type=Path)
     evaluate.add_argument("--conditions", choices=("train", "test", "all"), default="test",
                           help="training conditions, held-out test conditions (default) or both")
@@ -69,7 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--video", type=Path, help="write the rollouts as an .mp4 or .gif")
     evaluate.add_argument("--camera", help="camera of the video (default: the scene's workspace camera)")
 
-    export = commands.add_parser("export", help="write the run's global policy as TorchScript")
+    export = command("export", help="write the run's global policy as TorchScript")
     export.add_argument("run_dir", type=Path)
     export.add_argument("--out", type=Path, help="output file (default: RUN_DIR/policy_torchscript.pt)")
     return parser
@@ -117,26 +133,58 @@ def _command_export(args) -> None:
 COMMANDS = {"run": _command_run, "resume": _command_resume, "eval": _command_eval, "export": _command_export}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    debug = "--debug" in (sys.argv[1:] if argv is None else argv)
+def _raise_terminated(signal_number, frame) -> None:
+    raise Terminated()
+
+
+@contextlib.contextmanager
+def _interrupt_handlers() -> Iterator[None]:
+    """SIGINT raises KeyboardInterrupt (even if the parent ignored it) and SIGTERM raises Terminated."""
+    handlers = {signal.SIGINT: signal.default_int_handler, signal.SIGTERM: _raise_terminated}
     try:
-        args = build_parser().parse_args(argv)
-        COMMANDS[args.command](args)
-    except UserError as error:
-        if debug:
-            raise
-        print(f"gps: error: {error}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except RunError as error:
-        if debug:
-            raise
-        print(f"gps: run failed: {error}", file=sys.stderr)
-        return EXIT_RUN_FAILED
-    except KeyboardInterrupt:
-        print("gps: interrupted; completed iterations are saved (continue with 'gps resume RUN_DIR')",
-              file=sys.stderr)
-        return EXIT_INTERRUPTED
+        previous = {number: signal.signal(number, handler) for number, handler in handlers.items()}
+    except ValueError:  # not the main thread (an embedding application): leave its signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler if handler is not None else signal.SIG_DFL)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status (0, 1 run failed, 2 bad input, 128 + signal)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv  # until the arguments are parsed
+    with _interrupt_handlers():
+        try:
+            args = build_parser().parse_args(argv)
+            debug = args.debug
+            COMMANDS[args.command](args)
+        except UserError as error:
+            if debug:
+                raise
+            print(f"gps: error: {error}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        except OSError as error:  # a path that cannot be read or written, outside a run's training
+            if debug:
+                raise
+            print(f"gps: error: {describe_os_error(error)}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        except RunError as error:
+            if debug:
+                raise
+            print(f"gps: run failed: {error}", file=sys.stderr)
+            return EXIT_RUN_FAILED
+        except RunInterrupted as interrupted:
+            print(f"gps: {interrupted}", file=sys.stderr)
+            return 128 + interrupted.signal_number
+        except KeyboardInterrupt as interrupt:  # before a run folder was written, or in eval/export
+            number = interrupt_signal(interrupt)
+            print(f"gps: interrupted ({signal.Signals(number).name}) before anything was written", file=sys.stderr)
+            return 128 + number
     return EXIT_OK
 
 

@@ -1,4 +1,9 @@
-"""Errors the command line reports as one line with exit status 2."""
+"""The errors the command line reports as one line: bad input (exit 2), a failed run (exit 1), an interrupt."""
+
+from __future__ import annotations
+
+import signal
+from pathlib import Path
 
 
 class UserError(Exception):
@@ -9,7 +14,49 @@ class UserError(Exception):
 
 
 class RunError(Exception):
-    """A run could not go on: a simulator blow-up, NaN dynamics, no PD solution.
+    """A run could not go on: a simulator blow-up, NaN dynamics, no PD solution, a full disk.
 
     Completed iterations stay on disk; the message names what failed and where.
     """
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that it unwinds and cleans up exactly like Ctrl-C."""
+
+
+class RunInterrupted(Exception):
+    """A run stopped by SIGINT or SIGTERM after its folder was written.
+
+    Args:
+        run_dir: the run folder.
+        completed: iterations on record in its ``metrics.jsonl``.
+        signal_number: ``signal.SIGINT`` or ``signal.SIGTERM``.
+    """
+
+    def __init__(self, run_dir: Path, completed: int, signal_number: int) -> None:
+        self.run_dir, self.completed, self.signal_number = Path(run_dir), completed, signal_number
+        super().__init__(self.describe())
+
+    def describe(self) -> str:
+        """What was saved, and how to go on: a message that is true whenever the run was stopped."""
+        name = signal.Signals(self.signal_number).name
+        if self.completed == 0:
+            return f"interrupted ({name}); no iteration completed; 'gps resume {self.run_dir}' starts it again"
+        plural = "iteration is" if self.completed == 1 else "iterations are"
+        return (f"interrupted ({name}); {self.completed} completed {plural} saved in {self.run_dir}; "
+                f"continue with 'gps resume {self.run_dir}'")
+
+
+def interrupt_signal(interrupt: KeyboardInterrupt) -> int:
+    """The signal behind a ``KeyboardInterrupt``: SIGTERM for :class:`Terminated`, else SIGINT."""
+    return signal.SIGTERM if isinstance(interrupt, Terminated) else signal.SIGINT
+
+
+def describe_os_error(error: OSError) -> str:
+    """One line naming the path and the reason, e.g. ``/x/run: Permission denied``."""
+    reason = error.strerror or str(error)
+    if error.filename is None:
+        return reason
+    if error.filename2 is not None:
+        return f"{error.filename} -> {error.filename2}: {reason}"
+    return f"{error.filename}: {reason}"

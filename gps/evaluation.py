@@ -9,9 +9,9 @@ import numpy as np
 
 from gps.algorithms.global_policy import ObservingPolicy, build_global_policy, observed_indices
 from gps.algorithms.global_policy import POLICY_FILE, load_policy_into
-from gps.errors import UserError
+from gps.errors import UserError, describe_os_error
 from gps.experiment import ExperimentConfig
-from gps.io import atomic_write_json
+from gps.io import atomic_write_json, check_can_create
 from gps.runner import SUCCESS_DISTANCE, checkpoint_path, read_run
 from gps.threads import single_threaded
 
@@ -22,7 +22,9 @@ EXPORT_FILE = "policy_torchscript.pt"
 def load_run(run_dir: Path) -> tuple[ExperimentConfig, int]:
     """The run's config and its last completed iteration."""
     config, last = read_run(run_dir)
-    return config, int(last["iteration"])
+    if last is None:
+        raise UserError(f"run {run_dir} has no completed iteration yet ('gps resume {run_dir}' trains it)")
+    return config, last["iteration"]
 
 
 def policy_config(config: ExperimentConfig):
@@ -72,6 +74,10 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
     policy_config(config)
     if video is not None and video.suffix.lower() not in (".mp4", ".gif"):
         raise UserError(f"--video {video}: the file must end in .mp4 or .gif")
+    # Before the rollouts: a file that cannot be written is bad input, not a lost evaluation.
+    check_can_create(run_dir / EVAL_FILE, "evaluation file")
+    if video is not None:
+        check_can_create(video, "--video")
     try:
         task = config.task.build(conditions=conditions, episodes=episodes, seed=seed,
                                  initial_joint_noise=initial_joint_noise)
@@ -103,8 +109,13 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
             writer(batches, list(range(agent.n_conditions)), Path(video), camera=camera)
         except ValueError as error:
             raise UserError(f"--video: {error}") from None
+        except OSError as error:
+            raise UserError(f"--video: cannot write {describe_os_error(error)}") from None
         record["video"] = str(video)
-    atomic_write_json(run_dir / EVAL_FILE, record)
+    try:
+        atomic_write_json(run_dir / EVAL_FILE, record)
+    except OSError as error:
+        raise UserError(f"cannot write the evaluation: {describe_os_error(error)}") from None
     return record
 
 
@@ -113,11 +124,15 @@ def export_run(run_dir: Path, out: Path | None = None) -> Path:
     run_dir = Path(run_dir)
     config, iteration = load_run(run_dir)
     policy_config(config)
+    path = Path(out) if out is not None else run_dir / EXPORT_FILE
+    check_can_create(path, "export file")
     try:
         task = config.task.build()
     except (ValueError, TypeError) as error:
         raise UserError(f"cannot build the task: {error}") from None
     policy = load_trained_policy(run_dir, config, iteration, task)
-    path = Path(out) if out is not None else run_dir / EXPORT_FILE
-    policy.export_torchscript(path)
+    try:
+        policy.export_torchscript(path)
+    except OSError as error:
+        raise UserError(f"cannot write the export: {describe_os_error(error)}") from None
     return path

@@ -1,22 +1,31 @@
-"""The training loop: sample, iterate the algorithm, record metrics, checkpoint, plot."""
+"""The training loop: sample, iterate the algorithm, record metrics, checkpoint, plot.
+
+A run folder is always recoverable: everything a run writes is atomic, a failure or an
+interrupt (SIGINT, SIGTERM) removes the temporaries it leaves, and ``gps resume`` continues
+from the last completed iteration — or starts iteration 0 again if none completed.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import datetime
+import math
 import os
 import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
 from gps.algorithms import build_algorithm
 from gps.algorithms.base import Algorithm
-from gps.errors import UserError
+from gps.errors import RunError, RunInterrupted, UserError, describe_os_error, interrupt_signal
 from gps.experiment import ExperimentConfig, config_from_json
-from gps.io import append_jsonl, atomic_write_json, load_json, read_jsonl
+from gps.io import append_jsonl, atomic_write_json, check_writable, is_temporary, load_json, read_jsonl
+from gps.io import remove_temporaries
 from gps.noise import make_noise
 from gps.plots import plot_curves, plot_end_effector_paths
 from gps.progress import ProgressDisplay
@@ -30,6 +39,7 @@ CHECKPOINT_DIR = "checkpoints"
 ITERATION_FILE = "iteration.json"
 SUCCESS_DISTANCE = 0.05  # metres
 KEEP_CHECKPOINTS = 2  # the latest ones; resuming needs only the last (~4 MB per arm condition each)
+MIN_STEPS = 2  # the dynamics are fitted on (x_t, u_t, x_{t+1}): an episode needs two steps at least
 
 
 def iteration_rng(seed: int, iteration: int, stream: int, condition: int) -> np.random.Generator:
@@ -68,12 +78,16 @@ class Run:
         tmp = final.with_name(final.name + ".tmp")
         if tmp.exists():
             shutil.rmtree(tmp)
-        tmp.mkdir(parents=True)
-        self.algorithm.save_checkpoint(state, tmp)
-        atomic_write_json(tmp / ITERATION_FILE, {"iteration": iteration})
-        if final.exists():  # left by a crash after the checkpoint but before its metrics line
-            shutil.rmtree(final)
-        os.replace(tmp, final)
+        try:
+            tmp.mkdir(parents=True)
+            self.algorithm.save_checkpoint(state, tmp)
+            atomic_write_json(tmp / ITERATION_FILE, {"iteration": iteration})
+            if final.exists():  # left by a crash after the checkpoint but before its metrics line
+                shutil.rmtree(final)
+            os.replace(tmp, final)
+        except BaseException:  # a full disk or an interrupt: no partial checkpoint folder stays
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
 
     def prune_checkpoints(self, iteration: int) -> None:
         """Delete checkpoints older than the latest ``KEEP_CHECKPOINTS`` completed iterations."""
@@ -127,6 +141,10 @@ class Run:
                 **report.metrics,
                 **policy_metrics,
             }
+            bad = _non_finite_key(record)
+            if bad is not None:
+                raise RunError(f"iteration {iteration} produced a non-finite {bad!r} (NaN or inf); "
+                               "it was not recorded")
             self.save_checkpoint(state, iteration)
             seconds["total"] = time.perf_counter() - started
             record["seconds"] = {k: round(float(v), 4) for k, v in seconds.items()}
@@ -153,13 +171,57 @@ class Run:
         plot_end_effector_paths(paths, targets, plots_dir, iteration)
 
 
+def _non_finite_key(record: dict) -> str | None:
+    """The first metric of ``record`` holding NaN or inf (which JSON cannot hold), or None."""
+    for key, value in record.items():
+        values = value if isinstance(value, (list, tuple)) else [value]
+        if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+            return key
+    return None
+
+
+def _check_devices(config: Any, where: str) -> None:
+    """Every ``device`` field in the config tree names a torch device this machine has."""
+    for f in dataclasses.fields(config):
+        value, label = getattr(config, f.name), f"{where}.{f.name}"
+        if f.name == "device" and isinstance(value, str) and value != "cpu":
+            import torch
+
+            from gps.policy_opt import resolve_device
+
+            try:
+                resolve_device(value)
+            except ValueError as error:
+                raise UserError(f"{label}: {error}") from None
+            index = value.partition(":")[2]
+            if index.isdecimal() and int(index) >= torch.cuda.device_count():
+                raise UserError(f"{label}: {value!r} asks for a CUDA device this machine does not have "
+                                f"({torch.cuda.device_count()} found)")
+        for item in value if isinstance(value, tuple) else (value,):
+            if dataclasses.is_dataclass(item) and not isinstance(item, type):
+                _check_devices(item, label)
+
+
 def _build(run_dir: Path, config: ExperimentConfig, display: ProgressDisplay) -> Run:
+    """The run's task and algorithm, refusing (before anything is written) what cannot run here."""
     try:
         task = config.task.build()
     except (ValueError, TypeError) as error:
         raise UserError(f"task {config.task_name!r}: {error}") from None
+    if task.agent.T < MIN_STEPS:
+        raise UserError(f"task {config.task_name!r}: episodes of T={task.agent.T} step(s) are too short to "
+                        f"run; fitting dynamics needs T >= {MIN_STEPS}")
+    _check_devices(config.algorithm, "algorithm")
     algorithm = build_algorithm(config.algorithm_name, config.algorithm, task)
     return Run(run_dir=run_dir, config=config, task=task, algorithm=algorithm, display=display)
+
+
+def completed_iterations(run_dir: Path) -> int:
+    """The number of iterations on record in ``RUN_DIR/metrics.jsonl`` (0 if it is missing or unreadable)."""
+    try:
+        return len(read_jsonl(Path(run_dir) / METRICS_FILE))
+    except (UserError, OSError, UnicodeDecodeError):
+        return 0
 
 
 def default_run_dir(exp_dir: Path, seed: int) -> Path:
@@ -172,55 +234,149 @@ def default_run_dir(exp_dir: Path, seed: int) -> Path:
     return candidate
 
 
+def _check_new_run_dir(run_dir: Path) -> None:
+    """``run_dir`` is free for a new run: absent, or empty but for temporaries a killed run left."""
+    if run_dir.exists() and not run_dir.is_dir():
+        raise UserError(f"run folder {run_dir} exists and is not a folder; choose another --out")
+    if run_dir.is_dir():
+        try:
+            contents = [child for child in run_dir.iterdir() if not is_temporary(child.name)]
+        except OSError as error:
+            raise UserError(f"cannot read run folder {describe_os_error(error)}") from None
+        if contents:
+            raise UserError(f"run folder {run_dir} already exists and is not empty; use 'gps resume {run_dir}' "
+                            "to continue it or choose another --out")
+
+
+@contextlib.contextmanager
+def _creating(run_dir: Path) -> Iterator[None]:
+    """Create ``run_dir``; if the block fails or is interrupted, remove everything it created.
+
+    An OS error (a read-only folder, a path under a file or under ``/proc``, a full disk) becomes
+    a ``UserError`` naming the path.
+    """
+    existed = run_dir.is_dir()
+    created = run_dir  # the outermost folder this creates
+    while not created.parent.exists() and created.parent != created:
+        created = created.parent
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        remove_temporaries(run_dir)
+        yield
+    except BaseException as error:
+        if not existed:
+            shutil.rmtree(created, ignore_errors=True)
+        elif run_dir.is_dir():  # it was empty: empty it again
+            for child in run_dir.iterdir():
+                if child.is_dir() and not child.is_symlink():
+                    shutil.rmtree(child, ignore_errors=True)
+                else:
+                    child.unlink(missing_ok=True)
+        if isinstance(error, OSError):
+            reason = (error.strerror or str(error)) if error.filename == str(run_dir) else describe_os_error(error)
+            raise UserError(f"cannot create run folder {run_dir}: {reason}") from None
+        raise
+
+
+@contextlib.contextmanager
+def _training(run_dir: Path) -> Iterator[None]:
+    """Turn a failure or an interrupt while training into a true one-line report; remove temporaries."""
+    try:
+        yield
+    except KeyboardInterrupt as interrupt:  # SIGINT, or SIGTERM (gps.errors.Terminated)
+        remove_temporaries(run_dir)
+        raise RunInterrupted(run_dir, completed_iterations(run_dir), interrupt_signal(interrupt)) from None
+    except (OSError, RunError) as error:
+        remove_temporaries(run_dir)
+        completed = completed_iterations(run_dir)
+        kept = f"{completed} completed iteration(s) are kept" if completed else "no iteration completed"
+        if isinstance(error, OSError):  # a full disk, say: once fixed, the run goes on where it stopped
+            raise RunError(f"{describe_os_error(error)}; {kept}; 'gps resume {run_dir}' continues") from error
+        raise RunError(f"{error}; {kept}") from error
+
+
 def start_run(config: ExperimentConfig, run_dir: Path, overrides: list[str], exp_dir: Path,
               display: ProgressDisplay) -> Path:
-    """Create ``run_dir`` and train ``config.iterations`` iterations from scratch."""
+    """Create ``run_dir`` and train ``config.iterations`` iterations from scratch.
+
+    Raises:
+        UserError: the folder is taken or cannot be created, or the config cannot run; nothing is written.
+        RunError: training failed (a simulator blow-up, a full disk); the folder can be resumed.
+        RunInterrupted: SIGINT or SIGTERM after the folder was written; it can be resumed.
+    """
     run_dir = Path(run_dir)
-    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
-        raise UserError(f"run folder {run_dir} already exists and is not empty; use 'gps resume {run_dir}' "
-                        "to continue it or choose another --out")
+    _check_new_run_dir(run_dir)
     run = _build(run_dir, config, display)  # before creating anything, so bad config writes nothing
     state = run.algorithm.initial_state()
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(run_dir / CONFIG_FILE, {**config.to_json(), "overrides": overrides,
-                                              "experiment": str(Path(exp_dir))})
+    with _creating(run_dir):
+        atomic_write_json(run_dir / CONFIG_FILE, {**config.to_json(), "overrides": overrides,
+                                                  "experiment": str(Path(exp_dir))})
     display.message(f"run folder: {run_dir}")
     display.message(f"task {config.task_name}, algorithm {config.algorithm_name}, seed {config.seed}, "
                     f"{config.iterations} iterations, {run.task.agent.n_conditions} conditions × "
                     f"{run.task.samples_per_condition} samples")
-    run.train(state, 0, config.iterations, 0, 0)
+    with _training(run_dir):
+        run.train(state, 0, config.iterations, 0, 0)
     return run_dir
 
 
-def read_run(run_dir: Path) -> tuple[ExperimentConfig, dict]:
-    """A run folder's saved config and its last ``metrics.jsonl`` record (the last completed iteration)."""
+def read_run(run_dir: Path) -> tuple[ExperimentConfig, dict | None]:
+    """A run folder's saved config and its last ``metrics.jsonl`` record (None if no iteration completed)."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise UserError(f"run folder {run_dir} does not exist")
     saved = load_json(run_dir / CONFIG_FILE, "run config")
     if not isinstance(saved, dict):
         raise UserError(f"run config {run_dir / CONFIG_FILE} is malformed")
-    config = config_from_json(saved)
+    config = config_from_json(saved, str(run_dir / CONFIG_FILE))
     records = read_jsonl(run_dir / METRICS_FILE)
     if not records:
-        raise UserError(f"run {run_dir} has no completed iteration ({METRICS_FILE} is empty)")
+        return config, None
     last = records[-1]
-    if not isinstance(last, dict) or not isinstance(last.get("iteration"), int):
-        raise UserError(f"{run_dir / METRICS_FILE}: last line has no iteration number")
+    if not isinstance(last, dict) or not all(isinstance(last.get(key), int) and not isinstance(last[key], bool)
+                                             for key in ("iteration", "episodes_total", "env_steps_total")):
+        raise UserError(f"{run_dir / METRICS_FILE}: the last line lacks its iteration number or totals")
+    if last["iteration"] != len(records) - 1:
+        raise UserError(f"{run_dir / METRICS_FILE}: {len(records)} line(s), but the last is iteration "
+                        f"{last['iteration']} (expected iterations 0 to {len(records) - 1} in order)")
     return config, last
 
 
+def _check_run_writable(run_dir: Path) -> None:
+    """Refuse, before any work, a run folder (or its checkpoints or metrics) that cannot be written."""
+    check_writable(run_dir, "run folder")
+    for folder in (run_dir / CHECKPOINT_DIR, run_dir / "plots"):
+        if folder.is_dir():
+            check_writable(folder, "run folder")
+    metrics = run_dir / METRICS_FILE
+    if metrics.exists():
+        try:
+            os.close(os.open(metrics, os.O_WRONLY | os.O_APPEND))
+        except OSError as error:
+            raise UserError(f"run folder {run_dir} is not writable ({describe_os_error(error)})") from None
+
+
 def resume_run(run_dir: Path, iterations: int | None, display: ProgressDisplay) -> Path:
-    """Continue a run from its last completed iteration."""
+    """Continue a run from its last completed iteration (from iteration 0 if none completed).
+
+    Temporaries a killed run left are removed first; nothing else is changed before training.
+    """
     run_dir = Path(run_dir)
     config, last = read_run(run_dir)
     stop = iterations if iterations is not None else config.iterations
     run = _build(run_dir, config, display)
-    state = run.load_checkpoint(last["iteration"])
-    start = last["iteration"] + 1
+    if last is None:
+        state, start, episodes_total, steps_total = run.algorithm.initial_state(), 0, 0, 0
+    else:
+        state = run.load_checkpoint(last["iteration"])
+        start, episodes_total, steps_total = last["iteration"] + 1, last["episodes_total"], last["env_steps_total"]
     if start >= stop:
         display.message(f"run {run_dir} already has {start} iterations (asked for {stop}); nothing to do")
         return run_dir
-    display.message(f"resuming {run_dir} at iteration {start} of {stop}")
-    run.train(state, start, stop, int(last["episodes_total"]), int(last["env_steps_total"]))
+    _check_run_writable(run_dir)
+    remove_temporaries(run_dir)
+    display.message(f"resuming {run_dir} at iteration {start} of {stop}" if start
+                    else f"restarting {run_dir} at iteration 0 of {stop} (no iteration had completed)")
+    with _training(run_dir):
+        run.train(state, start, stop, episodes_total, steps_total)
     return run_dir

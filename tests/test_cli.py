@@ -194,3 +194,224 @@ def test_unknown_camera_is_one_line_exit_2(tmp_path, capsys):
                          "--set", 'task.agent.camera={"height": 32, "width": 32, "camera": "nope"}'], capsys)
     assert code == 2 and "camera 'nope' is not in the model" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+# A run folder is never left unrecoverable: full disks and interrupts at any point.
+
+
+def final_state(run_dir: Path):
+    checkpoint = sorted((run_dir / "checkpoints").glob("iteration_*"))[-1]
+    with np.load(checkpoint / "state.npz", allow_pickle=False) as archive:
+        arrays = {key: archive[key] for key in archive.files}
+    return checkpoint.name, arrays, json.loads((checkpoint / "state.json").read_text())
+
+
+def temporaries(run_dir: Path) -> list[Path]:
+    from gps.io import is_temporary
+
+    return [path for path in run_dir.rglob("*") if is_temporary(path.name)]
+
+
+def assert_same_run(run_dir: Path, reference: Path) -> None:
+    """Metrics (but for wall-clock seconds) and the final checkpoint's state equal the reference's."""
+    assert strip_seconds(read_metrics(run_dir)) == strip_seconds(read_metrics(reference))
+    name, arrays, meta = final_state(run_dir)
+    reference_name, reference_arrays, reference_meta = final_state(reference)
+    assert name == reference_name and meta == reference_meta and arrays.keys() == reference_arrays.keys()
+    for key, value in arrays.items():
+        assert value.dtype == reference_arrays[key].dtype and np.array_equal(value, reference_arrays[key]), key
+    assert not temporaries(run_dir)
+
+
+def start(tmp_path, capsys, *extra) -> tuple[Path, int, str]:
+    exp = write_experiment(tmp_path / "exp")
+    run_dir = tmp_path / "run"
+    code, err = run_cli(["--quiet", "run", str(exp), "--out", str(run_dir), "--seed", "3", *extra], capsys)
+    return run_dir, code, err
+
+
+def resume_to_3(run_dir: Path, capsys) -> None:
+    code, err = run_cli(["--quiet", "resume", str(run_dir), "--iterations", "3"], capsys)
+    assert code == 0, err
+
+
+def full_disk_at(monkeypatch, fragment: str, name: str) -> None:
+    """Make the atomic write of file ``name`` in a path containing ``fragment`` fail with ENOSPC."""
+    import errno
+
+    import gps.io
+
+    real = gps.io.atomic_write_bytes
+
+    def failing(path, data):
+        if fragment in str(path) and Path(path).name == name:
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        return real(path, data)
+
+    monkeypatch.setattr(gps.io, "atomic_write_bytes", failing)
+
+
+@pytest.mark.parametrize("fragment, name, completed", [
+    ("iteration_0001.tmp", "state.json", "1 completed iteration(s) are kept"),
+    ("iteration_0000.tmp", "state.npz", "no iteration completed"),
+])
+def test_full_disk_mid_run_is_a_run_failure_and_resumes(tmp_path, capsys, monkeypatch, finished_run, fragment, name,
+                                                        completed):
+    full_disk_at(monkeypatch, fragment, name)
+    run_dir, code, err = start(tmp_path, capsys)
+    assert code == 1 and len(err.splitlines()) == 1, err
+    assert "No space left on device" in err and fragment in err and completed in err and "gps resume" in err
+    assert not temporaries(run_dir)
+    monkeypatch.undo()
+    resume_to_3(run_dir, capsys)
+    assert_same_run(run_dir, finished_run)
+
+
+def test_short_write_of_metrics_leaves_no_half_line(tmp_path, capsys, monkeypatch, finished_run):
+    import os
+
+    real_write, calls = os.write, []
+
+    def short_write(fd, data):  # the second metrics line: half of it, as on a full disk
+        if os.readlink(f"/proc/self/fd/{fd}").endswith("metrics.jsonl"):
+            calls.append(len(data))
+            if len(calls) == 2:
+                return real_write(fd, data[: len(data) // 2])
+        return real_write(fd, data)
+
+    if not Path("/proc/self/fd").is_dir():
+        pytest.skip("needs /proc/self/fd to tell the metrics file's descriptor")
+    monkeypatch.setattr(os, "write", short_write)
+    run_dir, code, err = start(tmp_path, capsys)
+    monkeypatch.undo()
+    assert code == 1 and "metrics.jsonl" in err and len(err.splitlines()) == 1, err
+    assert [r["iteration"] for r in read_metrics(run_dir)] == [0]
+    resume_to_3(run_dir, capsys)
+    assert_same_run(run_dir, finished_run)
+
+
+def test_full_disk_writing_the_config_writes_nothing(tmp_path, capsys, monkeypatch):
+    full_disk_at(monkeypatch, "run", "config.json")
+    run_dir, code, err = start(tmp_path, capsys)
+    assert code == 2 and "cannot create run folder" in err and "No space left on device" in err, err
+    assert not run_dir.exists()
+
+
+def test_interrupt_before_iteration_0_completes_is_resumable(tmp_path, capsys, monkeypatch, finished_run):
+    from gps.runner import Run
+
+    def interrupted(self, state, iteration):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Run, "sample", interrupted)
+    run_dir, code, err = start(tmp_path, capsys)
+    monkeypatch.undo()
+    assert code == 130 and len(err.splitlines()) == 1, err
+    assert f"no iteration completed; 'gps resume {run_dir}' starts it again" in err
+    assert (run_dir / "config.json").is_file() and not temporaries(run_dir)
+    code, err = run_cli(["run", str(tmp_path / "exp"), "--out", str(run_dir)], capsys)
+    assert code == 2 and f"use 'gps resume {run_dir}'" in err
+    resume_to_3(run_dir, capsys)
+    assert_same_run(run_dir, finished_run)
+
+
+def test_sigterm_while_saving_a_checkpoint_is_a_clean_exit(tmp_path, capsys, monkeypatch, finished_run):
+    import signal
+
+    import gps.runner
+
+    real = gps.runner.atomic_write_json
+
+    def terminated(path, obj):  # the checkpoint's arrays are written, its marker is next
+        if Path(path).parent.name == "iteration_0001.tmp":
+            signal.raise_signal(signal.SIGTERM)
+        return real(path, obj)
+
+    monkeypatch.setattr(gps.runner, "atomic_write_json", terminated)
+    run_dir, code, err = start(tmp_path, capsys)
+    monkeypatch.undo()
+    assert code == 143 and len(err.splitlines()) == 1, err
+    assert f"interrupted (SIGTERM); 1 completed iteration is saved in {run_dir}" in err
+    assert not temporaries(run_dir) and [r["iteration"] for r in read_metrics(run_dir)] == [0]
+    resume_to_3(run_dir, capsys)
+    assert_same_run(run_dir, finished_run)
+
+
+def test_sigint_after_two_iterations_says_two_are_saved(tmp_path, capsys, monkeypatch, finished_run):
+    import signal
+
+    from gps.runner import Run
+
+    real = Run.sample
+
+    def sample(self, state, iteration):
+        if iteration == 2:
+            signal.raise_signal(signal.SIGINT)
+        return real(self, state, iteration)
+
+    monkeypatch.setattr(Run, "sample", sample)
+    run_dir, code, err = start(tmp_path, capsys)
+    monkeypatch.undo()
+    assert code == 130 and "interrupted (SIGINT); 2 completed iterations are saved" in err, err
+    resume_to_3(run_dir, capsys)
+    assert_same_run(run_dir, finished_run)
+
+
+def test_resume_ignores_and_removes_what_a_kill_left(tmp_path, capsys, finished_run):
+    run_dir, code, err = start(tmp_path, capsys, "--iterations", "1")
+    assert code == 0, err
+    leftovers = [run_dir / "checkpoints" / "iteration_0001.tmp" / "state.npz", run_dir / ".metrics.jsonl.tmp-99999",
+                 run_dir / "plots" / ".cost.tmp.png", run_dir / "checkpoints" / "iteration_0001" / "state.npz"]
+    for path in leftovers:  # the last: a checkpoint written before a kill took its metrics line
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"partial")
+    resume_to_3(run_dir, capsys)
+    assert_same_run(run_dir, finished_run)
+
+
+def test_run_into_a_folder_holding_only_temporaries(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / ".config.json.tmp-12345").write_text("{")  # killed while writing its config
+    _, code, err = start(tmp_path, capsys, "--iterations", "1")
+    assert code == 0, err
+    assert not temporaries(run_dir) and len(read_metrics(run_dir)) == 1
+
+
+def test_global_flags_after_the_command(tmp_path, capsys):
+    exp = write_experiment(tmp_path / "exp")
+    assert main(["run", str(exp), "--out", str(tmp_path / "run"), "--iterations", "1", "--quiet"]) == 0
+    assert capsys.readouterr().out == ""
+    assert main(["resume", str(tmp_path / "run"), "--quiet", "--iterations", "1"]) == 0
+    assert capsys.readouterr().out == ""
+
+
+def test_a_table_override_changes_only_the_fields_it_names(tmp_path):
+    from gps.experiment import load_experiment
+    from hyperparams.arm_reach import CENTRE_POINT_ONLY
+
+    exp = Path(__file__).resolve().parents[1] / "experiments" / "arm_reach"
+    config, _ = load_experiment(exp, ["task.ee_running={'l1': 0.2}"])
+    assert config.task.ee_running.l1 == 0.2 and config.task.ee_running.l2 == 10.0
+    assert config.task.ee_running.point_weights == CENTRE_POINT_ONLY
+    assert config.task.ee_final.l1 == 1.0
+    dotted = write_experiment(tmp_path / "dotted", "\n[set]\ntask.samples_per_condition = 4\n")  # a TOML table
+    config, _ = load_experiment(dotted)
+    assert config.task.samples_per_condition == 4 and config.task.system.T == 40
+
+
+def test_a_non_finite_metric_fails_the_run_and_is_not_recorded(tmp_path, capsys, monkeypatch):
+    from agents.linear_system import PointMassTask
+
+    real = PointMassTask.final_distance
+    calls = []
+
+    def final_distance(self, samples):  # NaN from the second iteration on (metrics.jsonl cannot hold it)
+        calls.append(1)
+        return real(self, samples) * (np.nan if len(calls) > 2 else 1.0)
+
+    monkeypatch.setattr(PointMassTask, "final_distance", final_distance)
+    run_dir, code, err = start(tmp_path, capsys)
+    assert code == 1 and "iteration 1 produced a non-finite 'final_distance'" in err, err
+    assert "1 completed iteration(s) are kept" in err
+    assert [r["iteration"] for r in read_metrics(run_dir)] == [0] and not temporaries(run_dir)
