@@ -11,8 +11,12 @@ without the wall-clock ``seconds`` (as the resume tests compare), and the final 
 For SIGINT and SIGTERM it also checks the clean exit: status 130 or 143, one line on stderr
 whose count of completed iterations is the one on disk, and no temporary file left behind.
 
+Last, the reference is run once more, uninterrupted: if that differs, the run is not
+deterministic or the code changed while the benchmark ran (run it from a quiet checkout), and
+the comparisons say nothing.
+
 Prints one line per kill and a summary; exits 1 if any kill was not recoverable, not
-identical or not clean.
+identical or not clean, or if the repeated reference differs.
 
 Usage: python benchmarks/bench_fault_injection.py [--experiment experiments/arm_reach]
        [--iterations 4] [--kills 30] [--seed 0] [--out DIR]
@@ -220,6 +224,12 @@ def main() -> int:
         if kill.recovered and kill.identical and kill.clean:
             shutil.rmtree(run_dir, ignore_errors=True)  # keep only the failures to inspect
 
+    repeat_dir = out / "reference_repeat"
+    repeated = run_to_end(run_command(repeat_dir))
+    repeatable = (repeated.returncode == 0 and metrics_without_seconds(repeat_dir) == reference[0]
+                  and same_checkpoint(final_checkpoint(repeat_dir), reference[1]))
+    print(f"reference repeated uninterrupted: identical {'yes' if repeatable else 'NO (the comparisons are void)'}")
+
     failed = [k for k in kills if not (k.recovered and k.identical and k.clean)]
     by_signal = ", ".join(f"{signal.Signals(s).name} {sum(k.signal_number == s for k in kills)}" for s in SIGNALS)
     before_first = sum(k.completed == 0 and k.exit_code != 0 for k in kills)
@@ -227,10 +237,11 @@ def main() -> int:
           f"{sum(k.exit_code == 0 for k in kills)} after the run finished; "
           f"resumable {sum(k.recovered for k in kills)}/{len(kills)}, identical {sum(k.identical for k in kills)}/"
           f"{len(kills)}, clean SIGINT/SIGTERM exits {sum(k.clean for k in kills if k.signal_number in CLEAN_EXIT)}/"
-          f"{sum(k.signal_number in CLEAN_EXIT for k in kills)}; {'FAILED' if failed else 'all good'}")
-    if args.out is None and not failed:
+          f"{sum(k.signal_number in CLEAN_EXIT for k in kills)}; "
+          f"{'FAILED' if failed or not repeatable else 'all good'}")
+    if args.out is None and not failed and repeatable:
         shutil.rmtree(out, ignore_errors=True)
-    return 1 if failed else 0
+    return 1 if failed or not repeatable else 0
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import signal
 import sys
@@ -112,8 +113,8 @@ def _command_eval(args) -> None:
     from gps.evaluation import EVAL_FILE, evaluate_run
     from gps.progress import ProgressDisplay
 
-    if not args.initial_joint_noise >= 0:
-        raise UserError(f"--initial-joint-noise must be non-negative, got {args.initial_joint_noise}")
+    if not 0 <= args.initial_joint_noise < math.inf:
+        raise UserError(f"--initial-joint-noise must be finite and non-negative, got {args.initial_joint_noise}")
     display = ProgressDisplay(quiet=args.quiet)
     with display.phase("evaluating"):
         record = evaluate_run(args.run_dir, conditions=args.conditions, episodes=args.episodes, seed=args.seed,

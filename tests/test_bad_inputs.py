@@ -169,6 +169,10 @@ CASES = [
     Case("export --out an existing folder", ("export", "ROOT/policy_run", "--out", "ROOT/exp"), "is a folder"),
     Case("export --out under a file", ("export", "ROOT/policy_run", "--out", "ROOT/file/policy.pt"),
          "is not a folder"),
+    Case("eval --initial-joint-noise inf", ("eval", "ROOT/policy_run", "--initial-joint-noise", "inf"),
+         "must be finite and non-negative"),
+    Case("eval --initial-joint-noise nan", ("eval", "ROOT/policy_run", "--initial-joint-noise", "nan"),
+         "must be finite and non-negative"),
     Case("eval a run with no completed iteration", ("eval", "ROOT/policy_run"), "no completed iteration",
          lambda root, mp: (root / "policy_run" / "metrics.jsonl").write_text("")),
     # Numbers that are not finite or do not fit.
@@ -228,6 +232,8 @@ CASES = [
          edit("run/config.json", '"seed": 0,', "")),
     Case("an unknown task field in config.json", ("resume", "ROOT/run", "--iterations", "3"), "unknown key 'bogus'",
          edit("run/config.json", '"samples_per_condition"', '"bogus": 1, "samples_per_condition"')),
+    Case("metrics.jsonl not text", ("resume", "ROOT/run", "--iterations", "3"), "is not a text file",
+         lambda root, mp: (root / "run" / "metrics.jsonl").write_bytes(b"\xff\xfe\x00garbage")),
     Case("metrics.jsonl out of order", ("resume", "ROOT/run", "--iterations", "3"), "expected iterations 0 to 0",
          lambda root, mp: (root / "run" / "metrics.jsonl").write_text(
              (root / "run" / "metrics.jsonl").read_text().splitlines()[1] + "\n")),
@@ -244,7 +250,7 @@ def test_bad_input_is_one_line_exit_2_and_changes_nothing(case, scratch, capsys,
     assert code == 2, err
     assert case.fragment in err and "Traceback" not in err and len(err.splitlines()) == 1, err
     assert err.startswith("gps: error: ")
-    monkeypatch.undo()  # the simulated read-only mount would hide nothing here, but be plain
+    monkeypatch.undo()  # lift a simulated read-only mount before looking at the files
     assert snapshot(scratch) == before
 
 
