@@ -1,8 +1,11 @@
 """Fault injection: kill a run at random moments and check every kill resumes to the uninterrupted result.
 
 Runs ``gps run EXPERIMENT`` once uninterrupted (the reference), then ``--kills`` times again, each
-killed with SIGKILL, SIGINT or SIGTERM at a moment drawn uniformly over the reference's wall time
-(start-up and iteration 0 included) from an RNG seeded by ``--seed``. Each killed run is then
+killed with SIGKILL, SIGINT or SIGTERM at a moment drawn uniformly over the run's wall time
+(start-up and iteration 0 included) from an RNG seeded by ``--seed``: the RNG draws the signal
+and a fraction of the run, scaled by the shortest uninterrupted wall time seen so far (the
+reference's, or that of a run the kill came too late for), so a busy machine during the
+reference does not push the kills past the end. Each killed run is then
 recovered — ``gps resume RUN_DIR`` if its ``config.json`` was written, else ``gps run`` again
 into the same folder — to completion, and compared with the reference: ``metrics.jsonl``
 without the wall-clock ``seconds`` (as the resume tests compare), and the final checkpoint
@@ -114,6 +117,7 @@ class Kill:
     signal_number: int
     at: float
     exit_code: int | None = None
+    wall: float = 0.0  # seconds until the killed process exited
     completed: int = 0
     clean: bool = True
     note: str = ""
@@ -123,7 +127,7 @@ class Kill:
 
     def line(self, duration: float) -> str:
         name = signal.Signals(self.signal_number).name
-        exit_text = "finished before the kill" if self.exit_code == 0 else f"exit {self.exit_code}"
+        exit_text = "exit 0 (the run had finished)" if self.exit_code == 0 else f"exit {self.exit_code}"
         return (f"kill {self.number:3d}: {name:7s} at {self.at:6.2f} s of {duration:.2f} s, {exit_text}, "
                 f"{self.completed} iteration(s) completed; clean {'yes' if self.clean else 'NO'}; resumable "
                 f"{'yes' if self.recovered else 'NO'} ({self.recovery}); identical "
@@ -166,7 +170,7 @@ def inject(kill: Kill, run_command: list[str], run_dir: Path, reference: tuple[l
     if process.poll() is None:
         process.send_signal(kill.signal_number)
     _, stderr = process.communicate()
-    kill.exit_code = process.returncode
+    kill.exit_code, kill.wall = process.returncode, time.perf_counter() - started
     kill.completed = len(metrics_without_seconds(run_dir))
     if kill.signal_number in CLEAN_EXIT and kill.exit_code != 0:
         check_clean_exit(kill, run_dir, stderr)
@@ -216,10 +220,12 @@ def main() -> int:
     rng = random.Random(args.seed)
     kills = []
     for number in range(args.kills):
-        kill = Kill(number, rng.choice(SIGNALS), rng.uniform(0.0, duration))
+        kill = Kill(number, rng.choice(SIGNALS), rng.random() * duration)
         run_dir = out / f"kill{number:03d}"
         inject(kill, run_command(run_dir), run_dir, reference)
         print(kill.line(duration), flush=True)
+        if kill.exit_code == 0:  # the kill came too late: this run's wall time is a better estimate
+            duration = min(duration, kill.wall)
         kills.append(kill)
         if kill.recovered and kill.identical and kill.clean:
             shutil.rmtree(run_dir, ignore_errors=True)  # keep only the failures to inspect

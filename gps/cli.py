@@ -134,16 +134,24 @@ def _command_export(args) -> None:
 COMMANDS = {"run": _command_run, "resume": _command_resume, "eval": _command_eval, "export": _command_export}
 
 
-def _raise_terminated(signal_number, frame) -> None:
-    raise Terminated()
+def _on_signal(number: int, frame) -> None:
+    """While the command runs: SIGINT raises KeyboardInterrupt and SIGTERM raises Terminated."""
+    if number == signal.SIGTERM:
+        raise Terminated()
+    raise KeyboardInterrupt()
 
 
 @contextlib.contextmanager
-def _interrupt_handlers() -> Iterator[None]:
-    """SIGINT raises KeyboardInterrupt (even if the parent ignored it) and SIGTERM raises Terminated."""
-    handlers = {signal.SIGINT: signal.default_int_handler, signal.SIGTERM: _raise_terminated}
+def _signal_handlers(program: bool) -> Iterator[None]:
+    """Install :func:`_on_signal` for SIGINT (even if the parent ignored it) and SIGTERM.
+
+    In-process, the caller's handlers come back afterwards. As the program, SIGINT and SIGTERM
+    are ignored once the command is done: nothing is left to save, and interpreter shutdown
+    (torch, MuJoCo) can take a second, in which Python has already put back the default
+    handlers — a signal then would die by it or print a traceback instead of the true status.
+    """
     try:
-        previous = {number: signal.signal(number, handler) for number, handler in handlers.items()}
+        previous = {number: signal.signal(number, _on_signal) for number in (signal.SIGINT, signal.SIGTERM)}
     except ValueError:  # not the main thread (an embedding application): leave its signals alone
         yield
         return
@@ -151,42 +159,51 @@ def _interrupt_handlers() -> Iterator[None]:
         yield
     finally:
         for number, handler in previous.items():
-            signal.signal(number, handler if handler is not None else signal.SIG_DFL)
+            signal.signal(number, signal.SIG_IGN if program else handler if handler is not None else signal.SIG_DFL)
+
+
+def _run_command(argv: list[str]) -> int:
+    """Parse ``argv``, run the command and map every failure to one line on stderr and a status."""
+    debug = "--debug" in argv  # until the arguments are parsed
+    try:
+        args = build_parser().parse_args(argv)
+        debug = args.debug
+        COMMANDS[args.command](args)
+    except UserError as error:
+        if debug:
+            raise
+        print(f"gps: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as error:  # a path that cannot be read or written, outside a run's training
+        if debug:
+            raise
+        print(f"gps: error: {describe_os_error(error)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except RunError as error:
+        if debug:
+            raise
+        print(f"gps: run failed: {error}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    except RunInterrupted as interrupted:
+        print(f"gps: {interrupted}", file=sys.stderr)
+        return 128 + interrupted.signal_number
+    except KeyboardInterrupt as interrupt:  # before a run folder was written, or in eval/export
+        number = interrupt_signal(interrupt)
+        print(f"gps: interrupted ({signal.Signals(number).name}) before anything was written", file=sys.stderr)
+        return 128 + number
+    return EXIT_OK
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status (0, 1 run failed, 2 bad input, 128 + signal)."""
+    """Run the command line; returns the exit status (0, 1 run failed, 2 bad input, 128 + signal).
+
+    Called with ``argv`` (in-process), it restores the caller's signal handlers on return; as the
+    program (``argv`` None), SIGINT and SIGTERM are ignored from then on (see :func:`_signal_handlers`).
+    """
     os.environ.setdefault("MUJOCO_GL", "egl")
-    argv = list(sys.argv[1:] if argv is None else argv)
-    debug = "--debug" in argv  # until the arguments are parsed
-    with _interrupt_handlers():
-        try:
-            args = build_parser().parse_args(argv)
-            debug = args.debug
-            COMMANDS[args.command](args)
-        except UserError as error:
-            if debug:
-                raise
-            print(f"gps: error: {error}", file=sys.stderr)
-            return EXIT_BAD_INPUT
-        except OSError as error:  # a path that cannot be read or written, outside a run's training
-            if debug:
-                raise
-            print(f"gps: error: {describe_os_error(error)}", file=sys.stderr)
-            return EXIT_BAD_INPUT
-        except RunError as error:
-            if debug:
-                raise
-            print(f"gps: run failed: {error}", file=sys.stderr)
-            return EXIT_RUN_FAILED
-        except RunInterrupted as interrupted:
-            print(f"gps: {interrupted}", file=sys.stderr)
-            return 128 + interrupted.signal_number
-        except KeyboardInterrupt as interrupt:  # before a run folder was written, or in eval/export
-            number = interrupt_signal(interrupt)
-            print(f"gps: interrupted ({signal.Signals(number).name}) before anything was written", file=sys.stderr)
-            return 128 + number
-    return EXIT_OK
+    program = argv is None
+    with _signal_handlers(program):
+        return _run_command(list(sys.argv[1:] if program else argv))
 
 
 if __name__ == "__main__":
