@@ -137,11 +137,13 @@ class Kill:
 def check_clean_exit(kill: Kill, run_dir: Path, stderr: str) -> None:
     """SIGINT/SIGTERM that gps handled: the right status, one true line, no temporaries."""
     lines = stderr.strip().splitlines()
-    if kill.exit_code != CLEAN_EXIT[kill.signal_number]:
-        if kill.exit_code == -kill.signal_number and not run_dir.exists():
-            kill.note = "killed during interpreter start-up, before gps installed its handlers"
-            return
+    # Death by the signal itself (-N here, 128 + N to a shell) counts as clean when the line is
+    # there: Python can re-raise SIGINT at exit after a KeyboardInterrupt met inside an import.
+    if kill.exit_code not in (CLEAN_EXIT[kill.signal_number], -kill.signal_number):
         kill.clean, kill.note = False, f"expected exit {CLEAN_EXIT[kill.signal_number]}: {stderr.strip()[-200:]!r}"
+        return
+    if not lines and kill.exit_code == -kill.signal_number and not run_dir.exists():
+        kill.note = "killed during interpreter start-up, before gps installed its handlers"
         return
     if len(lines) != 1:
         kill.clean, kill.note = False, f"expected one line on stderr, got {stderr.strip()[-300:]!r}"

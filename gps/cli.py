@@ -16,7 +16,8 @@ import sys
 from pathlib import Path
 from typing import Iterator, Sequence
 
-from gps.errors import RunError, RunInterrupted, Terminated, UserError, describe_os_error, interrupt_signal
+from gps.errors import RunError, RunInterrupted, Terminated, UserError, deferred_interrupts, describe_os_error
+from gps.errors import interrupt_signal
 
 EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -93,9 +94,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _command_run(args) -> None:
-    from gps.experiment import load_experiment
-    from gps.progress import ProgressDisplay
-    from gps.runner import default_run_dir, start_run
+    with deferred_interrupts():  # see there: heavy extension modules
+        from gps.experiment import load_experiment
+        from gps.progress import ProgressDisplay
+        from gps.runner import default_run_dir, start_run
 
     config, applied = load_experiment(args.experiment, args.overrides, args.iterations, args.seed)
     run_dir = args.out if args.out is not None else default_run_dir(args.experiment, config.seed)
@@ -103,15 +105,17 @@ def _command_run(args) -> None:
 
 
 def _command_resume(args) -> None:
-    from gps.progress import ProgressDisplay
-    from gps.runner import resume_run
+    with deferred_interrupts():
+        from gps.progress import ProgressDisplay
+        from gps.runner import resume_run
 
     resume_run(args.run_dir, args.iterations, ProgressDisplay(quiet=args.quiet))
 
 
 def _command_eval(args) -> None:
-    from gps.evaluation import EVAL_FILE, evaluate_run
-    from gps.progress import ProgressDisplay
+    with deferred_interrupts():
+        from gps.evaluation import EVAL_FILE, evaluate_run
+        from gps.progress import ProgressDisplay
 
     if not 0 <= args.initial_joint_noise < math.inf:
         raise UserError(f"--initial-joint-noise must be finite and non-negative, got {args.initial_joint_noise}")
@@ -124,7 +128,8 @@ def _command_eval(args) -> None:
 
 
 def _command_export(args) -> None:
-    from gps.evaluation import export_run
+    with deferred_interrupts():
+        from gps.evaluation import export_run
 
     path = export_run(args.run_dir, args.out)
     if not args.quiet:

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import signal
 from pathlib import Path
+from typing import Iterator
 
 
 class UserError(Exception):
@@ -50,6 +52,26 @@ class RunInterrupted(Exception):
 def interrupt_signal(interrupt: KeyboardInterrupt) -> int:
     """The signal behind a ``KeyboardInterrupt``: SIGTERM for :class:`Terminated`, else SIGINT."""
     return signal.SIGTERM if isinstance(interrupt, Terminated) else signal.SIGINT
+
+
+@contextlib.contextmanager
+def deferred_interrupts() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM while the block runs; one that came is delivered when it ends.
+
+    For importing extension modules (torch, MuJoCo, pinocchio) and building on them: an
+    interrupt inside an extension's initialisation can surface as ``ImportError: initialization
+    failed`` or be swallowed by the import machinery instead of stopping the command.
+    """
+    held = {signal.SIGINT, signal.SIGTERM}
+    try:
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    except (AttributeError, OSError, ValueError):  # no POSIX signal masks here
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def describe_os_error(error: OSError) -> str:

@@ -26,7 +26,7 @@ from typing import Any, Mapping, Sequence
 
 from gps.config import apply_override, check_dataclass, check_value, from_mapping, parse_assignment, split_key
 from gps.config import to_mapping
-from gps.errors import UserError
+from gps.errors import UserError, deferred_interrupts
 
 EXPERIMENT_FILE = "experiment.toml"
 _EXPERIMENT_KEYS = {"task", "algorithm", "iterations", "seed", "set", "description"}
@@ -74,7 +74,8 @@ def _import_hyperparams(task_name: str):
         raise UserError(f"task {task_name!r} is not a valid hyperparameter module name")
     module_name = f"hyperparams.{task_name}"
     try:
-        module = importlib.import_module(module_name)
+        with deferred_interrupts():  # it imports the agents and algorithms: MuJoCo, pinocchio, torch
+            module = importlib.import_module(module_name)
     except ModuleNotFoundError as error:
         if error.name in (module_name, "hyperparams"):
             raise UserError(f"no hyperparameter file hyperparams/{task_name}.py for task {task_name!r}") from None

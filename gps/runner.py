@@ -22,7 +22,7 @@ import numpy as np
 
 from gps.algorithms import build_algorithm
 from gps.algorithms.base import Algorithm
-from gps.errors import RunError, RunInterrupted, UserError, describe_os_error, interrupt_signal
+from gps.errors import RunError, RunInterrupted, UserError, deferred_interrupts, describe_os_error, interrupt_signal
 from gps.experiment import ExperimentConfig, config_from_json
 from gps.io import append_jsonl, atomic_write_json, check_writable, is_temporary, load_json, read_jsonl
 from gps.io import remove_temporaries
@@ -151,7 +151,8 @@ class Run:
             append_jsonl(self.run_dir / METRICS_FILE, record)
             self.prune_checkpoints(iteration)
             self.display.iteration(record)
-            self.write_plots(samples, iteration)
+            with deferred_interrupts():  # the first call imports matplotlib's extension modules
+                self.write_plots(samples, iteration)
 
     def evaluate_policy(self, policy) -> dict:
         """Noiseless rollouts of the global policy, one per training condition."""
@@ -204,6 +205,11 @@ def _check_devices(config: Any, where: str) -> None:
 
 def _build(run_dir: Path, config: ExperimentConfig, display: ProgressDisplay) -> Run:
     """The run's task and algorithm, refusing (before anything is written) what cannot run here."""
+    with deferred_interrupts():  # building imports extension modules lazily (pinocchio, dm_control, torch)
+        return _build_now(run_dir, config, display)
+
+
+def _build_now(run_dir: Path, config: ExperimentConfig, display: ProgressDisplay) -> Run:
     try:
         task = config.task.build()
     except (ValueError, TypeError) as error:

@@ -415,3 +415,20 @@ def test_a_non_finite_metric_fails_the_run_and_is_not_recorded(tmp_path, capsys,
     assert code == 1 and "iteration 1 produced a non-finite 'final_distance'" in err, err
     assert "1 completed iteration(s) are kept" in err
     assert [r["iteration"] for r in read_metrics(run_dir)] == [0] and not temporaries(run_dir)
+
+
+def test_deferred_interrupts_hold_a_signal_until_the_block_ends():
+    import signal
+
+    from gps.errors import deferred_interrupts
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        finished_block = False
+        with pytest.raises(KeyboardInterrupt):
+            with deferred_interrupts():
+                signal.raise_signal(signal.SIGINT)  # as if during an extension module's initialisation
+                finished_block = True
+        assert finished_block
+    finally:
+        signal.signal(signal.SIGINT, previous)
