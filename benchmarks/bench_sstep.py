@@ -22,6 +22,7 @@ import torch
 from gps.policy_opt import GlobalPolicy, NetworkConfig, PolicyInputs, PolicyTrainer, SStepConfig
 
 ACTION_DIM = 7
+HORIZON = 100
 
 
 def _targets(num: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -36,7 +37,7 @@ def _time_sstep(make_policy, inputs: PolicyInputs, config: SStepConfig, repeats:
     for repeat in range(repeats):
         policy = make_policy(repeat)
         started = time.perf_counter()
-        PolicyTrainer(config).train(policy, inputs, target_mean, target_precision)
+        PolicyTrainer(config).train(policy, inputs, target_mean, target_precision, np.arange(inputs.num) % HORIZON)
         seconds.append(time.perf_counter() - started)
     return seconds
 
@@ -55,7 +56,7 @@ def main() -> None:
     state_inputs = PolicyInputs(rng.normal(size=(20 * 100, 14)))
     state_config = SStepConfig(iterations=args.iterations, batch_size=64, num_threads=args.threads)
     seconds = _time_sstep(
-        lambda seed: GlobalPolicy(NetworkConfig(kind="mlp"), 14, ACTION_DIM, seed=seed),
+        lambda seed: GlobalPolicy(NetworkConfig(kind="mlp"), 14, ACTION_DIM, HORIZON, seed=seed),
         state_inputs, state_config, args.repeats, rng,
     )
     median = statistics.median(seconds)
@@ -70,7 +71,7 @@ def main() -> None:
     vision_config = SStepConfig(iterations=vision_iterations, batch_size=64, num_threads=args.threads)
     network = NetworkConfig(kind="visuomotor")
     seconds = _time_sstep(
-        lambda seed: GlobalPolicy(network, 14, ACTION_DIM, image_shape=image_shape, seed=seed),
+        lambda seed: GlobalPolicy(network, 14, ACTION_DIM, HORIZON, image_shape=image_shape, seed=seed),
         vision_inputs, vision_config, args.repeats, rng,
     )
     median = statistics.median(seconds)

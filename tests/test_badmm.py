@@ -115,6 +115,40 @@ def test_covariance_kl_is_the_whole_kl_when_the_means_agree():
             >= covariance_kl(batch, ControllerBatch.stack([q])) - 1e-9).all()
 
 
+def test_policy_linearisation_matching_the_controller_has_no_covariance_kl():
+    """A policy whose mean is the controller's and whose Σ_π,t comes from the controller's precisions at
+    each step linearises to π̄ with Σ̄_t ≈ Σ_t, so the covariance part of KL(p ‖ π̄) vanishes at every
+    step; a single stationary Σ_π (the former closed form) leaves a floor where Σ_t varies with t."""
+    from gps.algorithms.global_policy import controller_targets, row_time_steps
+    from gps.policy_opt.linearization import PolicyLinearizationConfig, fit_policy_prior, linearize_policy
+    from gps.policy_opt.policy import covariance_from_precisions
+    from gps.traj_opt.batch import ControllerBatch
+
+    rng = np.random.default_rng(6)
+    N = 60
+    K, k = rng.normal(size=(dU, dX)), rng.normal(size=dU)
+    scale = np.geomspace(1.0, 0.01, T)[:, None, None]  # wide early, narrow near the end, as on the reach
+    A = rng.normal(size=(dU, dU))
+    controller = LinearGaussianController.from_covariance(np.broadcast_to(K, (T, dU, dX)), np.broadcast_to(k, (T, dU)),
+                                                          scale * (A @ A.T + 0.5 * np.eye(dU)))
+    X = rng.normal(size=(N, T, dX))
+    batch = SampleBatch(X=X, U=np.zeros((N, T, dU)), noise=np.zeros((N, T, dU)),
+                        layout=StateLayout((("joint_pos", 2), ("joint_vel", 1))))
+    mean, precision = controller_targets([batch], (controller,))
+    policy_cov = covariance_from_precisions(precision, row_time_steps([batch]), T)
+    np.testing.assert_allclose(policy_cov, controller.cov, rtol=1e-10)
+    config = PolicyLinearizationConfig(max_clusters=2, min_points_per_cluster=20, regularization=1e-9)
+    policy_mean = mean.reshape(N, T, dU)
+    prior = fit_policy_prior([X], [policy_mean], seed=0, previous=None, config=config)
+    linearization = linearize_policy(X, policy_mean, policy_cov, prior, config)
+    kl = covariance_kl(ControllerBatch.stack([controller]), ControllerBatch.stack([linearization]))
+    assert kl.shape == (1, T) and (kl < 1e-6).all()
+    stationary = np.broadcast_to(np.linalg.inv(precision.mean(axis=0)), (T, dU, dU))
+    floor = covariance_kl(ControllerBatch.stack([controller]),
+                          ControllerBatch.stack([linearize_policy(X, policy_mean, stationary, prior, config)]))
+    assert floor.mean() > 0.5
+
+
 def test_dual_targets_clip_row_weights_at_a_multiple_of_the_median_but_shift_with_the_true_weight():
     rng = np.random.default_rng(4)
     controller = random_controller(rng)

@@ -163,8 +163,8 @@ def test_linearisation_recovers_a_linear_policy():
     mean = X @ A.T + b
     config = PolicyLinearizationConfig(max_clusters=2, min_points_per_cluster=20, regularization=1e-9)
     prior = fit_policy_prior([X], [mean], seed=0, previous=None, config=config)
-    policy_cov = 0.1 * np.eye(dU)
+    policy_cov = np.linspace(0.1, 0.02, T)[:, None, None] * np.eye(dU)  # Σ_π,t per step
     linearized = linearize_policy(X, mean, policy_cov, prior, config)
     np.testing.assert_allclose(linearized.K, np.broadcast_to(A, (T, dU, dX)), atol=1e-4)
     np.testing.assert_allclose(linearized.k, np.broadcast_to(b, (T, dU)), atol=1e-4)
-    np.testing.assert_allclose(linearized.cov, np.broadcast_to(policy_cov, (T, dU, dU)), atol=1e-4)
+    np.testing.assert_allclose(linearized.cov, policy_cov, atol=1e-4)

@@ -23,6 +23,7 @@ from gps.policy_opt import (
 )
 
 OBS_DIM, ACTION_DIM = 4, 2
+HORIZON = 4
 IMAGE_SHAPE = (3, 12, 16)
 STATE_DIM = 5
 SMALL_VISION = NetworkConfig(kind="visuomotor", conv_channels=(4, 4), num_kp=3, hidden=(16, 16))
@@ -41,12 +42,17 @@ def _identity_precisions(num: int) -> np.ndarray:
     return np.broadcast_to(np.eye(ACTION_DIM), (num, ACTION_DIM, ACTION_DIM)).copy()
 
 
+def _steps(num: int) -> np.ndarray:
+    """Rows cycling through the steps 0 … HORIZON−1."""
+    return np.arange(num) % HORIZON
+
+
 def _state_policy(seed: int = 0) -> GlobalPolicy:
-    return GlobalPolicy(NetworkConfig(kind="mlp", hidden=(32, 32)), OBS_DIM, ACTION_DIM, seed=seed)
+    return GlobalPolicy(NetworkConfig(kind="mlp", hidden=(32, 32)), OBS_DIM, ACTION_DIM, HORIZON, seed=seed)
 
 
 def _vision_policy(seed: int = 0) -> GlobalPolicy:
-    return GlobalPolicy(SMALL_VISION, STATE_DIM, ACTION_DIM, image_shape=IMAGE_SHAPE, seed=seed)
+    return GlobalPolicy(SMALL_VISION, STATE_DIM, ACTION_DIM, HORIZON, image_shape=IMAGE_SHAPE, seed=seed)
 
 
 def _vision_inputs(num: int = 8, seed: int = 0) -> PolicyInputs:
@@ -128,7 +134,8 @@ def test_policy_with_a_constant_observation_dimension_trains_to_finite_actions()
     obs, targets, _, _ = _linear_problem(128)
     obs[:, 2] = -1.0
     policy = _state_policy()
-    result = PolicyTrainer(SStepConfig(iterations=20)).train(policy, PolicyInputs(obs), targets, _identity_precisions(128))
+    result = PolicyTrainer(SStepConfig(iterations=20)).train(policy, PolicyInputs(obs), targets,
+                                                             _identity_precisions(128), _steps(128))
     assert np.isfinite(result.final_loss)
     assert policy.normalization.std[2] == 1.0
     assert np.all(np.isfinite(policy.mean_actions(PolicyInputs(obs))))
@@ -141,7 +148,7 @@ def test_trainer_fits_a_known_linear_map():
     obs, targets, A, b = _linear_problem(512)
     policy = _state_policy()
     config = SStepConfig(learning_rate=3e-3, batch_size=64, iterations=1500, seed=0)
-    result = PolicyTrainer(config).train(policy, PolicyInputs(obs), targets, _identity_precisions(512))
+    result = PolicyTrainer(config).train(policy, PolicyInputs(obs), targets, _identity_precisions(512), _steps(512))
     assert result.loss_history.shape == (1500,)
     assert result.final_loss < 1e-2 * np.mean(np.sum((targets - targets.mean(0)) ** 2, axis=1))
     test_obs, _, _, _ = _linear_problem(256, seed=1)  # fresh draws from the same distribution
@@ -162,10 +169,10 @@ def test_precision_weighting_ignores_a_dimension_with_near_zero_precision():
     obs, targets, targets_a = _two_groups()
     precisions = _identity_precisions(512)
     equal_policy = _state_policy()
-    PolicyTrainer(FAST).train(equal_policy, PolicyInputs(obs), targets, precisions)
+    PolicyTrainer(FAST).train(equal_policy, PolicyInputs(obs), targets, precisions, _steps(len(obs)))
     precisions[256:, 1, 1] = 1e-6  # group B says nothing about action dim 1
     weighted_policy = _state_policy()
-    PolicyTrainer(FAST).train(weighted_policy, PolicyInputs(obs), targets, precisions)
+    PolicyTrainer(FAST).train(weighted_policy, PolicyInputs(obs), targets, precisions, _steps(len(obs)))
     inputs = PolicyInputs(obs[:256])
     equal_offset = np.mean(equal_policy.mean_actions(inputs)[:, 1] - targets_a[:, 1])
     weighted_offset = np.mean(weighted_policy.mean_actions(inputs)[:, 1] - targets_a[:, 1])
@@ -178,7 +185,7 @@ def test_zero_weight_samples_are_excluded():
     targets[256:, 0] = np.nan  # excluded rows may hold anything
     weights = np.concatenate([np.ones(256), np.zeros(256)])
     policy = _state_policy()
-    result = PolicyTrainer(FAST).train(policy, PolicyInputs(obs), targets, _identity_precisions(512), weights)
+    result = PolicyTrainer(FAST).train(policy, PolicyInputs(obs), targets, _identity_precisions(512), _steps(512), weights)
     assert result.num_rows == 256
     offset = np.mean(policy.mean_actions(PolicyInputs(obs[:256]))[:, 1] - targets_a[:, 1])
     assert abs(offset) < 0.4
@@ -191,7 +198,7 @@ def test_same_seed_gives_identical_weights_and_another_seed_does_not():
 
     def trained(policy_seed: int, trainer_config: SStepConfig) -> dict[str, torch.Tensor]:
         policy = _state_policy(seed=policy_seed)
-        PolicyTrainer(trainer_config).train(policy, PolicyInputs(obs), targets, precisions)
+        PolicyTrainer(trainer_config).train(policy, PolicyInputs(obs), targets, precisions, _steps(len(obs)))
         return policy.model.state_dict()
 
     torch.manual_seed(123)
@@ -211,28 +218,60 @@ def test_policy_init_does_not_touch_the_global_torch_rng():
     assert torch.equal(torch.rand(3), expected)
 
 
-def test_covariance_is_the_inverse_of_the_mean_precision():
+def _varying_precisions(num: int, rng: np.random.Generator) -> np.ndarray:
+    """SPD precisions (num, dU, dU) whose scale grows with the row's step (like controllers near the target)."""
+    factors = rng.normal(size=(num, ACTION_DIM, ACTION_DIM))
+    scale = (1.0 + 3.0 * _steps(num))[:, None, None]
+    return scale * (factors @ np.swapaxes(factors, 1, 2) + 0.1 * np.eye(ACTION_DIM))
+
+
+def test_covariance_at_each_step_is_the_inverse_of_that_steps_mean_precision():
     rng = np.random.default_rng(0)
-    factors = rng.normal(size=(50, ACTION_DIM, ACTION_DIM))
-    precisions = factors @ np.swapaxes(factors, 1, 2) + 0.1 * np.eye(ACTION_DIM)
-    expected = np.linalg.inv(precisions.mean(axis=0))
-    np.testing.assert_allclose(covariance_from_precisions(precisions), expected, rtol=1e-10)
+    precisions = _varying_precisions(50, rng)
+    order = rng.permutation(50)  # rows in any order: only their step counts
+    steps = _steps(50)
+    expected = np.stack([np.linalg.inv(precisions[steps == t].mean(axis=0)) for t in range(HORIZON)])
+    np.testing.assert_allclose(covariance_from_precisions(precisions[order], steps[order], HORIZON), expected,
+                               rtol=1e-10)
+    assert not np.allclose(expected[0], expected[-1], rtol=0.5)  # the steps' covariances differ
     obs, targets, _, _ = _linear_problem(50)
     policy = _state_policy()
-    PolicyTrainer(SStepConfig(iterations=2)).train(policy, PolicyInputs(obs), targets, precisions)
+    PolicyTrainer(SStepConfig(iterations=2)).train(policy, PolicyInputs(obs), targets, precisions, steps)
+    assert policy.covariance.shape == (HORIZON, ACTION_DIM, ACTION_DIM)
     np.testing.assert_allclose(policy.covariance, expected, rtol=1e-10)
-    np.testing.assert_allclose(policy.covariance_chol @ policy.covariance_chol.T, expected, rtol=1e-10)
+    chol = policy.covariance_chol
+    np.testing.assert_allclose(chol @ np.swapaxes(chol, 1, 2), expected, rtol=1e-10)
+    np.testing.assert_allclose(policy.precision @ expected, np.broadcast_to(np.eye(ACTION_DIM), expected.shape),
+                               atol=1e-9)
+
+
+def test_covariance_ignores_rows_with_zero_weight():
+    rng = np.random.default_rng(1)
+    precisions = _varying_precisions(40, rng)
+    weights = np.tile([1.0, 1.0, 0.0, 1.0], 10)  # the rows at step 2 are dropped …
+    weights[np.flatnonzero(_steps(40) == 2)[:3]] = 1.0  # … but for three of them
+    kept = weights > 0
+    expected = covariance_from_precisions(precisions[kept], _steps(40)[kept], HORIZON)
+    obs, targets, _, _ = _linear_problem(40)
+    policy = _state_policy()
+    PolicyTrainer(SStepConfig(iterations=2)).train(policy, PolicyInputs(obs), targets, precisions, _steps(40), weights)
+    np.testing.assert_allclose(policy.covariance, expected, rtol=1e-12)
+    assert not np.allclose(policy.covariance[2], covariance_from_precisions(precisions, _steps(40), HORIZON)[2])
 
 
 def test_trainer_rejects_bad_inputs_with_clear_errors():
     obs, targets, _, _ = _linear_problem(10)
     trainer = PolicyTrainer(SStepConfig(iterations=1))
     with pytest.raises(ValueError, match="target_precision"):
-        trainer.train(_state_policy(), PolicyInputs(obs), targets, np.ones((10, 3, 3)))
+        trainer.train(_state_policy(), PolicyInputs(obs), targets, np.ones((10, 3, 3)), _steps(10))
     with pytest.raises(ValueError, match="weight"):
-        trainer.train(_state_policy(), PolicyInputs(obs), targets, _identity_precisions(10), np.zeros(10))
+        trainer.train(_state_policy(), PolicyInputs(obs), targets, _identity_precisions(10), _steps(10), np.zeros(10))
     with pytest.raises(ValueError, match="dimension"):
-        trainer.train(_state_policy(), PolicyInputs(obs[:, :3]), targets, _identity_precisions(10))
+        trainer.train(_state_policy(), PolicyInputs(obs[:, :3]), targets, _identity_precisions(10), _steps(10))
+    with pytest.raises(ValueError, match="time_steps"):
+        trainer.train(_state_policy(), PolicyInputs(obs), targets, _identity_precisions(10), _steps(10)[:-1])
+    with pytest.raises(ValueError, match=r"steps \[3\]"):  # no row at the last step
+        trainer.train(_state_policy(), PolicyInputs(obs), targets, _identity_precisions(10), _steps(10) % 3)
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="CUDA is available here")
@@ -253,7 +292,7 @@ def test_visuomotor_trainer_runs_and_reduces_the_loss():
     targets = np.random.default_rng(1).normal(size=(32, ACTION_DIM))
     policy = _vision_policy()
     result = PolicyTrainer(SStepConfig(learning_rate=1e-2, iterations=60, batch_size=16)).train(
-        policy, inputs, targets, _identity_precisions(32)
+        policy, inputs, targets, _identity_precisions(32), _steps(32)
     )
     assert result.loss_history[-10:].mean() < result.loss_history[:10].mean()
     assert policy.mean_actions(inputs).shape == (32, ACTION_DIM)
@@ -262,11 +301,26 @@ def test_visuomotor_trainer_runs_and_reduces_the_loss():
 # -------------------------------------------------------------------- acting
 
 
+def test_act_at_step_t_adds_that_steps_covariance_factor_times_noise():
+    obs, targets, _, _ = _linear_problem(64)
+    policy = _state_policy()
+    PolicyTrainer(SStepConfig(iterations=5)).train(policy, PolicyInputs(obs), targets,
+                                                   _varying_precisions(64, np.random.default_rng(3)), _steps(64))
+    mean = policy.mean_actions(PolicyInputs(obs[:1]))[0]
+    noise = np.array([1.0, -2.0])
+    for t in range(HORIZON):
+        np.testing.assert_allclose(policy.act(t, np.zeros(9), noise, obs[0]), mean + policy.covariance_chol[t] @ noise,
+                                   rtol=1e-6)
+    assert not np.allclose(policy.act(0, np.zeros(9), noise, obs[0]), policy.act(HORIZON - 1, np.zeros(9), noise, obs[0]))
+    with pytest.raises(ValueError, match="horizon"):
+        policy.act(HORIZON, np.zeros(9), noise, obs[0])
+
+
 def test_act_is_the_mean_plus_the_covariance_factor_times_noise():
     obs, targets, _, _ = _linear_problem(64)
     policy = _state_policy()
     precisions = _identity_precisions(64) * 4.0
-    PolicyTrainer(SStepConfig(iterations=5)).train(policy, PolicyInputs(obs), targets, precisions)
+    PolicyTrainer(SStepConfig(iterations=5)).train(policy, PolicyInputs(obs), targets, precisions, _steps(len(obs)))
     means = policy.mean_actions(PolicyInputs(obs[:3]))
     noise = np.array([1.0, -2.0])
     u = policy.act(0, np.zeros(9), np.zeros(ACTION_DIM), observation=obs[0])
@@ -300,7 +354,7 @@ def _trained_state_policy() -> tuple[GlobalPolicy, np.ndarray]:
     rng = np.random.default_rng(2)
     factors = rng.normal(size=(64, ACTION_DIM, ACTION_DIM))
     precisions = factors @ np.swapaxes(factors, 1, 2) + np.eye(ACTION_DIM)
-    PolicyTrainer(SStepConfig(iterations=20)).train(policy, PolicyInputs(obs), targets, precisions)
+    PolicyTrainer(SStepConfig(iterations=20)).train(policy, PolicyInputs(obs), targets, precisions, _steps(len(obs)))
     return policy, obs
 
 
@@ -312,21 +366,62 @@ def test_save_load_round_trip_gives_identical_actions(tmp_path):
     assert loaded.config == policy.config and loaded.normalization_fitted
     np.testing.assert_array_equal(loaded.normalization.std, policy.normalization.std)
     np.testing.assert_array_equal(loaded.normalization.mean, policy.normalization.mean)
+    assert loaded.horizon == HORIZON and loaded.covariance.shape == (HORIZON, ACTION_DIM, ACTION_DIM)
     np.testing.assert_array_equal(loaded.covariance, policy.covariance)
+    np.testing.assert_array_equal(loaded.covariance_chol, policy.covariance_chol)
     noise = np.array([0.3, -1.2])
-    for row in obs[:5]:
-        np.testing.assert_array_equal(loaded.act(0, row, noise, row), policy.act(0, row, noise, row))
+    for t, row in enumerate(obs[:HORIZON]):
+        np.testing.assert_array_equal(loaded.act(t, row, noise, row), policy.act(t, row, noise, row))
     fresh = _state_policy(seed=7)
     fresh.load_state(path)
     np.testing.assert_array_equal(fresh.mean_actions(PolicyInputs(obs)), policy.mean_actions(PolicyInputs(obs)))
+    np.testing.assert_array_equal(fresh.covariance, policy.covariance)
     assert not list(tmp_path.glob(".*tmp*"))  # the atomic write left no temporary file
+    longer = GlobalPolicy(NetworkConfig(kind="mlp", hidden=(32, 32)), OBS_DIM, ACTION_DIM, HORIZON + 1)
+    with pytest.raises(ValueError, match="horizon"):
+        longer.load_state(path)
+    with pytest.raises(ValueError, match="horizon"):
+        GlobalPolicy.load(path, horizon=HORIZON + 1)
+
+
+def _as_version_1(path, covariance: np.ndarray) -> None:
+    """Rewrite a saved policy as the version-1 format: one (dU, dU) covariance, no horizon in the metadata."""
+    from safetensors import safe_open
+
+    with safe_open(str(path), framework="pt") as handle:
+        metadata = json.loads(handle.metadata()["gps"])
+        tensors = {key: handle.get_tensor(key) for key in handle.keys()}
+    metadata.pop("horizon", None)
+    metadata["version"] = 1
+    tensors["covariance"] = torch.from_numpy(covariance)
+    save_file(tensors, str(path), metadata={"gps": json.dumps(metadata)})
+
+
+def test_a_version_1_checkpoint_loads_with_its_covariance_at_every_step(tmp_path):
+    policy, obs = _trained_state_policy()
+    path = tmp_path / "old.safetensors"
+    policy.save(path)
+    stationary = np.array([[0.5, 0.1], [0.1, 0.3]])
+    _as_version_1(path, stationary)
+    fresh = _state_policy(seed=7)
+    fresh.load_state(path)
+    np.testing.assert_array_equal(fresh.covariance, np.broadcast_to(stationary, (HORIZON, ACTION_DIM, ACTION_DIM)))
+    np.testing.assert_array_equal(fresh.mean_actions(PolicyInputs(obs)), policy.mean_actions(PolicyInputs(obs)))
+    with pytest.raises(ValueError, match="pass horizon"):
+        GlobalPolicy.load(path)
+    loaded = GlobalPolicy.load(path, horizon=HORIZON + 2)
+    assert loaded.covariance.shape == (HORIZON + 2, ACTION_DIM, ACTION_DIM)
+    np.testing.assert_array_equal(loaded.covariance[-1], stationary)
+    _as_version_1(path, np.broadcast_to(stationary, (HORIZON, ACTION_DIM, ACTION_DIM)).copy())
+    with pytest.raises(ValueError, match=r"covariance has shape \(4, 2, 2\), version 1 expects \(2, 2\)"):
+        _state_policy().load_state(path)
 
 
 def test_visuomotor_save_load_round_trip(tmp_path):
     policy = _vision_policy()
     inputs = _vision_inputs(4)
     PolicyTrainer(SStepConfig(iterations=3, batch_size=4)).train(
-        policy, inputs, np.zeros((4, ACTION_DIM)), _identity_precisions(4)
+        policy, inputs, np.zeros((4, ACTION_DIM)), _identity_precisions(4), _steps(4)
     )
     policy.save(tmp_path / "vision.safetensors")
     loaded = GlobalPolicy.load(tmp_path / "vision.safetensors")
@@ -337,7 +432,7 @@ def test_load_into_a_policy_of_another_shape_is_a_value_error(tmp_path):
     policy, _ = _trained_state_policy()
     path = tmp_path / "policy.safetensors"
     policy.save(path)
-    wider = GlobalPolicy(NetworkConfig(kind="mlp", hidden=(32, 32)), OBS_DIM + 1, ACTION_DIM)
+    wider = GlobalPolicy(NetworkConfig(kind="mlp", hidden=(32, 32)), OBS_DIM + 1, ACTION_DIM, HORIZON)
     with pytest.raises(ValueError, match="obs_dim"):
         wider.load_state(path)
 
@@ -386,6 +481,6 @@ def test_num_threads_is_scoped_to_the_sstep():
     before = torch.get_num_threads()
     obs, targets, _, _ = _linear_problem(16)
     PolicyTrainer(SStepConfig(iterations=2, num_threads=1)).train(
-        _state_policy(), PolicyInputs(obs), targets, _identity_precisions(16)
+        _state_policy(), PolicyInputs(obs), targets, _identity_precisions(16), _steps(16)
     )
     assert torch.get_num_threads() == before

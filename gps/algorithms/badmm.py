@@ -50,7 +50,7 @@ from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_a
                                        dynamics_to_arrays, quadratic_costs_from_arrays, quadratic_costs_to_arrays,
                                        require)
 from gps.algorithms.global_policy import (GlobalPolicyAlgorithm, GlobalPolicyConfig, controller_targets,
-                                          linearize_global_policy, policy_inputs, stream_seed)
+                                          linearize_global_policy, policy_inputs, row_time_steps, stream_seed)
 from gps.algorithms.initial import InitialControllerConfig, initial_controllers
 from gps.algorithms.traj_opt import LastIteration, controller_step_mult, sample_costs
 from gps.controllers.linear_gaussian import LinearGaussianController
@@ -334,12 +334,13 @@ class BADMM(GlobalPolicyAlgorithm):
 
         policy, trainer = state.policy, PolicyTrainer(config.policy.sstep)
         inputs = policy_inputs(samples, self.observed, policy.uses_images)
+        time_steps = row_time_steps(samples)
         sstep_streams = config.inner_iterations + 1
         if not policy.normalization_fitted:
             # The first iteration catches the untrained policy up with the initial controllers (λ = 0).
             clock = time.perf_counter()
             mean, precision = controller_targets(samples, state.controllers)
-            trainer.train(policy, inputs, mean, precision, iteration=sstep_streams * iteration)
+            trainer.train(policy, inputs, mean, precision, time_steps, iteration=sstep_streams * iteration)
             seconds["sstep"] += time.perf_counter() - clock
 
         clock = time.perf_counter()
@@ -376,8 +377,8 @@ class BADMM(GlobalPolicyAlgorithm):
             if inner == config.inner_iterations - 1 and config.final_sstep_iterations is not None:
                 inner_trainer = PolicyTrainer(dataclasses.replace(config.policy.sstep,
                                                                   iterations=config.final_sstep_iterations))
-            sstep = inner_trainer.train(policy, inputs, mean, precision, weights,
-                                  iteration=sstep_streams * iteration + 1 + inner)
+            sstep = inner_trainer.train(policy, inputs, mean, precision, time_steps, weights,
+                                        iteration=sstep_streams * iteration + 1 + inner)
             seconds["sstep"] += time.perf_counter() - clock
 
             clock = time.perf_counter()

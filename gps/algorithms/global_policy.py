@@ -65,8 +65,8 @@ def build_global_policy(config: GlobalPolicyConfig, task: Task) -> GlobalPolicy:
         image_shape = getattr(task, "image_shape", None)
         if image_shape is None:
             raise ValueError("a visuomotor policy needs a task with a camera (set task.agent.camera)")
-    return GlobalPolicy(config.network, obs_dim=len(indices), action_dim=task.agent.dU, image_shape=image_shape,
-                        seed=config.seed)
+    return GlobalPolicy(config.network, obs_dim=len(indices), action_dim=task.agent.dU, horizon=task.agent.T,
+                        image_shape=image_shape, seed=config.seed)
 
 
 class ObservingPolicy:
@@ -95,6 +95,11 @@ def policy_inputs(samples: list[SampleBatch], indices: np.ndarray, uses_images: 
             raise ValueError("a vision policy needs samples with images (set task.agent.camera)")
         images = np.concatenate([batch.images.reshape((-1,) + batch.images.shape[2:]) for batch in samples])
     return PolicyInputs(obs=obs, images=images)
+
+
+def row_time_steps(samples: Sequence[SampleBatch]) -> np.ndarray:
+    """The step t of every (n, t) row, (num,) ints, rows in the order of :func:`policy_inputs`."""
+    return np.concatenate([np.tile(np.arange(batch.T), batch.N) for batch in samples])
 
 
 def controller_targets(samples: list[SampleBatch], controllers: tuple[LinearGaussianController, ...]):

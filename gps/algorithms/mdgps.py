@@ -20,7 +20,7 @@ from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_a
                                        dynamics_to_arrays, quadratic_costs_from_arrays, quadratic_costs_to_arrays)
 from gps.algorithms.global_policy import (POLICY_FILE, GlobalPolicyAlgorithm, GlobalPolicyConfig,
                                           controller_targets, linearize_global_policy, load_policy_into,
-                                          policy_inputs, stream_seed)
+                                          policy_inputs, row_time_steps, stream_seed)
 from gps.algorithms.initial import InitialControllerConfig, initial_controllers
 from gps.algorithms.traj_opt import fit_local_models, laplace_costs
 from gps.controllers.linear_gaussian import LinearGaussianController
@@ -53,7 +53,7 @@ class MDGPSConfig:
         policy: the global policy network and its S-step.
         policy_linearization: the GMM prior and regression that linearise the policy.
         sample_on_policy: after the first iteration, sample from the global policy (with its
-            covariance as exploration) instead of the local controllers.
+            per-step covariance Σ_π,t as exploration) instead of the local controllers.
         initial_eta: η warm start at the first C-step.
         initial_step_mult: the shared step multiplier at the first C-step.
     """
@@ -174,7 +174,8 @@ class MDGPS(GlobalPolicyAlgorithm):
               stream: int):
         """Fit π_θ to the controllers' actions at the sampled states, weighted by their precisions."""
         mean, precision = controller_targets(samples, controllers)
-        return trainer.train(policy, inputs, mean, precision, iteration=2 * iteration + stream)
+        return trainer.train(policy, inputs, mean, precision, row_time_steps(samples),
+                             iteration=2 * iteration + stream)
 
     def linearize(self, policy: GlobalPolicy, inputs, samples: list[SampleBatch],
                   previous: NormalisedMixture | None, seed: int | None):

@@ -2,8 +2,8 @@
 
 The same GMM → NIW machinery as the dynamics prior (``gps.dynamics.mixture_prior``): a mixture over
 the joint vectors [x; μ_θ(o)] of the iteration's samples (all conditions pooled) gives, at each step,
-the prior of a per-step regression of μ_θ(o_t) on x_t; the conditional gives K̄, k̄, and Σ̄ is the
-regression's residual covariance plus the policy's own covariance Σ_π.
+the prior of a per-step regression of μ_θ(o_t) on x_t; the conditional gives K̄, k̄, and Σ̄_t is the
+regression's residual covariance plus the policy's own covariance at that step, Σ_π,t.
 """
 
 from __future__ import annotations
@@ -47,14 +47,18 @@ def linearize_policy(X: np.ndarray, policy_mean: np.ndarray, policy_covariance: 
     Args:
         X: states, (N, T, dX).
         policy_mean: μ_θ(o) at those states, (N, T, dU).
-        policy_covariance: Σ_π, (dU, dU).
+        policy_covariance: Σ_π,t, (T, dU, dU).
         prior: from :func:`fit_policy_prior`.
     Returns:
-        A controller with K̄ (T, dU, dX), k̄ (T, dU), Σ̄ (T, dU, dU) = residual + Σ_π.
+        A controller with K̄ (T, dU, dX), k̄ (T, dU), Σ̄_t (T, dU, dU) = residual_t + Σ_π,t.
     """
-    dX = X.shape[-1]
+    T, dX = X.shape[1:]
+    dU = policy_mean.shape[-1]
+    policy_covariance = np.asarray(policy_covariance, dtype=np.float64)
+    if policy_covariance.shape != (T, dU, dU):
+        raise ValueError(f"policy_covariance must be ({T}, {dU}, {dU}), got {policy_covariance.shape}")
     points = joint_points(X, policy_mean)
     niw = mixture_niw_prior(prior, points, config.strength)
     conditional = fit_linear_gaussian(points, dX, niw, config.regularization)
-    cov = conditional.cov + np.asarray(policy_covariance)[None]
+    cov = conditional.cov + policy_covariance
     return LinearGaussianController.from_covariance(conditional.gain, conditional.offset, cov)

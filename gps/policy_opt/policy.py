@@ -1,4 +1,4 @@
-"""The global policy π_θ(u | o) = N(μ_θ(o), Σ): a torch network with a fixed covariance.
+"""The global policy π_θ(u_t | o_t) = N(μ_θ(o_t), Σ_t): a torch network with a per-step covariance.
 
 Observations come in two forms:
 
@@ -8,12 +8,19 @@ Observations come in two forms:
   state (dS,) (joint angles and velocities).
 
 In both cases the vector part is normalised inside the policy with
-:class:`ObservationNormalization` (fitted from data at the first S-step), and
-Σ is state-independent: Σ = (mean over samples and steps of P_nt)⁻¹, the
-closed form of the S-step (DESIGN §4).
+:class:`ObservationNormalization` (fitted from data at the first S-step).
+
+The covariance is state-independent but time-varying, one Σ_t per step of the
+horizon T: Σ_t = (mean over the rows at step t of P_nt)⁻¹, the S-step's closed
+form per step. The local controllers' covariances vary with t (wide early,
+narrow near the target); one matrix for all steps would leave a KL between
+policy and controllers of several nats per step that no mean can remove. The
+mean μ_θ stays stationary: t selects only the covariance.
 
 Checkpoints are safetensors files (no pickle): the model's tensors, the
-covariance, and JSON metadata with the network config and shapes.
+covariances (T, dU, dU), and JSON metadata with the network config and shapes.
+Version 1 files hold one (dU, dU) covariance; they load with it repeated at
+every step.
 """
 
 from __future__ import annotations
@@ -36,7 +43,9 @@ from gps.policy_opt.networks import NetworkConfig, build_network
 from gps.policy_opt.normalization import Normalize, ObservationNormalization
 
 CHECKPOINT_FORMAT = "gps.global_policy"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
+# Version 1 stored one stationary (dU, dU) covariance and no horizon.
+_READABLE_VERSIONS = (1, 2)
 _MODEL_PREFIX = "model."
 _COVARIANCE_KEY = "covariance"
 # float64 copies of the normalisation (the model holds float32 buffers of the same values).
@@ -86,24 +95,38 @@ class PolicyInputs:
         return PolicyInputs(self.obs[rows], None if self.images is None else self.images[rows])
 
 
-def covariance_from_precisions(precisions: np.ndarray) -> np.ndarray:
-    """Σ = (mean_n P_n)⁻¹ from target precisions P (num, dU, dU); returns (dU, dU) float64.
+def covariance_from_precisions(precisions: np.ndarray, time_steps: np.ndarray, horizon: int) -> np.ndarray:
+    """Σ_t = (mean of P_n over the rows n at step t)⁻¹ for every t < horizon; returns (T, dU, dU) float64.
 
+    Args:
+        precisions: target precisions P_n, (num, dU, dU).
+        time_steps: the step of each row, (num,) ints in [0, horizon).
+        horizon: T.
     Raises:
-        ValueError: if there are no precisions or their mean is not positive definite.
+        ValueError: if the shapes disagree, a step has no row, or a mean precision is not positive definite.
     """
     precisions = np.asarray(precisions, dtype=np.float64)
+    time_steps = np.asarray(time_steps)
     if precisions.ndim != 3 or precisions.shape[1] != precisions.shape[2] or precisions.shape[0] == 0:
         raise ValueError(f"precisions must be (num ≥ 1, dU, dU), got {precisions.shape}")
-    mean_precision = precisions.mean(axis=0)
-    mean_precision = 0.5 * (mean_precision + mean_precision.T)
+    if time_steps.shape != precisions.shape[:1] or not np.issubdtype(time_steps.dtype, np.integer):
+        raise ValueError(f"time_steps must be ({precisions.shape[0]},) ints, got {time_steps.dtype} {time_steps.shape}")
+    if time_steps.min() < 0 or time_steps.max() >= horizon:
+        raise ValueError(f"time_steps must lie in [0, {horizon}), got [{time_steps.min()}, {time_steps.max()}]")
+    counts = np.bincount(time_steps, minlength=horizon)
+    if not (counts > 0).all():
+        raise ValueError(f"no target precision at steps {np.flatnonzero(counts == 0).tolist()}; cannot form Σ_t there")
+    sums = np.zeros((horizon,) + precisions.shape[1:])
+    np.add.at(sums, time_steps, precisions)
+    mean_precision = sums / counts[:, None, None]
+    mean_precision = 0.5 * (mean_precision + np.swapaxes(mean_precision, -1, -2))
     try:
         chol = np.linalg.cholesky(mean_precision)
     except np.linalg.LinAlgError:
-        raise ValueError("the mean target precision is not positive definite; cannot form Σ") from None
-    inv_chol = np.linalg.solve(chol, np.eye(chol.shape[0]))
-    covariance = inv_chol.T @ inv_chol
-    return 0.5 * (covariance + covariance.T)
+        raise ValueError("a mean target precision is not positive definite; cannot form Σ_t") from None
+    inv_chol = np.linalg.solve(chol, np.broadcast_to(np.eye(chol.shape[-1]), chol.shape))
+    covariance = np.swapaxes(inv_chol, -1, -2) @ inv_chol
+    return 0.5 * (covariance + np.swapaxes(covariance, -1, -2))
 
 
 class StatePolicyModel(nn.Module):
@@ -131,17 +154,18 @@ class VisuomotorPolicyModel(nn.Module):
 
 
 class GlobalPolicy:
-    """π_θ(u | o) = N(μ_θ(o), Σ), rolled out through the agent's policy protocol.
+    """π_θ(u_t | o_t) = N(μ_θ(o_t), Σ_t), rolled out through the agent's policy protocol.
 
     Args:
         config: the network.
         obs_dim: the vector observation size (dO for "mlp", dS for "visuomotor").
         action_dim: dU.
+        horizon: T, the number of steps with their own covariance Σ_t.
         image_shape: (C, H, W) for "visuomotor"; None for "mlp".
         seed: seeds the weight initialisation (scoped: the global torch RNG is
             restored afterwards).
 
-    Until the first S-step the normalisation is the identity and Σ = I.
+    Until the first S-step the normalisation is the identity and Σ_t = I.
     The model lives on the CPU between S-steps (the trainer moves it for
     training and back).
     """
@@ -151,12 +175,16 @@ class GlobalPolicy:
         config: NetworkConfig,
         obs_dim: int,
         action_dim: int,
+        horizon: int,
         image_shape: tuple[int, int, int] | None = None,
         seed: int = 0,
     ) -> None:
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ValueError(f"horizon must be a positive int, got {horizon!r}")
         self.config = config
         self.obs_dim = int(obs_dim)
         self.action_dim = int(action_dim)
+        self.horizon = int(horizon)
         self.image_shape = None if image_shape is None else tuple(int(d) for d in image_shape)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
@@ -169,7 +197,7 @@ class GlobalPolicy:
         self.model.eval()
         self._normalization = ObservationNormalization.identity(self.obs_dim)
         self.normalization_fitted = False
-        self.set_covariance(np.eye(self.action_dim))
+        self.set_covariance(np.broadcast_to(np.eye(self.action_dim), (self.horizon, self.action_dim, self.action_dim)))
 
     # ----------------------------------------------------------------- state
 
@@ -190,33 +218,34 @@ class GlobalPolicy:
 
     @property
     def covariance(self) -> np.ndarray:
-        """Σ, (dU, dU) float64."""
+        """Σ_t, (T, dU, dU) float64."""
         return self._covariance
 
     @property
     def covariance_chol(self) -> np.ndarray:
-        """Lower Cholesky factor L of Σ, (dU, dU) float64."""
+        """Lower Cholesky factors L_t of Σ_t, (T, dU, dU) float64."""
         return self._covariance_chol
 
     @property
     def precision(self) -> np.ndarray:
-        """Σ⁻¹, (dU, dU) float64."""
+        """Σ_t⁻¹, (T, dU, dU) float64."""
         return self._precision
 
     def set_covariance(self, covariance: np.ndarray) -> None:
-        """Set Σ (dU, dU), symmetric positive definite; its factor and inverse follow."""
+        """Set Σ_t (T, dU, dU), each symmetric positive definite; the factors and inverses follow."""
         covariance = np.asarray(covariance, dtype=np.float64)
-        if covariance.shape != (self.action_dim, self.action_dim):
-            raise ValueError(f"covariance must be ({self.action_dim}, {self.action_dim}), got {covariance.shape}")
-        covariance = 0.5 * (covariance + covariance.T)
+        shape = (self.horizon, self.action_dim, self.action_dim)
+        if covariance.shape != shape:
+            raise ValueError(f"covariance must be {shape}, got {covariance.shape}")
+        covariance = 0.5 * (covariance + np.swapaxes(covariance, -1, -2))
         try:
             chol = np.linalg.cholesky(covariance)
         except np.linalg.LinAlgError:
             raise ValueError("policy covariance is not positive definite") from None
-        inv_chol = np.linalg.solve(chol, np.eye(self.action_dim))
+        inv_chol = np.linalg.solve(chol, np.broadcast_to(np.eye(self.action_dim), shape))
         self._covariance = covariance
         self._covariance_chol = chol
-        self._precision = inv_chol.T @ inv_chol
+        self._precision = np.swapaxes(inv_chol, -1, -2) @ inv_chol
 
     # ---------------------------------------------------------------- acting
 
@@ -242,16 +271,18 @@ class GlobalPolicy:
         return None, np.asarray(observation)
 
     def act(self, t: int, x: np.ndarray, noise: np.ndarray, observation: Any = None) -> np.ndarray:
-        """u = μ_θ(o) + L noise, (dU,) float64; ``noise`` zero gives the mean (evaluation).
+        """u = μ_θ(o) + L_t noise, (dU,) float64; ``noise`` zero gives the mean (evaluation).
 
         Args:
-            t: time step (unused: π_θ is stationary).
+            t: time step in [0, T): selects Σ_t (the mean μ_θ is stationary).
             x: state (dX,) (unused: the global policy never sees privileged state).
             noise: standard-normal noise (dU,).
             observation: for a state policy, the observation (dO,) (or ``{"obs": …}``);
                 for a visuomotor policy, ``{"image": (C, H, W) uint8, "state": (dS,)}``
                 or the pair ``(image, state)``.
         """
+        if not 0 <= t < self.horizon:
+            raise ValueError(f"time step {t} is outside the policy's horizon [0, {self.horizon})")
         image, vector = self._split_observation(observation)
         if vector.shape != (self.obs_dim,):
             raise ValueError(f"policy observation must be ({self.obs_dim},), got {vector.shape}")
@@ -264,7 +295,7 @@ class GlobalPolicy:
                 mean = self.model(image_t, vector_t)
             else:
                 mean = self.model(vector_t)
-        return mean[0].numpy().astype(np.float64) + self._covariance_chol @ np.asarray(noise, dtype=np.float64)
+        return mean[0].numpy().astype(np.float64) + self._covariance_chol[t] @ np.asarray(noise, dtype=np.float64)
 
     def check_inputs(self, inputs: PolicyInputs) -> None:
         """Raise ValueError unless ``inputs`` fit this policy's observation shapes."""
@@ -306,12 +337,13 @@ class GlobalPolicy:
             "network_config": self.config.to_json(),
             "obs_dim": self.obs_dim,
             "action_dim": self.action_dim,
+            "horizon": self.horizon,
             "image_shape": None if self.image_shape is None else list(self.image_shape),
             "normalization_fitted": self.normalization_fitted,
         }
 
     def save(self, path: str | Path) -> None:
-        """Write weights, normalisation, Σ and metadata to a safetensors file, atomically."""
+        """Write weights, normalisation, Σ_t (T, dU, dU) and metadata to a safetensors file, atomically."""
         tensors = {
             _MODEL_PREFIX + name: tensor.detach().cpu().contiguous()
             for name, tensor in self.model.state_dict().items()
@@ -336,14 +368,14 @@ class GlobalPolicy:
         if raw is None:
             raise ValueError(f"policy checkpoint {path} has no 'gps' metadata")
         metadata = json.loads(raw)
-        if metadata.get("format") != CHECKPOINT_FORMAT or metadata.get("version") != CHECKPOINT_VERSION:
+        if metadata.get("format") != CHECKPOINT_FORMAT or metadata.get("version") not in _READABLE_VERSIONS:
             raise ValueError(
                 f"policy checkpoint {path} is format {metadata.get('format')!r} v{metadata.get('version')}, "
-                f"expected {CHECKPOINT_FORMAT!r} v{CHECKPOINT_VERSION}"
+                f"expected {CHECKPOINT_FORMAT!r} v{' or v'.join(map(str, _READABLE_VERSIONS))}"
             )
         return metadata, tensors
 
-    def _assign(self, tensors: Mapping[str, torch.Tensor], normalization_fitted: bool, source: Path) -> None:
+    def _assign(self, tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, Any], source: Path) -> None:
         """Copy checked tensors into the model; ValueError names any missing, extra or misshapen one."""
         expected = {_MODEL_PREFIX + name: t for name, t in self.model.state_dict().items()}
         expected_keys = set(expected) | {_COVARIANCE_KEY, _NORMALIZATION_MEAN_KEY, _NORMALIZATION_STD_KEY}
@@ -359,7 +391,8 @@ class GlobalPolicy:
         for key in (_NORMALIZATION_MEAN_KEY, _NORMALIZATION_STD_KEY):
             if tuple(tensors[key].shape) != (self.obs_dim,):
                 raise ValueError(f"policy checkpoint {source}: {key} has shape {tuple(tensors[key].shape)}, expected ({self.obs_dim},)")
-        self.set_covariance(tensors[_COVARIANCE_KEY].numpy().astype(np.float64))
+        self.set_covariance(self._stored_covariance(tensors[_COVARIANCE_KEY].numpy().astype(np.float64),
+                                                    metadata["version"], source))
         state = {key[len(_MODEL_PREFIX):]: tensors[key] for key in expected}
         self.model.load_state_dict(state, strict=True)
         self.set_normalization(
@@ -368,21 +401,46 @@ class GlobalPolicy:
                 tensors[_NORMALIZATION_STD_KEY].numpy().astype(np.float64),
             )
         )
-        self.normalization_fitted = bool(normalization_fitted)
+        self.normalization_fitted = bool(metadata.get("normalization_fitted", False))
+
+    def _stored_covariance(self, covariance: np.ndarray, version: int, source: Path) -> np.ndarray:
+        """Σ_t (T, dU, dU) from a file's covariance: version 2 stores (T, dU, dU), version 1 one (dU, dU),
+        repeated at every step."""
+        square = (self.action_dim, self.action_dim)
+        expected = square if version == 1 else (self.horizon,) + square
+        if covariance.shape != expected:
+            raise ValueError(f"policy checkpoint {source}: covariance has shape {covariance.shape}, "
+                             f"version {version} expects {expected}")
+        return np.broadcast_to(covariance, (self.horizon,) + square)
 
     def load_state(self, path: str | Path) -> None:
-        """Load a checkpoint into this policy; ValueError if its config or shapes differ."""
+        """Load a checkpoint into this policy; ValueError if its config or shapes differ.
+
+        A version-1 file (one covariance, no horizon) loads with its Σ at every step of this policy's T.
+        """
         metadata, tensors = self._read(path)
         mine = self._metadata()
-        for key in ("network_config", "obs_dim", "action_dim", "image_shape"):
+        keys = ("network_config", "obs_dim", "action_dim", "image_shape") + (("horizon",) if "horizon" in metadata else ())
+        for key in keys:
             if metadata.get(key) != mine[key]:
                 raise ValueError(f"policy checkpoint {path} has {key}={metadata.get(key)!r}, this policy has {mine[key]!r}")
-        self._assign(tensors, metadata.get("normalization_fitted", False), Path(path))
+        self._assign(tensors, metadata, Path(path))
 
     @classmethod
-    def load(cls, path: str | Path) -> "GlobalPolicy":
-        """The policy saved at ``path``; ValueError if the file's tensors do not fit its own metadata."""
+    def load(cls, path: str | Path, horizon: int | None = None) -> "GlobalPolicy":
+        """The policy saved at ``path``; ValueError if the file's tensors do not fit its own metadata.
+
+        Args:
+            horizon: T; a version-2 file names its own (a different ``horizon`` is an error), a
+                version-1 file has none and needs it (its one covariance is repeated over the T steps).
+        """
         metadata, tensors = cls._read(path)
+        stored = metadata.get("horizon")
+        if stored is None and horizon is None:
+            raise ValueError(f"policy checkpoint {path} is version {metadata.get('version')} with one covariance "
+                             f"and no horizon; pass horizon=T to load it")
+        if stored is not None and horizon is not None and stored != horizon:
+            raise ValueError(f"policy checkpoint {path} has horizon={stored}, not {horizon}")
         try:
             config = NetworkConfig.from_json(metadata["network_config"])
             image_shape = metadata["image_shape"]
@@ -390,11 +448,12 @@ class GlobalPolicy:
                 config,
                 obs_dim=int(metadata["obs_dim"]),
                 action_dim=int(metadata["action_dim"]),
+                horizon=int(horizon if stored is None else stored),
                 image_shape=None if image_shape is None else tuple(image_shape),
             )
         except (KeyError, TypeError) as error:
             raise ValueError(f"policy checkpoint {path} has malformed metadata ({error!r})") from None
-        policy._assign(tensors, metadata.get("normalization_fitted", False), Path(path))
+        policy._assign(tensors, metadata, Path(path))
         return policy
 
     def export_torchscript(self, path: str | Path) -> None:
@@ -402,7 +461,7 @@ class GlobalPolicy:
 
         The module's ``forward`` is ``(obs (B, dO)) → (B, dU)`` for a state policy and
         ``(image (B, C, H, W) uint8, state (B, dS)) → (B, dU)`` for a visuomotor one.
-        The metadata and Σ ride along as the extra file ``gps_policy.json``
+        The metadata and Σ_t (T, dU, dU) ride along as the extra file ``gps_policy.json``
         (``torch.jit.load(path, _extra_files={"gps_policy.json": ""})``).
         """
         self.model.cpu().eval()

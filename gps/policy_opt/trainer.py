@@ -1,14 +1,15 @@
 """The S-step: fit π_θ by precision-weighted regression onto the local controllers' actions.
 
-For rows n (a sample at a time step) with observation o_n, target mean μ_n
+For rows n (a sample at a time step t_n) with observation o_n, target mean μ_n
 (the local controller's action mean at x_n), target precision P_n = Σ_n⁻¹ and
 weight w_n ≥ 0, minimise
 
     L(θ) = Σ_n w_n (μ_θ(o_n) − μ_n)ᵀ P_n (μ_θ(o_n) − μ_n) / Σ_n w_n
 
-by Adam on minibatches, and set the policy's covariance to the closed form
-Σ = (mean_n P_n)⁻¹ (DESIGN §4). Rows with w_n = 0 are dropped before training
-(they may even hold NaN targets).
+by Adam on minibatches, and set the policy's covariance at each step t to the
+closed form Σ_t = (mean of P_n over the rows with t_n = t)⁻¹ — the minimiser
+over Σ_t of the mean KL(π_t ‖ p_n) at that step. Rows with w_n = 0 are dropped
+before training (they may even hold NaN targets).
 
 Determinism: the minibatch order comes from a ``torch.Generator`` seeded with
 (config.seed, iteration); no global RNG is read or written. The networks have
@@ -120,7 +121,7 @@ def _weighted_quadratic(diff: torch.Tensor, precision: torch.Tensor) -> torch.Te
 
 
 class PolicyTrainer:
-    """Runs S-steps: ``train(policy, inputs, target_mean, target_precision, weights)``."""
+    """Runs S-steps: ``train(policy, inputs, target_mean, target_precision, time_steps, weights)``."""
 
     def __init__(self, config: SStepConfig = SStepConfig()) -> None:
         self.config = config
@@ -132,16 +133,18 @@ class PolicyTrainer:
         inputs: PolicyInputs,
         target_mean: np.ndarray,
         target_precision: np.ndarray,
+        time_steps: np.ndarray,
         weights: np.ndarray | None = None,
         iteration: int = 0,
     ) -> SStepResult:
-        """One S-step, updating ``policy`` in place (weights, Σ, and the normalisation if due).
+        """One S-step, updating ``policy`` in place (weights, Σ_t, and the normalisation if due).
 
         Args:
             policy: warm-started from its current weights; Adam starts afresh.
             inputs: observations of the num rows (obs (num, d), images (num, C, H, W) uint8).
             target_mean: μ_n, (num, dU).
             target_precision: P_n, (num, dU, dU), symmetric positive semi-definite.
+            time_steps: t_n, (num,) ints in [0, policy.horizon); every step needs a row with w > 0.
             weights: w_n ≥ 0, (num,); None means all ones.
             iteration: the algorithm iteration, mixed into the minibatch seed.
         """
@@ -151,27 +154,31 @@ class PolicyTrainer:
         num, action_dim = inputs.num, policy.action_dim
         target_mean = np.asarray(target_mean, dtype=np.float64)
         target_precision = np.asarray(target_precision, dtype=np.float64)
+        time_steps = np.asarray(time_steps)
         weights = np.ones(num) if weights is None else np.asarray(weights, dtype=np.float64)
         if target_mean.shape != (num, action_dim):
             raise ValueError(f"target_mean must be ({num}, {action_dim}), got {target_mean.shape}")
         if target_precision.shape != (num, action_dim, action_dim):
             raise ValueError(f"target_precision must be ({num}, {action_dim}, {action_dim}), got {target_precision.shape}")
+        if time_steps.shape != (num,) or not np.issubdtype(time_steps.dtype, np.integer):
+            raise ValueError(f"time_steps must be ({num},) ints, got {time_steps.dtype} {time_steps.shape}")
         if weights.shape != (num,) or not np.all(np.isfinite(weights)) or np.any(weights < 0):
             raise ValueError(f"weights must be ({num},), finite and non-negative")
         kept = weights > 0
         if not np.any(kept):
             raise ValueError("every S-step weight is zero: there is nothing to fit")
-        inputs, target_mean, target_precision, weights = (
-            inputs.select(kept), target_mean[kept], target_precision[kept], weights[kept]
+        inputs, target_mean, target_precision, time_steps, weights = (
+            inputs.select(kept), target_mean[kept], target_precision[kept], time_steps[kept], weights[kept]
         )
         if not (np.all(np.isfinite(target_mean)) and np.all(np.isfinite(target_precision))):
             raise ValueError("S-step targets or precisions contain NaN or inf in rows with weight > 0")
         if not np.all(np.isfinite(inputs.obs)):
             raise ValueError("S-step observations contain NaN or inf in rows with weight > 0")
 
+        covariance = covariance_from_precisions(target_precision, time_steps, policy.horizon)
         if config.refit_normalization or not policy.normalization_fitted:
             policy.set_normalization(ObservationNormalization.from_data(inputs.obs))
-        policy.set_covariance(covariance_from_precisions(target_precision))
+        policy.set_covariance(covariance)
 
         device = self.device
         obs_t = torch.as_tensor(inputs.obs, dtype=torch.float32, device=device)
