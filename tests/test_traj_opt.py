@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -12,6 +14,8 @@ from gps.dynamics.linear_gaussian import LinearGaussianDynamics
 from gps.traj_opt import (ControllerBatch, CostBatch, DynamicsBatch, KLConstrainedLQR, StepSizeConfig,
                           TrajOptError, adapt_step_mult, expected_cost, forward_pass, kl_backward_pass, kl_target,
                           trajectory_kl)
+from gps.traj_opt.step_size import rejected_step_mult, rejected_steps
+from gps.traj_opt.lqr import homogeneous_cost, homogeneous_dynamics, kl_cost, lqr_backward
 
 DT = 0.05
 
@@ -238,12 +242,71 @@ def test_batch_failure_is_reported_per_condition():
     np.testing.assert_allclose(backward.controller.K[0], alone.controller.K[0], rtol=1e-12)
 
 
-def test_no_pd_solution_at_max_eta_errors_clearly():
+def test_no_pd_solution_at_max_eta_keeps_the_reference_and_names_the_cost():
     T = 20
     dynamics, cost, reference = indefinite_problem(T, action_weight=-1.0)
+    good = indefinite_problem(T, action_weight=0.1)
     solver = KLConstrainedLQR(max_eta=0.1)
-    with pytest.raises(TrajOptError, match=r"no positive-definite Q_uu even at η=0.1, condition 0"):
-        solver.solve([dynamics], [cost], [reference], np.array([10.0]), np.array([1e-4]))
+    result = solver.solve([good[0], dynamics], [good[1], cost], [good[2], reference], np.array([10.0, 10.0]),
+                          np.array([1e-4, 1e-4]))
+    assert list(result.kept_reference) == [1]
+    assert re.search(r"no positive-definite Q_uu even at η=0.1: the cost's Hessian in u", result.kept_reference[1])
+    np.testing.assert_array_equal(result.controllers[1].K, reference.K)
+    np.testing.assert_array_equal(result.controllers[1].cov, reference.cov)
+    assert result.kl[1] == 0.0 and not result.converged[1]
+    assert result.converged[0] and result.kl[0] > 0  # the other condition is solved as usual
+
+
+def test_deviation_form_equals_the_kl_augmented_cost_in_original_coordinates():
+    """Solving for δu = u − K̄x − k̄ is a change of variables: same K, k and Σ as the textbook form."""
+    rng = np.random.default_rng(3)
+    T, eta = 25, 0.7
+    A, B = double_integrator()
+    dynamics = make_dynamics(T, A + 0.02 * rng.normal(size=A.shape), B, drift=0.01 * rng.normal(size=4))
+    cost = make_cost(T, [1.0, 2.0, 0.1, 0.3], [0.05, 0.02], target=rng.normal(size=4))
+    reference = random_controller(rng, T, 2, 4)
+    batches = DynamicsBatch.stack([dynamics]), CostBatch.stack([cost]), ControllerBatch.stack([reference])
+    deviation = kl_backward_pass(*batches, np.array([eta])).controller
+    textbook_cost = homogeneous_cost(batches[1].C, batches[1].c, 4) + eta * kl_cost(batches[2])
+    textbook = lqr_backward(homogeneous_dynamics(batches[0]), textbook_cost).controller  # unnormalised: Σ/η
+    np.testing.assert_allclose(deviation.K, textbook.K, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(deviation.k, textbook.k, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(deviation.cov, eta * textbook.cov, rtol=1e-9, atol=1e-12)
+
+
+def test_huge_eta_on_unstable_fitted_dynamics_returns_the_reference():
+    """The Berkeley failure mode: on a fitted model that grows ×1.3 per step, the textbook KL term's state
+    part cancels the value function only approximately and Q_uu loses positive definiteness at
+    η = 1e16. In deviation coordinates every η gives a PD Q_uu and η → ∞ returns the reference."""
+    rng = np.random.default_rng(4)
+    T = 100
+    A, B = double_integrator()
+    dynamics = make_dynamics(T, 1.3 * A, B)
+    cost = make_cost(T, [1.0, 1.0, 0.1, 0.1], [1e-3, 1e-3])
+    reference = random_controller(rng, T, 2, 4, gain=1.0)
+    batches = DynamicsBatch.stack([dynamics]), CostBatch.stack([cost]), ControllerBatch.stack([reference])
+    textbook_cost = homogeneous_cost(batches[1].C, batches[1].c, 4) + 1e16 * kl_cost(batches[2])
+    assert lqr_backward(homogeneous_dynamics(batches[0]), textbook_cost).failed[0]  # the old formulation
+    for eta in (1e4, 1e16, 1e40):
+        assert not kl_backward_pass(*batches, np.array([eta])).failed[0]
+    controller = kl_backward_pass(*batches, np.array([1e60])).controller
+    np.testing.assert_allclose(controller.K[0], reference.K, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(controller.k[0], reference.k, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(controller.cov[0], reference.cov, rtol=1e-9)
+
+
+def test_no_pd_solution_from_the_value_function_names_the_dynamics():
+    """With C_uu and P̄ positive definite the only way to lose PD is through V (an indefinite state
+    cost carried back through growing dynamics): the error says so instead of blaming C_uu."""
+    T = 40
+    A, B = double_integrator()
+    dynamics = make_dynamics(T, 1.2 * A, B)
+    cost = make_cost(T, [-5.0, -5.0, -1.0, -1.0], [1e-3, 1e-3])
+    reference = LinearGaussianController.from_covariance(np.zeros((T, 2, 4)), np.zeros((T, 2)),
+                                                         np.broadcast_to(np.eye(2), (T, 2, 2)))
+    result = KLConstrainedLQR(max_eta=1.0).solve([dynamics], [cost], [reference], np.array([1e-3]),
+                                                 np.array([1e-3]))
+    assert "value function carried back through the fitted dynamics" in result.kept_reference[0]
 
 
 # (g) ------------------------------------------------------------------------------------------
@@ -297,6 +360,19 @@ def test_adapt_step_mult_examples():
         StepSizeConfig(min_step_mult=2.0, max_step_mult=1.0)
 
 
+def test_a_step_is_rejected_only_when_its_samples_are_significantly_worse():
+    config = StepSizeConfig(max_cost_increase=0.1, rejection_z=2.0)
+    reference, reference_se = np.full(5, 10.0), np.full(5, 0.2)
+    cost = np.array([10.5, 12.0, 12.0, 8.0, 20.0])
+    se = np.array([0.2, 0.2, 1.5, 0.2, 0.2])
+    # +5 % (under the 10 % bar); +20 % and significant; +20 % within the noise (2·hypot(1.5, 0.2) > 2); better; worse
+    assert rejected_steps(cost, se, reference, reference_se, config).tolist() == [False, True, False, False, True]
+    assert not rejected_steps(cost, se, None, None, config).any()
+    negative = rejected_steps(np.array([-9.0]), np.array([0.01]), np.array([-10.0]), np.array([0.01]), config)
+    assert negative.tolist() == [False]  # −10 → −9 is a 10 % increase of |cost|: not above the bar
+    np.testing.assert_allclose(rejected_step_mult(np.array([10.0, 0.05]), config), [1.0, 0.01])
+
+
 def test_overflowing_value_function_never_returns_nan():
     """Strongly unstable dynamics overflow the backward pass: an error or finite controllers, never NaN."""
     T = 400
@@ -315,3 +391,39 @@ def test_overflowing_value_function_never_returns_nan():
     controller = result.controllers[0]
     for array in (controller.K, controller.k, controller.cov):
         assert np.isfinite(array).all()
+
+
+def test_traj_opt_rejects_a_step_whose_samples_got_worse_and_restarts_from_its_reference():
+    """On the point mass: samples of the new controllers made much noisier than the controllers are cost
+    more, so the step is rejected; the next C-step starts from the previous reference on its own model."""
+    from gps.algorithms.traj_opt import TrajOpt
+    from gps.noise import make_noise
+    from hyperparams import point_mass
+
+    task = point_mass.task.build()
+    algorithm = TrajOpt(point_mass.algorithms["traj_opt"], task)
+    agent = task.agent
+
+    def sample(state, iteration, scale):
+        return [agent.sample(controller, m, scale * make_noise(np.random.default_rng([iteration, m]),
+                                                                   task.samples_per_condition, agent.T, agent.dU, 1.0))
+                for m, controller in enumerate(algorithm.sampling_policies(state))]
+
+    state0 = algorithm.initial_state()
+    state1, report1 = algorithm.iterate(state0, sample(state0, 0, 1.0), 0, seed=0)
+    assert report1.metrics["step_rejected"] == [False, False]
+    state2, report2 = algorithm.iterate(state1, sample(state1, 1, 1.0), 1, seed=0)
+    assert report2.metrics["step_rejected"] == [False, False]
+    worse = sample(state2, 2, 1.0)
+    worse[1] = agent.sample(state2.controllers[1], 1, 30.0 * make_noise(np.random.default_rng(9), 5, agent.T, agent.dU, 1.0))
+    state3, report3 = algorithm.iterate(state2, worse, 2, seed=0)
+    assert report3.metrics["step_rejected"] == [False, True]
+    assert report3.sample_cost[1] > 2 * state2.last.sample_cost[1]
+    assert state3.last.controllers[1] is state2.last.controllers[1]  # the C-step restarted from p₁
+    assert state3.last.dynamics[1] is state2.last.dynamics[1] and state3.last.sample_cost[1] == state2.last.sample_cost[1]
+    assert state3.last.controllers[0] is state2.controllers[0]  # condition 0 went on as usual
+    assert state3.step_mult[1] == pytest.approx(max(state2.step_mult[1] * 0.1, 0.01))
+    # The rejection survives a checkpoint round trip.
+    restored = algorithm.state_from_arrays(*algorithm.state_to_arrays(state3))
+    np.testing.assert_array_equal(restored.last.sample_cost, state3.last.sample_cost)
+    np.testing.assert_array_equal(restored.last.sample_cost_se, state3.last.sample_cost_se)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Sequence
 
 import numpy as np
@@ -14,7 +14,7 @@ from gps.traj_opt.batch import ControllerBatch, CostBatch, DynamicsBatch
 from gps.traj_opt.errors import TrajOptError
 from gps.traj_opt.forward import Marginals, forward_pass
 from gps.traj_opt.kl import trajectory_kl
-from gps.traj_opt.lqr import homogeneous_cost, homogeneous_dynamics, kl_cost, lqr_backward
+from gps.traj_opt.lqr import deviation_backward, deviation_problem
 
 # Before a bracket is found, a step in log η is −g / slope with g = log(KL / target); far
 # from the reference KL ∝ η⁻² (the controller moves O(1/η)), hence this first slope.
@@ -34,6 +34,8 @@ class TrajOptResult:
         converged: (M,) True if KL is within tolerance of the target, or below it at min_eta.
         batched_passes: number of batched backward(+forward) passes run for all conditions together.
         marginals: state–action marginals of the new controllers under the given dynamics, (M, T, ...).
+        kept_reference: condition → why no controller could be computed for it; those conditions keep
+            their reference controller (KL 0, the one point the constraint always admits).
     """
 
     controllers: list[LinearGaussianController]
@@ -43,6 +45,7 @@ class TrajOptResult:
     converged: np.ndarray
     batched_passes: int
     marginals: Marginals
+    kept_reference: dict[int, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -100,8 +103,12 @@ class KLConstrainedLQR:
                 or the linearised global policy in MDGPS).
             kl_target: (M,) targets for Σ_t E[KL], > 0.
             eta_init: (M,) warm start (last iteration's η).
+        A condition with no PD Q_uu even at max_eta (or none within max_iterations) keeps its
+        reference controller, with the reason in ``kept_reference``: an error there would end a run
+        that the next iteration's samples and models can still repair.
+
         Raises:
-            TrajOptError: dynamics or cost with NaN/inf, or no PD Q_uu even at max_eta.
+            TrajOptError: dynamics or cost with NaN/inf.
         """
         M = len(dynamics)
         if not (len(cost) == len(reference) == M):
@@ -117,9 +124,7 @@ class KLConstrainedLQR:
         T, dXU = cost_batch.C.shape[1], cost_batch.C.shape[2]
 
         # Fixed across passes: only η changes the cost.
-        F_tilde = homogeneous_dynamics(dynamics_batch)
-        cost_tilde = homogeneous_cost(cost_batch.C, cost_batch.c, dX)
-        kl_cost_tilde = kl_cost(reference_batch)
+        problem = deviation_problem(dynamics_batch, cost_batch, reference_batch)
 
         log_min, log_max = np.log(self.min_eta), np.log(self.max_eta)
         log_tol_low, log_tol_high = np.log1p(-self.kl_tolerance), np.log1p(self.kl_tolerance)
@@ -143,6 +148,7 @@ class KLConstrainedLQR:
         result_controller = _empty_like_batch(reference_batch)
         result_marginals = Marginals(mean=np.empty((M, T, dXU)), cov=np.empty((M, T, dXU, dXU)), dX=dX)
         batched_passes = 0
+        kept: dict[int, str] = {}
 
         for _ in range(self.max_iterations):
             if not active.any():
@@ -151,16 +157,15 @@ class KLConstrainedLQR:
             # left out rather than recomputed.
             index = np.flatnonzero(active)
             if index.size == M:
-                sub = (F_tilde, cost_tilde, kl_cost_tilde, dynamics_batch, reference_batch)
+                sub = (problem, dynamics_batch, reference_batch)
             else:
-                sub = (F_tilde[index], cost_tilde[index], kl_cost_tilde[index], dynamics_batch.take(index),
-                       reference_batch.take(index))
+                sub = (problem.take(index), dynamics_batch.take(index), reference_batch.take(index))
             eta = np.exp(log_eta)
-            backward = lqr_backward(sub[0], sub[1], sub[2], eta[index], self.entropy_weight)
+            backward = deviation_backward(sub[0], eta[index], self.entropy_weight)
             with np.errstate(over="ignore", invalid="ignore"):  # failed entries may overflow; they are discarded
-                marginals = forward_pass(sub[3], backward.controller)
+                marginals = forward_pass(sub[1], backward.controller)
                 kl = np.full(M, np.nan)
-                kl[index] = trajectory_kl(marginals, backward.controller, sub[4])
+                kl[index] = trajectory_kl(marginals, backward.controller, sub[2])
             batched_passes += 1
             backward_passes[index] += 1
             failed = np.zeros(M, dtype=bool)
@@ -170,10 +175,11 @@ class KLConstrainedLQR:
             # Non-PD Q_uu: η was too small. Raise it (bisect if a PD upper point is known).
             at_max = log_eta >= log_max - edge
             hopeless = failed & at_max
-            if hopeless.any():
-                i = int(np.flatnonzero(hopeless)[0])
-                raise TrajOptError(f"no positive-definite Q_uu even at η={self.max_eta:g}, condition {i}: "
-                                   "the cost's Hessian in u is too indefinite for the KL term to fix")
+            for i in np.flatnonzero(hopeless):
+                kept[int(i)] = (f"no positive-definite Q_uu even at η={self.max_eta:g}: "
+                                + _non_pd_cause(cost_batch.C[i], reference_batch.inv_cov[i], self.max_eta,
+                                                dynamics_batch.F[i]))
+            active &= ~hopeless
             bracket_low = np.where(failed, log_eta, bracket_low)
             g_low = np.where(failed, np.nan, g_low)
             next_failed = np.where(np.isfinite(bracket_high), 0.5 * (log_eta + bracket_high),
@@ -209,13 +215,20 @@ class KLConstrainedLQR:
             next_log_eta = np.where(failed, next_failed, np.where(ok, next_ok, log_eta))
             log_eta = np.where(active, np.clip(next_log_eta, log_min, log_max), log_eta)
 
-        if not have_result.all():
-            i = int(np.flatnonzero(~have_result)[0])
-            raise TrajOptError(f"no positive-definite Q_uu within {self.max_iterations} passes for condition {i} "
-                               f"(last η={np.exp(log_eta[i]):g}); raise max_iterations or eta_growth")
+        for i in np.flatnonzero(~have_result):
+            kept.setdefault(int(i), f"no positive-definite Q_uu within {self.max_iterations} passes (last "
+                                    f"η={np.exp(log_eta[i]):g}); raise max_iterations or eta_growth")
+        if kept:
+            # The reference itself: KL 0, so the bound holds whatever the models say.
+            rows = np.array(sorted(kept))
+            with np.errstate(over="ignore", invalid="ignore"):  # the models may be what failed
+                marginals = forward_pass(dynamics_batch.take(rows), reference_batch.take(rows))
+            _scatter(result_controller, result_marginals, reference_batch.take(rows), marginals, rows,
+                     np.ones(rows.size, dtype=bool))
+            result_eta[rows], result_kl[rows], converged[rows] = self.max_eta, 0.0, False
         return TrajOptResult(controllers=result_controller.to_controllers(), eta=result_eta, kl=result_kl,
                              backward_passes=backward_passes, converged=converged,
-                             batched_passes=batched_passes, marginals=result_marginals)
+                             batched_passes=batched_passes, marginals=result_marginals, kept_reference=kept)
 
     @staticmethod
     def _secant_step(x, g, prev_x, prev_g, low, high, g_low, g_high) -> np.ndarray:
@@ -241,6 +254,25 @@ class KLConstrainedLQR:
         margin = 0.01 * np.where(bracketed, width, 0.0)
         inside = (candidate > low + margin) & (candidate < high - margin)
         return np.where(bracketed & ~inside, 0.5 * (low + high), candidate)
+
+
+def _non_pd_cause(C: np.ndarray, kl_precision: np.ndarray, eta: float, F: np.ndarray) -> str:
+    """Why Q_uu = C_uu + η P̄ + F_uᵀ V F_u had no Cholesky factor at η (only on the failure path).
+
+    Args:
+        C: (T, dX+dU, dX+dU), the condition's cost.
+        kl_precision: (T, dU, dU), the reference's P̄.
+        eta: the η that failed.
+        F: (T, dX, dX+dU), the condition's dynamics.
+    """
+    dX = F.shape[1]
+    own = C[:, dX:, dX:] + eta * kl_precision
+    if (np.linalg.eigvalsh(0.5 * (own + np.swapaxes(own, -1, -2)))[:, 0] <= 0).any():
+        return "the cost's Hessian in u is too indefinite for the KL term to fix"
+    growth = np.abs(np.linalg.eigvals(F[:-1, :, :dX])).max(axis=-1)
+    return ("the cost and the KL term are positive definite in u, so the value function carried back through "
+            f"the fitted dynamics overflowed or is indefinite (their state transition grows up to ×{growth.max():.3g} "
+            "per step); refit them with a stronger prior (dynamics.strength, dynamics.regularization)")
 
 
 def _empty_like_batch(controller: ControllerBatch) -> ControllerBatch:

@@ -82,34 +82,34 @@ def kl_cost(reference: ControllerBatch) -> np.ndarray:
     return np.swapaxes(G, -1, -2) @ reference.inv_cov @ G
 
 
-def lqr_backward(F_tilde: np.ndarray, cost_tilde: np.ndarray, kl_cost_tilde: np.ndarray | None = None,
+def lqr_backward(F_tilde: np.ndarray, cost_tilde: np.ndarray, kl_precision: np.ndarray | None = None,
                  eta: np.ndarray | None = None, entropy_weight: float = 0.0) -> BackwardPassResult:
     """Backward recursion for the cost C̃ = (C + η C_kl)/(η + ω) under x̃_{t+1} = F̃ z̃ (+ noise).
 
-    Without ``kl_cost_tilde`` the cost is C itself. Q̃_t = C̃_t + F̃_tᵀ Ṽ_{t+1} F̃_t
-    (Ṽ_T = 0), K_t = −Q_uu⁻¹ Q_ux, k_t = −Q_uu⁻¹ q_u, Σ_t = Q_uu⁻¹,
-    Ṽ_t = Q̃_ss − Q̃_su Q_uu⁻¹ Q̃_us (s = [x; 1]), symmetrised each step; the
-    transition noise changes no gain. Σ = Q_uu⁻¹ of the *normalised* cost C̃ is the
-    maximum-entropy covariance, p(u|x) ∝ exp(−Q̃(x, u)): the minimiser of
-    E[C̃] − H(p) = (E[l] + η E[KL(p‖p̄)] − ω H(p)) / (η + ω).
+    ``C_kl`` is the quadratic form 0.5 uᵀ P̄ u: it acts on the action block only, which is what the KL
+    term becomes in the deviation coordinates of :func:`deviation_problem` (u there is the deviation
+    δu from the reference controller). Without ``kl_precision`` the cost is C itself.
+    Q̃_t = C̃_t + F̃_tᵀ Ṽ_{t+1} F̃_t (Ṽ_T = 0), K_t = −Q_uu⁻¹ Q_ux, k_t = −Q_uu⁻¹ q_u, Σ_t = Q_uu⁻¹,
+    Ṽ_t = Q̃_ss − Q̃_su Q_uu⁻¹ Q̃_us (s = [x; 1]), symmetrised each step; the transition noise changes
+    no gain. Σ = Q_uu⁻¹ of the *normalised* cost C̃ is the maximum-entropy covariance,
+    p(u|x) ∝ exp(−Q̃(x, u)): the minimiser of E[C̃] − H(p) = (E[l] + η E[KL(p‖p̄)] − ω H(p)) / (η + ω).
 
-    The recursion itself runs on the unnormalised C + η C_kl (the recursion is linear
-    in the cost, so K and k are the same) and Σ = (η + ω) (Q_uu^unnormalised)⁻¹ is
-    rescaled at the end; this saves one array operation per step. Each step's Q_uu
-    is Cholesky-factored as the positive-definiteness test; a batch entry with a
-    non-PD Q_uu_t is marked failed and its Q_uu_t replaced by I for the rest of its
-    recursion (to keep it finite); the other entries are unaffected.
+    The recursion itself runs on the unnormalised C + η C_kl (the recursion is linear in the cost, so
+    K and k are the same) and Σ = (η + ω) (Q_uu^unnormalised)⁻¹ is rescaled at the end; this saves one
+    array operation per step. Each step's Q_uu is Cholesky-factored as the positive-definiteness test;
+    a batch entry with a non-PD (or non-finite) Q_uu_t is marked failed and its Q̃_t replaced by I for
+    the rest of its recursion (to keep it finite); the other entries are unaffected.
 
     Args:
-        F_tilde: (B, T, dX+1, dX+1+dU) from :func:`homogeneous_dynamics`.
-        cost_tilde: (B, T, dX+1+dU, dX+1+dU) from :func:`homogeneous_cost`.
-        kl_cost_tilde: (B, T, dX+1+dU, dX+1+dU) from :func:`kl_cost`, or None.
-        eta: (B,) multipliers η > 0 (needed with ``kl_cost_tilde``).
+        F_tilde: (B, T, dX+1, dX+1+dU) from :func:`homogeneous_dynamics` (or :func:`deviation_problem`).
+        cost_tilde: (B, T, dX+1+dU, dX+1+dU) from :func:`homogeneous_cost` (or :func:`deviation_problem`).
+        kl_precision: P̄, (B, T, dU, dU), or None.
+        eta: (B,) multipliers η > 0 (needed with ``kl_precision``).
         entropy_weight: ω ≥ 0.
     """
     B, T, n, m = F_tilde.shape
     dU, dX = m - n, n - 1
-    if kl_cost_tilde is not None:
+    if kl_precision is not None:
         eta = np.asarray(eta, dtype=np.float64).reshape(B)
         eta_column = eta[:, None, None]
         normaliser = eta + entropy_weight
@@ -130,13 +130,13 @@ def lqr_backward(F_tilde: np.ndarray, cost_tilde: np.ndarray, kl_cost_tilde: np.
             np.matmul(value, F_tilde[:, t], out=value_times_F)
             np.matmul(F_tilde_T[:, t], value_times_F, out=Q)
             Q += cost_tilde[:, t]
-            if kl_cost_tilde is not None:
-                Q += eta_column * kl_cost_tilde[:, t]
             Q_uu = Q[:, n:, n:]
+            if kl_precision is not None:
+                Q_uu += eta_column * kl_precision[:, t]
             try:
                 chol[:, t] = np.linalg.cholesky(Q_uu)
                 # LAPACK factors NaN without complaint: a value function that overflowed (unstable
-                # dynamics at a small η) is a failure too, not a controller.
+                # dynamics) is a failure too, not a controller.
                 bad = ~np.isfinite(chol[:, t]).all(axis=(-2, -1)) | ~np.isfinite(Q[:, :n, :]).all(axis=(-2, -1))
             except np.linalg.LinAlgError:
                 bad = _not_positive_definite(Q_uu)
@@ -160,6 +160,75 @@ def lqr_backward(F_tilde: np.ndarray, cost_tilde: np.ndarray, kl_cost_tilde: np.
     return BackwardPassResult(controller=controller, failed=failed)
 
 
+@dataclass(frozen=True)
+class DeviationProblem:
+    """The KL-constrained LQR problem in the deviation δu = u − K̄x − k̄ from the reference controller.
+
+    With z̃ = [x; 1; u] = M_t [x; 1; δu], M_t = [[I, 0], [[K̄_t k̄_t], I]], the dynamics become the
+    reference's closed loop F̃M, the cost MᵀC̃M, and −log p̄(u|x) = 0.5 δuᵀ P̄ δu + const: the KL term
+    has no state coupling. In the original coordinates it is η [K̄ᵀP̄K̄, −K̄ᵀP̄; −P̄K̄, P̄], a huge
+    quadratic at large η whose state terms cancel the value function's only approximately, so that
+    Q_uu loses its positive definiteness to rounding (the Berkeley code's "failed to find a PD
+    solution even for very large η"). Here Q_uu = C'_uu + η P̄ + F_uᵀ V F_u with V the value of a
+    cost that stays O(1) in η, and η → ∞ returns the reference controller exactly.
+
+    Args:
+        F_tilde: closed-loop homogeneous dynamics F̃M, (B, T, dX+1, dX+1+dU).
+        cost_tilde: MᵀC̃M, (B, T, dX+1+dU, dX+1+dU).
+        kl_precision: P̄ = Σ̄⁻¹, (B, T, dU, dU).
+        reference_gains: [K̄ k̄], (B, T, dU, dX+1); added back to the deviation's gains.
+    """
+
+    F_tilde: np.ndarray
+    cost_tilde: np.ndarray
+    kl_precision: np.ndarray
+    reference_gains: np.ndarray
+
+    def take(self, index: np.ndarray) -> "DeviationProblem":
+        """The batch entries at ``index`` (1-D integer array)."""
+        return DeviationProblem(self.F_tilde[index], self.cost_tilde[index], self.kl_precision[index],
+                                self.reference_gains[index])
+
+
+def deviation_problem(dynamics: DynamicsBatch, cost: CostBatch, reference: ControllerBatch) -> DeviationProblem:
+    """Rewrite dynamics, cost and KL term in the deviation coordinates of :class:`DeviationProblem`."""
+    dX = dynamics.dX
+    n = dX + 1
+    F_tilde = homogeneous_dynamics(dynamics)
+    cost_tilde = homogeneous_cost(cost.C, cost.c, dX)
+    reference_gains = np.concatenate([reference.K, reference.k[..., None]], axis=-1)  # (B, T, dU, n)
+    F_tilde[..., :n] += F_tilde[..., n:] @ reference_gains
+    # Mᵀ C̃ M by blocks: C'_su = C_su + Gᵀ C_uu, C'_ss = C_ss + C_su G + Gᵀ C_us + Gᵀ C_uu G.
+    gains_T = np.swapaxes(reference_gains, -1, -2)
+    uu_times_gains = cost_tilde[..., n:, n:] @ reference_gains  # C_uu G, (B, T, dU, n)
+    su = cost_tilde[..., :n, n:] + gains_T @ cost_tilde[..., n:, n:]
+    ss = cost_tilde[..., :n, :n] + cost_tilde[..., :n, n:] @ reference_gains
+    ss += np.swapaxes(ss, -1, -2) - cost_tilde[..., :n, :n] + gains_T @ uu_times_gains
+    cost_tilde[..., :n, :n] = 0.5 * (ss + np.swapaxes(ss, -1, -2))
+    cost_tilde[..., :n, n:] = su
+    cost_tilde[..., n:, :n] = np.swapaxes(su, -1, -2)
+    return DeviationProblem(F_tilde=F_tilde, cost_tilde=cost_tilde, kl_precision=reference.inv_cov,
+                            reference_gains=reference_gains)
+
+
+def deviation_backward(problem: DeviationProblem, eta: np.ndarray, entropy_weight: float = 0.0
+                       ) -> BackwardPassResult:
+    """One KL-augmented backward pass in deviation coordinates; the controllers are in the original ones.
+
+    Args:
+        problem: B batch entries.
+        eta: (B,) multipliers η > 0.
+        entropy_weight: ω ≥ 0.
+    """
+    result = lqr_backward(problem.F_tilde, problem.cost_tilde, problem.kl_precision, eta, entropy_weight)
+    deviation = result.controller
+    dX = deviation.K.shape[-1]
+    controller = ControllerBatch(K=deviation.K + problem.reference_gains[..., :dX],
+                                 k=deviation.k + problem.reference_gains[..., dX],
+                                 cov=deviation.cov, inv_cov=deviation.inv_cov, logdet_cov=deviation.logdet_cov)
+    return BackwardPassResult(controller=controller, failed=result.failed)
+
+
 def _not_positive_definite(matrices: np.ndarray) -> np.ndarray:
     """(B,) bool: which of (B, d, d) matrices have no Cholesky factorisation (only on the failure path)."""
     bad = np.zeros(matrices.shape[0], dtype=bool)
@@ -173,12 +242,11 @@ def _not_positive_definite(matrices: np.ndarray) -> np.ndarray:
 
 def kl_backward_pass(dynamics: DynamicsBatch, cost: CostBatch, reference: ControllerBatch, eta: np.ndarray,
                      entropy_weight: float = 0.0) -> BackwardPassResult:
-    """One backward pass on the KL-augmented cost C̃ = (C + η C_kl)/(η + ω); see :func:`lqr_backward`.
+    """One backward pass on the KL-augmented cost C̃ = (C + η C_kl)/(η + ω), in deviation coordinates.
 
     Args:
         dynamics, cost, reference: batches of B conditions.
         eta: (B,) multipliers.
         entropy_weight: ω ≥ 0.
     """
-    return lqr_backward(homogeneous_dynamics(dynamics), homogeneous_cost(cost.C, cost.c, dynamics.dX),
-                        kl_cost(reference), eta, entropy_weight)
+    return deviation_backward(deviation_problem(dynamics, cost, reference), eta, entropy_weight)
