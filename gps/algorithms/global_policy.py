@@ -189,6 +189,12 @@ class GlobalPolicyAlgorithm:
             return [policy] * self.n_conditions
         return list(state.controllers)
 
+    def sampled_controllers(self, state) -> list[LinearGaussianController] | None:
+        """The local controllers this iteration's samples came from, or None when they came from the
+        global policy (then the fitted models are not checked against them)."""
+        sampled = self.sampling_policies(state)
+        return sampled if all(isinstance(p, LinearGaussianController) for p in sampled) else None
+
     def save_common(self, state, folder: Path, arrays: dict[str, np.ndarray], meta: dict) -> None:
         """Write the shared fields plus ``arrays``/``meta`` (the subclass's own) and the policy."""
         arrays = {"eta": state.eta, "step_mult": np.asarray(state.step_mult), **arrays}

@@ -22,7 +22,7 @@ from gps.algorithms.global_policy import (POLICY_FILE, GlobalPolicyAlgorithm, Gl
                                           controller_targets, linearize_global_policy, load_policy_into,
                                           policy_inputs, row_time_steps, stream_seed)
 from gps.algorithms.initial import InitialControllerConfig, initial_controllers
-from gps.algorithms.traj_opt import fit_local_models, laplace_costs
+from gps.algorithms.traj_opt import fit_local_models, kept_reference_warnings, laplace_costs
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
@@ -123,8 +123,9 @@ class MDGPS(GlobalPolicyAlgorithm):
     def iterate(self, state: MDGPSState, samples: list[SampleBatch], iteration: int,
                 seed: int) -> tuple[MDGPSState, IterationReport]:
         seconds: dict[str, float] = {}
-        priors, dynamics, costs, sample_cost = fit_local_models(self.fitter, self.task, state.priors, samples,
-                                                                seed, iteration, seconds)
+        local = fit_local_models(self.fitter, self.task, state.priors, samples, seed, iteration, seconds,
+                                 controllers=self.sampled_controllers(state))
+        priors, dynamics, costs, sample_cost = local.fit.priors, local.fit.dynamics, local.costs, local.sample_cost
 
         policy, trainer = state.policy, PolicyTrainer(self.config.policy.sstep)
         inputs = policy_inputs(samples, self.observed, policy.uses_images)
@@ -167,7 +168,10 @@ class MDGPS(GlobalPolicyAlgorithm):
         metrics = {"kl": result.kl.tolist(), "kl_target": targets.tolist(), "eta": result.eta.tolist(),
                    "step_mult": np.asarray(step_mult).tolist(),
                    "cstep_backward_passes": np.asarray(result.backward_passes).tolist(),
-                   "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.tolist()}
+                   "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.tolist(), **local.fit.metrics()}
+        warnings = list(local.fit.warnings) + kept_reference_warnings(result.kept_reference)
+        if warnings:
+            metrics["warnings"] = warnings
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
     def sstep(self, trainer: PolicyTrainer, policy: GlobalPolicy, inputs, samples, controllers, iteration: int,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -16,7 +17,7 @@ from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_a
 from gps.algorithms.initial import InitialControllerConfig, initial_controllers
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
-from gps.dynamics.fit import fit_dynamics
+from gps.dynamics.fit import fit_joint
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
 from gps.dynamics.prior import DynamicsPrior, DynamicsPriorConfig
 from gps.errors import UserError
@@ -25,7 +26,9 @@ from gps.task import Task
 from gps.traj_opt.batch import ControllerBatch, CostBatch, DynamicsBatch
 from gps.traj_opt.dual import KLConstrainedLQR
 from gps.traj_opt.forward import expected_cost, forward_pass
-from gps.traj_opt.step_size import StepSizeConfig, adapt_step_mult, kl_target
+from gps.traj_opt.model_check import model_spread_ratio
+from gps.traj_opt.step_size import (StepSizeConfig, adapt_step_mult, kl_target, rejected_step_mult,
+                                   rejected_steps)
 
 
 @dataclass(frozen=True)
@@ -59,11 +62,23 @@ class TrajOptConfig:
 
 @dataclass(frozen=True)
 class LastIteration:
-    """What step-size adaptation needs from the previous iteration, per condition."""
+    """The last C-step's reference, per condition: what step adaptation and step rejection need.
 
-    controllers: tuple[LinearGaussianController, ...]  # the controllers that were sampled
+    Args:
+        controllers: the reference controllers the last C-step started from (the ones sampled at the
+            last iteration, or the ones kept when its step was rejected).
+        dynamics: the models that C-step was solved on.
+        costs: the cost expansions it was solved on.
+        sample_cost: (M,) mean total cost of the reference controllers' samples; None in checkpoints
+            written before step rejection existed (nothing is rejected then).
+        sample_cost_se: (M,) its standard error (None with ``sample_cost``).
+    """
+
+    controllers: tuple[LinearGaussianController, ...]
     dynamics: tuple[LinearGaussianDynamics, ...]
     costs: tuple[QuadraticCost, ...]
+    sample_cost: np.ndarray | None = None
+    sample_cost_se: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -83,6 +98,25 @@ class TrajOptState:
     step_mult: np.ndarray
     priors: tuple[DynamicsPrior, ...]
     last: LastIteration | None = None
+
+
+def keep_rejected(reference: LastIteration, last: LastIteration, rejected: np.ndarray) -> LastIteration:
+    """This C-step's reference: the sampled controllers with this iteration's models, except where the
+    last step was rejected, which start again from the last C-step's reference, models and cost."""
+    def pick(new, old):
+        return tuple(o if r else n for n, o, r in zip(new, old, rejected))
+
+    if not rejected.any():
+        return reference
+    return LastIteration(controllers=pick(reference.controllers, last.controllers),
+                         dynamics=pick(reference.dynamics, last.dynamics), costs=pick(reference.costs, last.costs),
+                         sample_cost=np.where(rejected, last.sample_cost, reference.sample_cost),
+                         sample_cost_se=np.where(rejected, last.sample_cost_se, reference.sample_cost_se))
+
+
+def kept_reference_warnings(kept_reference: dict[int, str]) -> list[str]:
+    """One warning line per condition whose C-step kept its reference controller."""
+    return [f"condition {m}: kept its reference controller: {reason}" for m, reason in sorted(kept_reference.items())]
 
 
 def laplace_costs(dynamics, controllers, costs) -> np.ndarray:
@@ -105,18 +139,59 @@ def controller_step_mult(last: "LastIteration", controllers, dynamics, costs, st
     return adapt_step_mult(step_mult, previous, predicted, actual, config)
 
 
-def sample_costs(task: Task, samples: list[SampleBatch]):
-    """Per condition: the quadratic cost expansion and the mean total cost of the samples."""
+def sample_cost_totals(task: Task, samples: list[SampleBatch]) -> tuple[list[QuadraticCost], list[np.ndarray]]:
+    """Per condition: the quadratic cost expansion and the total cost of each sample, (N,)."""
     quadratic, totals = [], []
     for batch in samples:
         expansion = task.cost.evaluate(batch)
         quadratic.append(QuadraticCost.from_expansion(expansion, batch.X, batch.U))
-        totals.append(float(expansion.l.sum(axis=1).mean()))
-    return quadratic, np.array(totals)
+        totals.append(expansion.l.sum(axis=1))
+    return quadratic, totals
+
+
+def sample_costs(task: Task, samples: list[SampleBatch]):
+    """Per condition: the quadratic cost expansion and the mean total cost of the samples."""
+    quadratic, totals = sample_cost_totals(task, samples)
+    return quadratic, np.array([float(t.mean()) for t in totals])
+
+
+def standard_errors(totals: Sequence[np.ndarray]) -> np.ndarray:
+    """(M,) standard error of each condition's mean total cost (0 with a single sample)."""
+    return np.array([float(t.std(ddof=1) / np.sqrt(t.size)) if t.size > 1 else 0.0 for t in totals])
+
+
+@dataclass(frozen=True)
+class ModelFit:
+    """What the dynamics fit of one iteration produced, per condition.
+
+    Args:
+        priors: the updated priors (one per condition, or one shared).
+        dynamics: the fitted models, one per condition.
+        regularization: (M,) the ridge each model was conditioned with.
+        spread_ratio: (M,) predicted over empirical state spread of the sampled controller
+            (:func:`gps.traj_opt.model_check.model_spread_ratio`); NaN where not checked.
+        warnings: one line per condition whose model failed the check even at the strongest ridge.
+    """
+
+    priors: tuple[DynamicsPrior, ...]
+    dynamics: tuple[LinearGaussianDynamics, ...]
+    regularization: np.ndarray
+    spread_ratio: np.ndarray
+    warnings: tuple[str, ...] = ()
+
+    def metrics(self) -> dict:
+        """Per-condition figures for ``metrics.jsonl`` (None where a model was not checked)."""
+        return {"dynamics_regularization": self.regularization.tolist(),
+                "model_spread": [float(r) if np.isfinite(r) else None for r in self.spread_ratio]}
 
 
 class DynamicsFitter:
-    """Updates the GMM priors with new samples and fits per-condition dynamics."""
+    """Updates the GMM priors with new samples and fits per-condition dynamics.
+
+    Given the controllers that produced the samples, each model is checked against its samples and
+    refitted with a ten times stronger ridge while it predicts far more state spread than they show
+    (``DynamicsPriorConfig.max_model_spread``, up to ``max_regularization``).
+    """
 
     def __init__(self, config: DynamicsPriorConfig, per_condition: bool) -> None:
         self.config = config
@@ -126,7 +201,18 @@ class DynamicsFitter:
         return tuple(DynamicsPrior(self.config) for _ in range(n_conditions if self.per_condition else 1))
 
     def update(self, priors: tuple[DynamicsPrior, ...], samples: list[SampleBatch], seed: int, iteration: int):
-        """New priors and dynamics (one per condition) from this iteration's samples."""
+        """New priors and dynamics (one per condition) from this iteration's samples, unchecked."""
+        fit = self.fit(priors, samples, seed, iteration)
+        return fit.priors, fit.dynamics
+
+    def fit(self, priors: tuple[DynamicsPrior, ...], samples: list[SampleBatch], seed: int, iteration: int,
+            controllers: Sequence[LinearGaussianController] | None = None) -> ModelFit:
+        """New priors and dynamics from this iteration's samples.
+
+        Args:
+            controllers: the linear-Gaussian controllers the samples were drawn from (one per
+                condition), to check each model against; None skips the check.
+        """
         if self.per_condition:
             priors = tuple(prior.update(batch.X, batch.U, seed=_mixture_seed(seed, iteration, m))
                            for m, (prior, batch) in enumerate(zip(priors, samples)))
@@ -136,26 +222,65 @@ class DynamicsFitter:
             U = np.concatenate([batch.U for batch in samples])
             priors = (priors[0].update(X, U, seed=_mixture_seed(seed, iteration, 0)),)
             per_condition = priors * len(samples)
-        dynamics = tuple(fit_dynamics(batch.X, batch.U, prior, self.config.regularization)
-                         for batch, prior in zip(samples, per_condition))
-        return priors, dynamics
+        M = len(samples)
+        dynamics, warnings = [], []
+        ridge, ratio = np.full(M, self.config.regularization), np.full(M, np.nan)
+        for m, (batch, prior) in enumerate(zip(samples, per_condition)):
+            joint = fit_joint(batch.X, batch.U, prior)
+            if controllers is None:
+                dynamics.append(joint.dynamics(self.config.regularization))
+                continue
+            # The weakest ridge that explains the samples biases the model least, so stop at the first.
+            best = None
+            for level in self.config.ridge_schedule():
+                model = joint.dynamics(level)
+                spread = model_spread_ratio(model, controllers[m], batch.X)
+                if best is None or not spread >= best[2]:  # NaN (nothing to check against) is kept
+                    best = (model, level, spread)
+                if not spread > self.config.max_model_spread:
+                    break
+            model, ridge[m], ratio[m] = best
+            if ratio[m] > self.config.max_model_spread:
+                warnings.append(f"condition {m}: the fitted dynamics predict {ratio[m]:.3g}x the state spread of "
+                                f"their samples even with ridge {ridge[m]:g}")
+            dynamics.append(model)
+        return ModelFit(priors=priors, dynamics=tuple(dynamics), regularization=ridge, spread_ratio=ratio,
+                        warnings=tuple(warnings))
+
+
+@dataclass(frozen=True)
+class LocalModels:
+    """Every algorithm's first step: the model fit and the cost expansions of the samples.
+
+    Args:
+        fit: priors, dynamics and their check.
+        costs: the quadratic cost expansion of each condition's samples.
+        sample_cost: (M,) mean total cost of each condition's samples.
+        sample_cost_se: (M,) its standard error.
+    """
+
+    fit: ModelFit
+    costs: list[QuadraticCost]
+    sample_cost: np.ndarray
+    sample_cost_se: np.ndarray
 
 
 def fit_local_models(fitter: DynamicsFitter, task: Task, priors, samples: list[SampleBatch], seed: int,
-                     iteration: int, seconds: dict[str, float]):
-    """What every algorithm fits first: priors and dynamics, then the cost expansions.
+                     iteration: int, seconds: dict[str, float],
+                     controllers: Sequence[LinearGaussianController] | None = None) -> LocalModels:
+    """What every algorithm fits first: priors and dynamics (checked against ``controllers``, those
+    that produced the samples, when given), then the cost expansions.
 
-    Returns:
-        (priors, dynamics, quadratic costs, mean sample cost (M,)); records ``seconds["dynamics"]``
-        and ``seconds["cost"]``.
+    Records ``seconds["dynamics"]`` and ``seconds["cost"]``.
     """
     started = time.perf_counter()
-    priors, dynamics = fitter.update(priors, samples, seed, iteration)
+    fit = fitter.fit(priors, samples, seed, iteration, controllers)
     seconds["dynamics"] = time.perf_counter() - started
     started = time.perf_counter()
-    costs, sample_cost = sample_costs(task, samples)
+    costs, totals = sample_cost_totals(task, samples)
     seconds["cost"] = time.perf_counter() - started
-    return priors, dynamics, costs, sample_cost
+    return LocalModels(fit=fit, costs=costs, sample_cost=np.array([float(t.mean()) for t in totals]),
+                       sample_cost_se=standard_errors(totals))
 
 
 def _mixture_seed(seed: int, iteration: int, condition: int) -> int:
@@ -187,22 +312,37 @@ class TrajOpt:
                 seed: int) -> tuple[TrajOptState, IterationReport]:
         """Fit dynamics to the samples, adapt the step, and solve the KL-constrained LQR."""
         seconds: dict[str, float] = {}
-        priors, dynamics, costs, sample_cost = fit_local_models(self.fitter, self.task, state.priors, samples,
-                                                                seed, iteration, seconds)
+        local = fit_local_models(self.fitter, self.task, state.priors, samples, seed, iteration, seconds,
+                                 controllers=state.controllers)
+        priors, dynamics, costs, sample_cost = local.fit.priors, local.fit.dynamics, local.costs, local.sample_cost
         started = time.perf_counter()
         step_mult = state.step_mult
+        rejected = np.zeros(self.n_conditions, dtype=bool)
+        reference = LastIteration(controllers=state.controllers, dynamics=dynamics, costs=tuple(costs),
+                                  sample_cost=sample_cost, sample_cost_se=local.sample_cost_se)
         if state.last is not None:
             step_mult = self.adapted_step_mult(state, dynamics, costs)
+            rejected = rejected_steps(sample_cost, local.sample_cost_se, state.last.sample_cost,
+                                      state.last.sample_cost_se, self.config.step_size)
+            reference = keep_rejected(reference, state.last, rejected)
+            step_mult = np.where(rejected, rejected_step_mult(state.step_mult, self.config.step_size), step_mult)
         targets = kl_target(step_mult, self.task.agent.T, self.config.step_size)
-        result = self.config.lqr.solve(dynamics, costs, state.controllers, targets, state.eta)
+        result = self.config.lqr.solve(reference.dynamics, reference.costs, reference.controllers, targets,
+                                       state.eta)
         seconds["cstep"] = time.perf_counter() - started
+        warnings = list(local.fit.warnings) + kept_reference_warnings(result.kept_reference)
+        if result.kept_reference:  # no step could be taken: try a smaller one next time
+            kept = np.zeros(self.n_conditions, dtype=bool)
+            kept[list(result.kept_reference)] = True
+            step_mult = np.where(kept, rejected_step_mult(step_mult, self.config.step_size), step_mult)
 
-        new_state = TrajOptState(
-            controllers=tuple(result.controllers), eta=result.eta, step_mult=step_mult, priors=priors,
-            last=LastIteration(controllers=state.controllers, dynamics=dynamics, costs=tuple(costs)))
+        new_state = TrajOptState(controllers=tuple(result.controllers), eta=result.eta, step_mult=step_mult,
+                                 priors=priors, last=reference)
         metrics = {"kl": result.kl.tolist(), "kl_target": targets.tolist(), "eta": result.eta.tolist(),
-                   "step_mult": np.asarray(step_mult).tolist(),
-                   "cstep_backward_passes": np.asarray(result.backward_passes).tolist()}
+                   "step_mult": np.asarray(step_mult).tolist(), "step_rejected": rejected.tolist(),
+                   "cstep_backward_passes": np.asarray(result.backward_passes).tolist(), **local.fit.metrics()}
+        if warnings:
+            metrics["warnings"] = warnings
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
     def adapted_step_mult(self, state: TrajOptState, dynamics, costs) -> np.ndarray:
@@ -226,6 +366,9 @@ class TrajOpt:
             arrays.update(controllers_to_arrays(state.last.controllers, "last/controller"))
             arrays.update(dynamics_to_arrays(state.last.dynamics, "last/dynamics"))
             arrays.update(quadratic_costs_to_arrays(state.last.costs, "last/cost"))
+            if state.last.sample_cost is not None:
+                arrays["last/sample_cost"] = np.asarray(state.last.sample_cost, dtype=np.float64)
+                arrays["last/sample_cost_se"] = np.asarray(state.last.sample_cost_se, dtype=np.float64)
         meta = {"algorithm": self.name, "n_conditions": self.n_conditions, "n_priors": len(state.priors),
                 "has_last": state.last is not None}
         return arrays, meta
@@ -244,7 +387,11 @@ class TrajOpt:
         if meta.get("has_last"):
             last = LastIteration(controllers=controllers_from_arrays(arrays, "last/controller", M, shape),
                                  dynamics=dynamics_from_arrays(arrays, "last/dynamics", M),
-                                 costs=quadratic_costs_from_arrays(arrays, "last/cost", M))
+                                 costs=quadratic_costs_from_arrays(arrays, "last/cost", M),
+                                 sample_cost=require(arrays, "last/sample_cost", (M,))
+                                 if "last/sample_cost" in arrays else None,
+                                 sample_cost_se=require(arrays, "last/sample_cost_se", (M,))
+                                 if "last/sample_cost" in arrays else None)
         eta = require(arrays, "eta", (M,))
         step_mult = require(arrays, "step_mult", (M,))
         return TrajOptState(controllers=controllers, eta=eta, step_mult=step_mult, priors=priors, last=last)

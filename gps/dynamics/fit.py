@@ -2,11 +2,63 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
-from gps.dynamics.niw import fit_linear_gaussian
+from gps.dynamics.niw import condition_on_inputs, map_joint_gaussian
 from gps.dynamics.prior import DynamicsPrior, check_trajectories, transition_tuples
+
+
+@dataclass(frozen=True)
+class JointFit:
+    """The MAP joint Gaussians of (x_t, u_t, x_{t+1}) at every step, before conditioning.
+
+    Conditioning is cheap next to the prior's evaluation, so a fit can be conditioned at several
+    ridge strengths (:meth:`dynamics`) when the first one gives an unusable model.
+
+    Args:
+        mean: (T-1, 2 dX + dU).
+        cov: (T-1, 2 dX + dU, 2 dX + dU).
+        dX, dU: state and action dimensions.
+        x0_mean: (dX,), the mean of the samples' first states.
+        x0_cov: (dX, dX), their sample covariance plus the initial-state variance floor.
+    """
+
+    mean: np.ndarray
+    cov: np.ndarray
+    dX: int
+    dU: int
+    x0_mean: np.ndarray
+    x0_cov: np.ndarray
+
+    def dynamics(self, regularization: float) -> LinearGaussianDynamics:
+        """The conditional x_{t+1} | (x_t, u_t), with ``regularization`` added to the (x, u) block's diagonal.
+
+        Returns:
+            LinearGaussianDynamics with F (T, dX, dX+dU), f (T, dX), cov (T, dX, dX); entry T-1 is zero.
+        """
+        conditional = condition_on_inputs(self.mean, self.cov, self.dX + self.dU, regularization)
+        T = self.mean.shape[0] + 1
+        F = np.zeros((T, self.dX, self.dX + self.dU))
+        f = np.zeros((T, self.dX))
+        cov = np.zeros((T, self.dX, self.dX))
+        F[:-1], f[:-1], cov[:-1] = conditional.gain, conditional.offset, conditional.cov
+        return LinearGaussianDynamics(F=F, f=f, cov=cov, x0_mean=self.x0_mean, x0_cov=self.x0_cov)
+
+
+def fit_joint(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None, initial_state_var: float = 1e-6
+              ) -> JointFit:
+    """The NIW MAP joint Gaussian of each step's transitions (see :func:`fit_dynamics`)."""
+    X, U = check_trajectories(X, U)
+    N, T, dX = X.shape
+    niw_prior = None if prior is None else prior.evaluate(X, U)
+    mean, cov = map_joint_gaussian(transition_tuples(X, U), niw_prior)
+    x0 = X[:, 0]
+    x0_cov = np.cov(x0, rowvar=False).reshape(dX, dX) if N > 1 else np.zeros((dX, dX))
+    x0_cov = 0.5 * (x0_cov + x0_cov.T) + initial_state_var * np.eye(dX)
+    return JointFit(mean=mean, cov=cov, dX=dX, dU=U.shape[2], x0_mean=x0.mean(axis=0), x0_cov=x0_cov)
 
 
 def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None, regularization: float = 1e-6,
@@ -27,17 +79,4 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None, regu
         LinearGaussianDynamics with F (T, dX, dX+dU), f (T, dX), cov (T, dX, dX), x0_mean (dX,),
         x0_cov (dX, dX) (sample covariance of X[:, 0] + initial_state_var · I).
     """
-    X, U = check_trajectories(X, U)
-    N, T, dX = X.shape
-    dU = U.shape[2]
-    niw_prior = None if prior is None else prior.evaluate(X, U)
-    conditional = fit_linear_gaussian(transition_tuples(X, U), dX + dU, niw_prior, regularization)
-    F = np.zeros((T, dX, dX + dU))
-    f = np.zeros((T, dX))
-    cov = np.zeros((T, dX, dX))
-    F[:-1], f[:-1], cov[:-1] = conditional.gain, conditional.offset, conditional.cov
-    x0 = X[:, 0]
-    x0_mean = x0.mean(axis=0)
-    x0_cov = np.cov(x0, rowvar=False).reshape(dX, dX) if N > 1 else np.zeros((dX, dX))
-    x0_cov = 0.5 * (x0_cov + x0_cov.T) + initial_state_var * np.eye(dX)
-    return LinearGaussianDynamics(F=F, f=f, cov=cov, x0_mean=x0_mean, x0_cov=x0_cov)
+    return fit_joint(X, U, prior, initial_state_var).dynamics(regularization)

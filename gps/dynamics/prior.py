@@ -33,13 +33,40 @@ class DynamicsPriorConfig(MixturePriorConfig):
 
     Args:
         max_trajectories: trajectories kept in the buffer (the most recent).
+        max_model_spread: a fitted model is refitted with a ten times stronger ridge while it predicts
+            more than this multiple of the state spread its own samples show under the controller
+            that produced them (:func:`gps.traj_opt.model_check.model_spread_ratio`).
+        max_regularization: the strongest ridge that fallback tries; if the model still fails the
+            check there, the best-explaining fit is used and a warning is logged.
     """
 
     max_trajectories: int = 20
+    max_model_spread: float = 5.0
+    max_regularization: float = 1e-2
 
     def __post_init__(self) -> None:
         self._check_counts(("max_trajectories",))
         super().__post_init__()
+        for name in ("max_model_spread", "max_regularization"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
+                    or not (np.isfinite(value) and value > 0):
+                raise ValueError(f"DynamicsPriorConfig.{name} must be a finite number > 0, got {value!r}")
+        if self.max_model_spread <= 1.0:
+            raise ValueError(f"DynamicsPriorConfig.max_model_spread must be > 1, got {self.max_model_spread!r}")
+        if self.max_regularization < self.regularization:
+            raise ValueError(f"DynamicsPriorConfig.max_regularization ({self.max_regularization!r}) is below "
+                             f"regularization ({self.regularization!r})")
+
+    def ridge_schedule(self) -> tuple[float, ...]:
+        """The ridge strengths the fitter tries in turn: regularization, ×10, … up to max_regularization."""
+        levels = [self.regularization]
+        base = max(self.regularization, 1e-12)
+        for power in range(1, 40):
+            if levels[-1] >= self.max_regularization:
+                break
+            levels.append(min(float(f"{base * 10.0 ** power:.12g}"), self.max_regularization))
+        return tuple(levels)
 
 
 def transition_tuples(X: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -166,8 +193,10 @@ class DynamicsPrior:
 
     @classmethod
     def from_arrays(cls, arrays, prefix: str = "") -> "DynamicsPrior":
+        # Fields added after a checkpoint was written take their defaults.
         config = DynamicsPriorConfig(**{field.name: np.asarray(arrays[f"{prefix}config_{field.name}"]).item()
-                                        for field in fields(DynamicsPriorConfig)})
+                                        for field in fields(DynamicsPriorConfig)
+                                        if f"{prefix}config_{field.name}" in arrays})
         if not bool(np.asarray(arrays[f"{prefix}is_fitted"])):
             return cls(config=config)
         return cls(config=config, X=np.asarray(arrays[f"{prefix}X"], dtype=np.float64),
