@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from gps.costs import (
-    ActionCost, ActionCostConfig, EndEffectorCost, EndEffectorCostConfig, QuadraticCost, StateCost,
-    StateCostConfig, WeightedSumCost, penalty_expansion, ramp_weights,
+    ActionCost, ActionCostConfig, EndEffectorCost, EndEffectorCostConfig, QuadraticCost, StateBoundsCost,
+    StateBoundsCostConfig, StateCost, StateCostConfig, WeightedSumCost, penalty_expansion, ramp_weights,
 )
 from gps.samples import SampleBatch, StateLayout
 
@@ -188,6 +188,41 @@ def test_state_cost_validation():
     with pytest.raises(ValueError, match="target"):
         StateCost(StateCostConfig(slice_name="joint_pos", target=(0.0,) * 3)).evaluate(
             make_batch(*random_xu(np.random.default_rng(0))))
+
+
+# --- state bounds cost -------------------------------------------------------------------------------
+
+def test_state_bounds_cost_fd_and_closed_form():
+    rng = np.random.default_rng(5)
+    X, U = random_xu(rng, N=3, T=6)
+    lower, upper = tuple(-0.5 * np.ones(7)), tuple(np.linspace(0.2, 1.0, 7))
+    config = StateBoundsCostConfig(slice_name="joint_pos", lower=lower, upper=upper, margin=0.1, weight=3.0)
+    # Keep every entry away from the kinks, where a central difference straddles them.
+    q = X[..., LAYOUT["joint_pos"]]
+    for bound in (np.array(lower) + 0.1, np.array(upper) - 0.1):
+        near = np.abs(q - bound) < 1e-3
+        q[near] += 1e-2
+    X[..., LAYOUT["joint_pos"]] = q
+    e = check_against_fd(StateBoundsCost(config), make_batch, X, U)
+    low, high = np.array(lower) + 0.1, np.array(upper) - 0.1
+    beyond = np.maximum(low - q, 0.0) ** 2 + np.maximum(q - high, 0.0) ** 2
+    np.testing.assert_allclose(e.l, 1.5 * beyond.sum(-1))
+    inside = (q > low) & (q < high)
+    assert inside.any() and (~inside).any()
+    assert not e.lx[..., LAYOUT["joint_pos"]][inside].any()
+    outside = np.ones(LAYOUT.dim, bool)
+    outside[LAYOUT["joint_pos"]] = False
+    assert not e.lx[..., outside].any() and not e.lxx[..., outside, :].any() and not e.lu.any()
+
+
+def test_state_bounds_cost_validation():
+    ok = dict(slice_name="joint_pos", lower=(0.0,) * 7, upper=(1.0,) * 7)
+    for field, bad in [("lower", ()), ("upper", (1.0,) * 6), ("margin", -0.1), ("weight", float("inf")),
+                       ("slice_name", "")]:
+        with pytest.raises(ValueError, match=field):
+            StateBoundsCostConfig(**{**ok, field: bad})
+    with pytest.raises(ValueError, match="below its upper"):
+        StateBoundsCostConfig(**{**ok, "upper": (0.0,) * 7})
 
 
 # --- end-effector cost -------------------------------------------------------------------------------

@@ -91,6 +91,15 @@ def urdf_torque_limits() -> np.ndarray:
     return np.array([limits[name] for name in ARM_JOINTS])
 
 
+def urdf_joint_limits() -> tuple[np.ndarray, np.ndarray]:
+    """The URDF's position limits of the 7 arm joints, rad: (lower (7,), upper (7,))."""
+    root = ET.parse(panda_urdf_path()).getroot()
+    limits = {j.get("name"): j.find("limit") for j in root.iter("joint") if j.find("limit") is not None}
+    lower = np.array([float(limits[name].get("lower")) for name in ARM_JOINTS])
+    upper = np.array([float(limits[name].get("upper")) for name in ARM_JOINTS])
+    return lower, upper
+
+
 def _mujoco_ready_urdf() -> str:
     """The URDF with visuals removed, collision meshes made absolute and fingers fixed."""
     root = ET.parse(panda_urdf_path()).getroot()

@@ -9,8 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from agents.panda.conditions import ReachCondition, default_test_conditions
+from agents.panda.model import urdf_joint_limits
 from agents.panda.reach import PandaReachAgent, PandaReachConfig
-from gps.costs import ActionCost, ActionCostConfig, EndEffectorCost, EndEffectorCostConfig, WeightedSumCost
+from gps.costs import (ActionCost, ActionCostConfig, EndEffectorCost, EndEffectorCostConfig, StateBoundsCost,
+                       StateBoundsCostConfig, StateCost, StateCostConfig, WeightedSumCost)
 from gps.samples import SampleBatch
 
 
@@ -26,6 +28,14 @@ class ReachTaskConfig:
             same for the same fraction of its limit.
         ee_running: the end-effector cost applied along the trajectory.
         ee_final: the end-effector cost at the last step.
+        joint_limit_margin: the joint-limit cost starts this far inside the URDF's position limits, rad.
+        joint_limit_weight: w of the joint-limit cost 0.5 w (rad beyond the margin)² per joint and step
+            (:class:`gps.costs.StateBoundsCost`); 0 turns it off. MuJoCo enforces the limits as
+            constraints the fitted linear models cannot represent, so without it a condition can
+            stall with a joint against its limit.
+        joint_centring_weight: w of 0.5 w Σ_i ((q_i − mid_i) / half-range_i)² per step, the classic
+            joint-limit avoidance objective of redundancy resolution: unlike the limit cost it has a
+            gradient everywhere, so the C-step sees it before a step carries a joint to its limit.
         test_conditions: held-out conditions (targets not seen in training) for ``gps eval``.
     """
 
@@ -36,6 +46,9 @@ class ReachTaskConfig:
         l1=0.1, l2=10.0, alpha=1e-5, ramp="linear"))
     ee_final: EndEffectorCostConfig = field(default_factory=lambda: EndEffectorCostConfig(
         l1=1.0, l2=10.0, alpha=1e-5, ramp="final_only", final_weight=10.0, velocity_weight=1.0))
+    joint_limit_margin: float = 0.2
+    joint_limit_weight: float = 20.0
+    joint_centring_weight: float = 0.0
     test_conditions: tuple[ReachCondition, ...] = field(default_factory=default_test_conditions)
 
     def __post_init__(self) -> None:
@@ -43,6 +56,10 @@ class ReachTaskConfig:
             raise ValueError(f"samples_per_condition must be at least 1, got {self.samples_per_condition}")
         if not self.action_weight >= 0:
             raise ValueError(f"action_weight must be non-negative, got {self.action_weight}")
+        for name in ("joint_limit_margin", "joint_limit_weight", "joint_centring_weight"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < float("inf"):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
 
     def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
               initial_joint_noise: float = 0.0) -> "ReachTask":
@@ -90,11 +107,21 @@ class ReachTask:
         self._kinematics = None
         limits = self.agent.torque_limits
         action_weights = tuple(float(w) for w in config.action_weight / limits**2)
-        self.cost = WeightedSumCost(terms=(
-            (ActionCost(ActionCostConfig(weights=action_weights)), 1.0),
-            (EndEffectorCost(config.ee_running), 1.0),
-            (EndEffectorCost(config.ee_final), 1.0),
-        ))
+        terms = [(ActionCost(ActionCostConfig(weights=action_weights)), 1.0),
+                 (EndEffectorCost(config.ee_running), 1.0),
+                 (EndEffectorCost(config.ee_final), 1.0)]
+        if config.joint_limit_weight > 0:
+            lower, upper = urdf_joint_limits()
+            terms.append((StateBoundsCost(StateBoundsCostConfig(
+                slice_name="joint_pos", lower=tuple(lower.tolist()), upper=tuple(upper.tolist()),
+                margin=config.joint_limit_margin, weight=config.joint_limit_weight)), 1.0))
+        if config.joint_centring_weight > 0:
+            lower, upper = urdf_joint_limits()
+            terms.append((StateCost(StateCostConfig(
+                slice_name="joint_pos", target=tuple(((lower + upper) / 2).tolist()),
+                weights=tuple((4.0 / (upper - lower) ** 2).tolist()), l1=0.0, l2=config.joint_centring_weight)),
+                1.0))
+        self.cost = WeightedSumCost(terms=tuple(terms))
 
     def initial_state(self, condition: int) -> np.ndarray:
         return self.agent.initial_state(condition)

@@ -2,6 +2,7 @@
 
 from gps.costs.action import ActionCost, ActionCostConfig
 from gps.costs.base import Cost, CostExpansion, QuadraticCost
+from gps.costs.bounds import StateBoundsCost, StateBoundsCostConfig
 from gps.costs.end_effector import EndEffectorCost, EndEffectorCostConfig
 from gps.costs.penalty import PENALTIES, penalty_expansion
 from gps.costs.ramps import RAMP_MODES, ramp_weights
@@ -10,6 +11,6 @@ from gps.costs.sum import WeightedSumCost
 
 __all__ = [
     "ActionCost", "ActionCostConfig", "Cost", "CostExpansion", "EndEffectorCost", "EndEffectorCostConfig",
-    "PENALTIES", "QuadraticCost", "RAMP_MODES", "StateCost", "StateCostConfig", "WeightedSumCost",
+    "PENALTIES", "QuadraticCost", "RAMP_MODES", "StateBoundsCost", "StateBoundsCostConfig", "StateCost", "StateCostConfig", "WeightedSumCost",
     "penalty_expansion", "ramp_weights",
 ]

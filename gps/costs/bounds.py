@@ -1,0 +1,76 @@
+"""A soft bound on one named slice of the state: zero inside a box, quadratic beyond its margins.
+
+Joint limits are the standard case. The simulator enforces them as constraints, which make the
+dynamics piecewise: at the limit a torque into it moves nothing. A per-step linear model fitted
+across that switch keeps predicting progress that the arm cannot make, the step size shrinks to its
+floor, and the condition stalls against the limit. A cost that grows before the limit tells the
+C-step about the constraint it cannot model, so the local controllers stay in the smooth region.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gps.costs import _checks
+from gps.costs.base import CostExpansion
+from gps.samples import SampleBatch
+
+
+@dataclass(frozen=True)
+class StateBoundsCostConfig:
+    """Configuration of ``StateBoundsCost``.
+
+    Args:
+        slice_name: the state slice bounded, e.g. ``"joint_pos"``.
+        lower, upper: the bounds of each entry of that slice, in its units (lower < upper).
+        margin: the penalty starts this far inside each bound (same units), ≥ 0.
+        weight: w in l = 0.5 w Σ_i (max(0, lower_i + margin − x_i)² + max(0, x_i − upper_i + margin)²), ≥ 0.
+    """
+
+    slice_name: str
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    margin: float = 0.0
+    weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.slice_name, str) or not self.slice_name:
+            raise ValueError(f"slice_name must be a non-empty string, got {self.slice_name!r}")
+        object.__setattr__(self, "lower", _checks.real_tuple("lower", self.lower))
+        object.__setattr__(self, "upper", _checks.real_tuple("upper", self.upper))
+        if len(self.lower) != len(self.upper):
+            raise ValueError(f"lower has {len(self.lower)} entries but upper has {len(self.upper)}")
+        if any(lo >= hi for lo, hi in zip(self.lower, self.upper)):
+            raise ValueError(f"every lower bound must be below its upper bound, got {self.lower} and {self.upper}")
+        object.__setattr__(self, "margin", _checks.real("margin", self.margin, minimum=0.0))
+        object.__setattr__(self, "weight", _checks.real("weight", self.weight, minimum=0.0))
+
+
+class StateBoundsCost:
+    """0.5 w · (distance beyond the margins)², per entry of a state slice; derivatives on that slice only."""
+
+    def __init__(self, config: StateBoundsCostConfig) -> None:
+        if not isinstance(config, StateBoundsCostConfig):
+            raise TypeError(f"StateBoundsCost needs a StateBoundsCostConfig, got {type(config).__name__}")
+        self.config = config
+        self._low = np.asarray(config.lower) + config.margin
+        self._high = np.asarray(config.upper) - config.margin
+
+    def evaluate(self, samples: SampleBatch) -> CostExpansion:
+        """Value and derivatives at every (n, t) of ``samples``."""
+        c = self.config
+        sl = _checks.slice_size(samples.layout, c.slice_name, self._low.size, "lower")
+        x = samples.X[..., sl]
+        # Margins wider than half the box overlap; then both sides pull towards the middle.
+        below = np.minimum(x - self._low, 0.0)
+        above = np.maximum(x - self._high, 0.0)
+        excess = below + above  # signed distance beyond the margins, (N, T, d)
+        out = _checks.zero_expansion(samples.N, samples.T, samples.dX, samples.dU)
+        out.l[:] = 0.5 * c.weight * ((below ** 2) + (above ** 2)).sum(axis=-1)
+        out.lx[..., sl] = c.weight * excess
+        active = ((below < 0.0).astype(float) + (above > 0.0).astype(float)) * c.weight
+        index = np.arange(sl.start, sl.stop)
+        out.lxx[..., index, index] = active
+        return out
