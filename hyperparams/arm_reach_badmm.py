@@ -4,14 +4,16 @@ The task, dynamics, trust region, initial controllers, policy network and its li
 arm_reach_mdgps's; BADMM adds its inner loop, the dual step and the ν schedule. The first 3 of the 4
 inner iterations run an S-step of 500 gradient steps (warm-started); the last, whose policy the
 iteration hands on and is evaluated, runs FINAL_SSTEP = 1500 steps (as MDGPS per iteration; 3000 was
-measured no better). Row weights ν_t are clipped at twice their median, as in Berkeley GPS's policy_opt, so that steps with a large ν_t do
-not crowd the others out of the regression.
+measured no better). Row weights ν are clipped at twice their median, as in Berkeley GPS's policy_opt,
+so that conditions with a large ν do not crowd the others out of the regression.
 
-The policy–controller KL has a floor of ~4–5 nats per step from the covariances alone (the policy's is
-one matrix, the controllers' vary with t), so the ν schedule grows ν by 2 nearly every iteration
-(0.01 → ~20 over 15 iterations) whatever kl_policy_target is; that growth is what pulls the
-controllers towards what the policy represents. Scheduling on the mean-action part of the KL instead
-(``schedule_on_mean_kl``) keeps ν ~0.005 and generalised worse on the held-out targets (measured).
+The policy's covariance is per step (Σ_π,t from the controllers' precisions at t), so the
+policy–controller KL has no covariance floor (~0.03 nat per step of ~0.15–0.2, against 4–5 nats with
+one stationary Σ_π) and ν (one per condition) follows it: KL_POLICY_TARGET = 0.25 nat per step with
+a dead band of 1.5 keeps ν between ~0.001 and ~0.6, growing only for the conditions whose controllers
+stray from the policy. Measured (bench_mdgps.py, 3 episodes per condition): 100 % training and 100 %
+held-out success on seeds 0 and 1. With a target of 1.0 the KL (~0.6) sat below the band, ν shrank
+to ~3e-4 everywhere and seed 1's controllers drifted from the policy (90 % training, 79 % held-out).
 """
 
 import dataclasses
@@ -22,6 +24,7 @@ from hyperparams import arm_reach_mdgps
 task = arm_reach_mdgps.task
 
 FINAL_SSTEP = 1500
+KL_POLICY_TARGET = 0.25
 
 _mdgps = arm_reach_mdgps.algorithms["mdgps"]
 
@@ -39,7 +42,7 @@ algorithms = {
         policy_weight_growth=2.0,
         min_policy_weight=1e-4,
         max_policy_weight=1e3,
-        kl_policy_target=1.0,
+        kl_policy_target=KL_POLICY_TARGET,
         kl_policy_band=1.5,
         dual_step=0.1,
         final_sstep_iterations=FINAL_SSTEP,

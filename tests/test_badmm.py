@@ -41,7 +41,7 @@ def evaluate(cost: QuadraticCost, z: np.ndarray) -> np.ndarray:
 def test_augmented_cost_with_zero_weight_and_dual_is_the_task_cost():
     rng = np.random.default_rng(0)
     task_cost, policy = random_cost(rng), random_controller(rng)
-    augmented = augmented_cost(task_cost, policy, np.zeros(T), np.zeros((T, dU)))
+    augmented = augmented_cost(task_cost, policy, 0.0, np.zeros((T, dU)))
     np.testing.assert_allclose(augmented.C, task_cost.C)
     np.testing.assert_allclose(augmented.c, task_cost.c)
     np.testing.assert_allclose(augmented.const, task_cost.const)
@@ -51,8 +51,8 @@ def test_dual_term_has_gradient_minus_lambda_in_u():
     rng = np.random.default_rng(1)
     task_cost, policy = random_cost(rng), random_controller(rng)
     dual = rng.normal(size=(T, dU))
-    base = augmented_cost(task_cost, policy, np.full(T, 0.3), np.zeros((T, dU)))
-    with_dual = augmented_cost(task_cost, policy, np.full(T, 0.3), dual)
+    base = augmented_cost(task_cost, policy, 0.3, np.zeros((T, dU)))
+    with_dual = augmented_cost(task_cost, policy, 0.3, dual)
     np.testing.assert_allclose(with_dual.C, base.C)
     np.testing.assert_allclose(with_dual.c[:, :dX], base.c[:, :dX])
     np.testing.assert_allclose(with_dual.c[:, dX:] - base.c[:, dX:], -dual)  # ∇_u (−λᵀu) = −λ
@@ -79,22 +79,21 @@ def test_dual_step_moves_lambda_along_the_precision_weighted_mismatch():
     policy_mean = (controller_mean + offset).reshape(-1, dU)
     mismatch = action_mismatch([batch], [controller], policy_mean)
     np.testing.assert_allclose(mismatch[0], offset, atol=1e-12)
-    weight = np.full((1, T), 0.5)
-    new = dual_step(np.zeros((1, T, dU)), weight, controller.inv_cov[None], mismatch, step=0.2)
+    new = dual_step(np.zeros((1, T, dU)), np.array([0.5]), controller.inv_cov[None], mismatch, step=0.2)
     np.testing.assert_allclose(new[0], 0.1 * np.einsum("tuv,tv->tu", controller.inv_cov, offset))
 
 
 def test_policy_weight_schedule_grows_above_and_shrinks_below_target_within_bounds():
     config = BADMMConfig(initial_policy_weight=0.01, policy_weight_growth=2.0, min_policy_weight=0.006,
                          max_policy_weight=0.015, kl_policy_target=1.0)
-    weight = scheduled_policy_weight(np.full((1, 3), 0.01), np.array([[5.0, 0.1, 1.0]]), config)
-    np.testing.assert_allclose(weight, [[0.015, 0.006, 0.006]])
+    weight = scheduled_policy_weight(np.full(3, 0.01), np.array([5.0, 0.1, 1.0]), config)
+    np.testing.assert_allclose(weight, [0.015, 0.006, 0.006])
 
 
 def test_policy_weight_schedule_keeps_weights_inside_the_dead_band():
     config = BADMMConfig(policy_weight_growth=2.0, kl_policy_target=1.0, kl_policy_band=2.0)
-    weight = scheduled_policy_weight(np.full((1, 5), 0.01), np.array([[2.5, 1.9, 1.0, 0.6, 0.4]]), config)
-    np.testing.assert_allclose(weight, [[0.02, 0.01, 0.01, 0.01, 0.005]])
+    weight = scheduled_policy_weight(np.full(5, 0.01), np.array([2.5, 1.9, 1.0, 0.6, 0.4]), config)
+    np.testing.assert_allclose(weight, [0.02, 0.01, 0.01, 0.01, 0.005])
 
 
 def test_covariance_kl_is_the_whole_kl_when_the_means_agree():
@@ -151,17 +150,20 @@ def test_policy_linearisation_matching_the_controller_has_no_covariance_kl():
 
 def test_dual_targets_clip_row_weights_at_a_multiple_of_the_median_but_shift_with_the_true_weight():
     rng = np.random.default_rng(4)
-    controller = random_controller(rng)
-    X = rng.normal(size=(2, T, dX))
-    batch = SampleBatch(X=X, U=np.zeros((2, T, dU)), noise=np.zeros((2, T, dU)),
-                        layout=StateLayout((("joint_pos", 2), ("joint_vel", 1))))
-    weight = np.array([[1.0, 1.0, 1.0, 4.0, 100.0]])
-    dual = rng.normal(size=(1, T, dU))
-    mean, _, clipped = dual_targets([batch], [controller], dual, weight, max_weight_ratio=2.0)
-    np.testing.assert_allclose(clipped.reshape(2, T), np.tile([1.0, 1.0, 1.0, 2.0, 2.0], (2, 1)))
-    unclipped_mean, _, raw = dual_targets([batch], [controller], dual, weight)
-    np.testing.assert_allclose(raw.reshape(2, T), np.tile(weight[0], (2, 1)))
+    layout = StateLayout((("joint_pos", 2), ("joint_vel", 1)))
+    controllers = [random_controller(rng) for _ in range(4)]
+    batches = [SampleBatch(X=rng.normal(size=(2, T, dX)), U=np.zeros((2, T, dU)), noise=np.zeros((2, T, dU)),
+                           layout=layout) for _ in range(4)]
+    weight = np.array([1.0, 1.0, 4.0, 100.0])  # ν per condition; the rows' median is 2.5
+    dual = rng.normal(size=(4, T, dU))
+    mean, _, clipped = dual_targets(batches, controllers, dual, weight, max_weight_ratio=2.0)
+    np.testing.assert_allclose(clipped.reshape(4, 2 * T), np.repeat([[0.4], [0.4], [1.6], [2.0]], 2 * T, axis=1))
+    unclipped_mean, _, raw = dual_targets(batches, controllers, dual, weight)
+    np.testing.assert_allclose(raw.reshape(4, 2 * T), np.repeat(weight[:, None], 2 * T, axis=1))
     np.testing.assert_allclose(mean, unclipped_mean)
+    controller_mean = np.einsum("tux,ntx->ntu", controllers[3].K, batches[3].X) + controllers[3].k
+    shift = np.einsum("tuv,tv->tu", controllers[3].cov, dual[3]) / 100.0
+    np.testing.assert_allclose(mean[-2 * T:].reshape(2, T, dU), controller_mean - shift, rtol=1e-12)
 
 
 @pytest.mark.parametrize("bad", [{"inner_iterations": 0}, {"policy_weight_growth": 1.0}, {"min_policy_weight": 0.0},
@@ -198,7 +200,7 @@ def test_cli_run_writes_the_badmm_metrics(learning_run):
         assert SECONDS_KEYS <= set(record["seconds"])
         assert len(record["policy_weight"]) == len(record["kl_policy"]) == 2
     with np.load(learning_run / "checkpoints" / "iteration_0005" / "state.npz", allow_pickle=False) as arrays:
-        assert arrays["dual"].shape == (2, 40, 2) and arrays["policy_weight"].shape == (2, 40)
+        assert arrays["dual"].shape == (2, 40, 2) and arrays["policy_weight"].shape == (2,)
 
 
 def test_resume_matches_uninterrupted_run(tmp_path, learning_run):
@@ -227,3 +229,20 @@ def test_checkpoint_from_another_algorithm_is_refused(learning_run):
     from gps.algorithms.traj_opt import TrajOpt
     with pytest.raises(UserError, match="badmm"):
         TrajOpt(point_mass.algorithms["traj_opt"], task).load_checkpoint(learning_run / "checkpoints" / "iteration_0005")
+
+
+def test_checkpoint_with_one_policy_weight_per_step_is_refused_clearly(tmp_path, learning_run):
+    import shutil
+
+    from gps.errors import UserError
+    from hyperparams import point_mass
+
+    folder = tmp_path / "iteration_0005"
+    shutil.copytree(learning_run / "checkpoints" / "iteration_0005", folder)
+    with np.load(folder / "state.npz", allow_pickle=False) as stored:
+        arrays = dict(stored)
+    arrays["policy_weight"] = np.broadcast_to(arrays["policy_weight"][:, None], (2, 40)).copy()
+    np.savez(folder / "state.npz", **arrays)
+    algorithm = BADMM(point_mass.algorithms["badmm"], point_mass.task.build())
+    with pytest.raises(UserError, match="one ν per step"):
+        algorithm.load_checkpoint(folder)

@@ -2,34 +2,45 @@
 
 The constraint "policy and local controller take the same actions" is enforced by Bregman ADMM.
 Per condition i and time step t there is a dual variable λ_t ∈ R^dU on the mismatch of the mean
-actions and a penalty weight ν_t > 0 on a KL divergence between the two. The Lagrangian is
+actions, and per condition one penalty weight ν > 0 on a KL divergence between the two. The
+Lagrangian is
 
-    Σ_t E_p[l(x_t, u_t)] + λ_tᵀ (E_π[u_t] − E_p[u_t]) + ν_t · KL,
+    Σ_t E_p[l(x_t, u_t)] + λ_tᵀ (E_π[u_t] − E_p[u_t]) + ν · KL_t,
 
 and each iteration, after fitting dynamics and costs, alternates ``inner_iterations`` times:
 
 (a) C-step — per condition, KL-constrained LQR against the *previous* (sampled) controller, the
     trust region KL(p ‖ p_prev) ≤ ε as in TrajOpt, on the augmented cost
-        l(x, u) + ν_t · (−log π̄_i(u | x)) − λ_tᵀ u,
-    π̄_i the global policy linearised around condition i's samples (:func:`augmented_cost`).
-    The shared solver normalises only by η + ω (its scalar entropy weight), so the −ν_t H(p) part of
-    ν_t KL(p ‖ π̄) is not represented: the C-step penalises E_p[−log π̄] only (documented deviation).
+        l(x, u) + ν · (−log π̄_i(u | x)) − λ_tᵀ u,
+    π̄_i the global policy linearised around condition i's samples (:func:`augmented_cost`), with
+    the shared solver's entropy weight ω = ν: together E[l − λᵀu] + ν KL(p ‖ π̄) + η KL(p ‖ p_prev),
+    BADMM's C-step exactly. (The solver's ω is one scalar per solve; a ν_t that varied with t would
+    leave the entropy part of ν_t KL wrong at every step where ν_t ≠ ω — measured on the reach with
+    ω = mean_t ν_t, the controllers' covariances grew ~8× at the early steps, where ν_t ≪ ω, and the
+    policy's per-step covariance followed them. Hence one ν per condition.)
 (b) S-step — fit π_θ to the new controllers. The policy's part of the Lagrangian is
-    Σ_t λ_tᵀ E_π[u_t] + ν_t KL(π ‖ p); for a Gaussian π with mean μ_θ(x) its mean terms are
-    0.5 ν_t (μ_θ − μ_p + P⁻¹λ_t/ν_t)ᵀ P (μ_θ − μ_p + P⁻¹λ_t/ν_t) + const, P = Σ_p⁻¹, so the regression
-    target is μ_p(x) − Σ_p λ_t / ν_t with precision ν_t P. ν_t P is passed to the trainer as
-    precision P and per-row weight ν_t (the trainer sets the policy covariance from the precisions,
-    which must stay the controllers' own, not ν-scaled).
+    Σ_t λ_tᵀ E_π[u_t] + ν KL(π ‖ p); for a Gaussian π with mean μ_θ(x) its mean terms are
+    0.5 ν (μ_θ − μ_p + P⁻¹λ_t/ν)ᵀ P (μ_θ − μ_p + P⁻¹λ_t/ν) + const, P = Σ_p⁻¹, so the regression
+    target is μ_p(x) − Σ_p λ_t / ν with precision ν P. ν P is passed to the trainer as precision P
+    and per-row weight ν (the trainer sets the policy's per-step covariance Σ_π,t from the
+    precisions, which must stay the controllers' own, not ν-scaled).
 (c) re-linearise π̄ and take a dual step on λ, with the expectations under the new controller's
     state marginals μ_x,t (from the C-step's forward pass):
-        λ_t ← λ_t + α ν_t P_t (E_π̄[u_t] − E_p[u_t]),   E_π̄[u_t] = K̄_t μ_x,t + k̄_t, E_p[u_t] = K_t μ_x,t + k_t,
+        λ_t ← λ_t + α ν P_t (E_π̄[u_t] − E_p[u_t]),   E_π̄[u_t] = K̄_t μ_x,t + k̄_t, E_p[u_t] = K_t μ_x,t + k_t,
     α = ``dual_step``. P_t (the controller's precision, as in Berkeley GPS ``_policy_dual_step``) makes
     λ a cost per unit action, so the S-step's target shift Σ_p λ/ν is in action units.
 
-After the inner loop the penalty weights follow a schedule: per step, ν_t is multiplied by
-``policy_weight_growth`` where the policy–controller KL (``trajectory_kl`` of the controller against
-the re-linearised policy, under the controller's marginals) is above ``kl_policy_target`` and divided
-by it where below, clipped to [min_policy_weight, max_policy_weight].
+The policy's covariance is time-varying (Σ_π,t, the inverse of the controllers' mean precision at
+step t), so π̄_i's covariance Σ̄_t = residual_t + Σ_π,t follows the controllers' and the covariance
+part of KL(p ‖ π̄) is small (≤ 0.1 nat per step on the reach, against 4–5 with one stationary Σ_π):
+the KL measures how far the policy's actions are from the controller's, and the ν schedule can aim
+at it (``kl_policy_mean`` in the metrics is the KL without its covariance part, for comparison).
+
+After the inner loop the penalty weights follow a schedule: per condition, ν is multiplied by
+``policy_weight_growth`` where the policy–controller KL per step (``trajectory_kl`` of the controller
+against the re-linearised policy, under the controller's marginals, averaged over t) is above
+``kl_policy_target × kl_policy_band`` and divided by it where below ``kl_policy_target / kl_policy_band``,
+clipped to [min_policy_weight, max_policy_weight].
 
 The step multiplier (the trust region's size) is adapted per condition as in TrajOpt, from the task
 cost's predicted versus actual improvement of the sampled controllers (Laplace estimates).
@@ -86,21 +97,17 @@ class BADMMConfig:
         initial_eta: η warm start at the first C-step.
         initial_step_mult: the step multiplier at the first C-step.
         inner_iterations: C-step / S-step / dual-step alternations per iteration.
-        initial_policy_weight: ν_t at the start, for every t and condition.
-        policy_weight_growth: factor (> 1) ν_t is multiplied or divided by once per iteration.
-        min_policy_weight, max_policy_weight: bounds of ν_t (min > 0: ν_t weights the S-step rows).
-        kl_policy_target: the per-step policy–controller KL (nats) the ν schedule aims at.
-        dual_step: α in λ_t ← λ_t + α ν_t P_t (E_π̄[u_t] − E_p[u_t]).
-        kl_policy_band: dead band (≥ 1) of the ν schedule: ν_t grows where the KL is above
+        initial_policy_weight: ν at the start, for every condition.
+        policy_weight_growth: factor (> 1) ν is multiplied or divided by once per iteration.
+        min_policy_weight, max_policy_weight: bounds of ν (min > 0: ν weights the S-step rows).
+        kl_policy_target: the policy–controller KL per step (nats, averaged over t) the ν schedule aims at.
+        dual_step: α in λ_t ← λ_t + α ν P_t (E_π̄[u_t] − E_p[u_t]).
+        kl_policy_band: dead band (≥ 1) of the ν schedule: ν grows where the KL is above
             ``kl_policy_target × band``, shrinks where below ``kl_policy_target / band``, else is kept.
         final_sstep_iterations: gradient steps of the last inner iteration's S-step (the policy the
             iteration hands on); None: ``policy.sstep.iterations`` like the others.
-        max_weight_ratio: S-step row weights ν_t, scaled to median 1, are clipped at this (Berkeley
+        max_weight_ratio: S-step row weights ν, scaled to median 1, are clipped at this (Berkeley
             GPS ``policy_opt``: at most twice the robust median); None: no clipping.
-        schedule_on_mean_kl: drive the ν schedule by the mean-action part of the policy–controller KL
-            only, i.e. without 0.5 [log det Σ̄ − log det Σ − dU + tr(Σ̄⁻¹Σ)]. The policy's covariance is one
-            closed-form matrix for all states and steps while the controllers' vary with t, so that
-            part has a floor (several nats per step on the reach) that neither ν nor λ can remove.
     """
 
     dynamics: DynamicsPriorConfig = field(default_factory=DynamicsPriorConfig)
@@ -122,15 +129,12 @@ class BADMMConfig:
     kl_policy_band: float = 1.0
     final_sstep_iterations: int | None = None
     max_weight_ratio: float | None = None
-    schedule_on_mean_kl: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.inner_iterations, bool) or not isinstance(self.inner_iterations, int):
             raise TypeError(f"inner_iterations must be an int, got {self.inner_iterations!r}")
         if self.inner_iterations < 1:
             raise ValueError(f"inner_iterations must be at least 1, got {self.inner_iterations}")
-        if not isinstance(self.schedule_on_mean_kl, bool):
-            raise TypeError(f"schedule_on_mean_kl must be a bool, got {self.schedule_on_mean_kl!r}")
         if not isinstance(self.sample_on_policy, bool):
             raise TypeError(f"sample_on_policy must be a bool, got {self.sample_on_policy!r}")
         for name in ("initial_eta", "initial_step_mult", "initial_policy_weight", "policy_weight_growth",
@@ -172,7 +176,7 @@ class BADMMState:
         priors: dynamics priors, one per condition.
         policy: the global policy (its weights are updated in place by each S-step).
         dual: λ, (M, T, dU), the multipliers on E_π[u_t] − E_p[u_t].
-        policy_weight: ν, (M, T), the BADMM penalty weights.
+        policy_weight: ν, (M,), the BADMM penalty weight of each condition.
         policy_prior: the mixture over [x; μ_θ] from the last linearisation; None before it.
         last: the previous iteration's sampled controllers, dynamics and costs; None before iteration 1.
     """
@@ -209,23 +213,22 @@ def policy_quadratic_cost(linearization: LinearGaussianController) -> QuadraticC
     return QuadraticCost(C=0.5 * (C + np.swapaxes(C, -1, -2)), c=c, const=const)
 
 
-def augmented_cost(task_cost: QuadraticCost, linearization: LinearGaussianController, policy_weight: np.ndarray,
+def augmented_cost(task_cost: QuadraticCost, linearization: LinearGaussianController, policy_weight: float,
                    dual: np.ndarray) -> QuadraticCost:
-    """The C-step's cost l(x, u) + ν_t (−log π̄(u | x)) − λ_tᵀ u for one condition.
+    """The C-step's cost l(x, u) + ν (−log π̄(u | x)) − λ_tᵀ u for one condition.
 
     Args:
         task_cost: the task's quadratic cost, C (T, dX+dU, dX+dU).
         linearization: π̄, K̄ (T, dU, dX).
-        policy_weight: ν, (T,).
+        policy_weight: ν ≥ 0, the condition's penalty weight.
         dual: λ, (T, dU).
     """
     policy_cost = policy_quadratic_cost(linearization)
-    weight = np.asarray(policy_weight, dtype=np.float64)
+    weight = float(policy_weight)
     dU = linearization.dU
-    c = task_cost.c + weight[:, None] * policy_cost.c
+    c = task_cost.c + weight * policy_cost.c
     c[:, -dU:] -= dual
-    return QuadraticCost(C=task_cost.C + weight[:, None, None] * policy_cost.C, c=c,
-                         const=task_cost.const + weight * policy_cost.const)
+    return QuadraticCost(C=task_cost.C + weight * policy_cost.C, c=c, const=task_cost.const + weight * policy_cost.const)
 
 
 def action_mismatch(samples: Sequence[SampleBatch], controllers: Sequence[LinearGaussianController],
@@ -249,22 +252,22 @@ def action_mismatch(samples: Sequence[SampleBatch], controllers: Sequence[Linear
 
 def dual_step(dual: np.ndarray, policy_weight: np.ndarray, precision: np.ndarray, mismatch: np.ndarray,
               step: float) -> np.ndarray:
-    """λ_t + α ν_t P_t (E_π[u_t] − E_p[u_t]).
+    """λ_t + α ν P_t (E_π[u_t] − E_p[u_t]).
 
     Args:
         dual: λ, (M, T, dU).
-        policy_weight: ν, (M, T).
+        policy_weight: ν, (M,).
         precision: the controllers' P_t = Σ_t⁻¹, (M, T, dU, dU).
         mismatch: E_π[u_t] − E_p[u_t], (M, T, dU), from :func:`action_mismatch`.
         step: α ≥ 0.
     Returns:
         The new λ, (M, T, dU).
     """
-    return dual + step * policy_weight[..., None] * np.einsum("mtuv,mtv->mtu", precision, mismatch)
+    return dual + step * policy_weight[:, None, None] * np.einsum("mtuv,mtv->mtu", precision, mismatch)
 
 
 def scheduled_policy_weight(policy_weight: np.ndarray, kl_policy: np.ndarray, config: BADMMConfig) -> np.ndarray:
-    """ν_t × growth where the per-step KL (M, T) is above ``kl_policy_target × kl_policy_band``, ÷ growth
+    """ν (M,) × growth where the KL per step (M,) is above ``kl_policy_target × kl_policy_band``, ÷ growth
     where at or below ``kl_policy_target / kl_policy_band``, unchanged between; clipped to the bounds."""
     growth, band = config.policy_weight_growth, config.kl_policy_band
     upper, lower = config.kl_policy_target * band, config.kl_policy_target / band
@@ -282,13 +285,13 @@ def covariance_kl(controller: ControllerBatch, reference: ControllerBatch) -> np
 
 def dual_targets(samples: Sequence[SampleBatch], controllers: Sequence[LinearGaussianController], dual: np.ndarray,
                  policy_weight: np.ndarray, max_weight_ratio: float | None = None):
-    """The S-step targets μ_p(x) − Σ_p λ_t / ν_t, precisions P_t and row weights ν_t.
+    """The S-step targets μ_p(x) − Σ_p λ_t / ν, precisions P_t and row weights ν.
 
     Args:
         samples: M batches of N_i samples.
         controllers: M controllers p.
         dual: λ, (M, T, dU).
-        policy_weight: ν, (M, T).
+        policy_weight: ν, (M,).
         max_weight_ratio: if given, the row weights are scaled to median 1 and clipped at this
             (Berkeley GPS ``policy_opt``: ``min(w, 2 median)``); the target shift keeps the true ν.
     Returns:
@@ -298,9 +301,9 @@ def dual_targets(samples: Sequence[SampleBatch], controllers: Sequence[LinearGau
     shifts, weights = [], []
     for m, (batch, controller) in enumerate(zip(samples, controllers)):
         # (T, dU) per condition, repeated over its N samples.
-        shift = np.einsum("tuv,tv->tu", controller.cov, dual[m]) / policy_weight[m][:, None]
+        shift = np.einsum("tuv,tv->tu", controller.cov, dual[m]) / policy_weight[m]
         shifts.append(np.broadcast_to(shift[None], (batch.N,) + shift.shape).reshape(-1, shift.shape[-1]))
-        weights.append(np.broadcast_to(policy_weight[m][None], (batch.N, batch.T)).reshape(-1))
+        weights.append(np.full(batch.N * batch.T, policy_weight[m]))
     weights = np.concatenate(weights)
     if max_weight_ratio is not None:
         weights = np.minimum(weights / np.median(weights), max_weight_ratio)
@@ -318,7 +321,7 @@ class BADMM(GlobalPolicyAlgorithm):
         return BADMMState(controllers=initial_controllers(self.config.initial_controller, self.task),
                           eta=np.full(M, self.config.initial_eta), step_mult=np.full(M, self.config.initial_step_mult),
                           priors=self.fitter.empty_priors(M), policy=policy, dual=np.zeros((M, agent.T, agent.dU)),
-                          policy_weight=np.full((M, agent.T), self.config.initial_policy_weight))
+                          policy_weight=np.full(M, self.config.initial_policy_weight))
 
     def iterate(self, state: BADMMState, samples: list[SampleBatch], iteration: int,
                 seed: int) -> tuple[BADMMState, IterationReport]:
@@ -394,8 +397,7 @@ class BADMM(GlobalPolicyAlgorithm):
         # How far the trained policy is from the final controllers, per step, under their marginals.
         kl_policy = trajectory_kl(marginals, controller_batch, linearization_batch, per_step=True)
         kl_policy_mean = np.maximum(kl_policy - covariance_kl(controller_batch, linearization_batch), 0.0)
-        new_policy_weight = scheduled_policy_weight(
-            policy_weight, kl_policy_mean if config.schedule_on_mean_kl else kl_policy, config)
+        new_policy_weight = scheduled_policy_weight(policy_weight, kl_policy.mean(axis=1), config)
 
         new_state = BADMMState(controllers=controllers, eta=eta, step_mult=step_mult, priors=priors, policy=policy,
                                dual=dual, policy_weight=new_policy_weight, policy_prior=policy_prior,
@@ -405,18 +407,18 @@ class BADMM(GlobalPolicyAlgorithm):
                    "step_mult": np.asarray(step_mult).tolist(), "cstep_backward_passes": backward_passes.tolist(),
                    "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.sum(axis=1).tolist(),
                    "kl_policy_mean": kl_policy_mean.sum(axis=1).tolist(),
-                   "policy_weight": policy_weight.mean(axis=1).tolist()}
+                   "policy_weight": policy_weight.tolist()}
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
     def cstep(self, dynamics, cost: QuadraticCost, previous: LinearGaussianController, kl_target: float,
-              eta: float, policy_weight: np.ndarray):
-        """One condition's C-step: the shared solver with entropy weight ω = mean_t ν_t.
+              eta: float, policy_weight: float):
+        """One condition's C-step: the shared solver with entropy weight ω = ν.
 
         The solver minimises E[C] + η KL(p ‖ p_prev) − ω H(p); with the augmented cost and ω = ν this is
-        E[l − λᵀu] + ν KL(p ‖ π̄) + η KL(p ‖ p_prev), BADMM's C-step, exactly when ν_t is constant in t
-        (ω is one scalar per solve, hence one solve per condition).
+        E[l − λᵀu] + ν KL(p ‖ π̄) + η KL(p ‖ p_prev), BADMM's C-step (ω is one scalar per solve, hence
+        one solve per condition).
         """
-        solver = dataclasses.replace(self.config.lqr, entropy_weight=float(np.mean(policy_weight)))
+        solver = dataclasses.replace(self.config.lqr, entropy_weight=float(policy_weight))
         return solver.solve([dynamics], [cost], [previous], np.array([kl_target]), np.array([eta]))
 
     def adapted_step_mult(self, state: BADMMState, dynamics, costs) -> np.ndarray:
@@ -443,7 +445,10 @@ class BADMM(GlobalPolicyAlgorithm):
             last = LastIteration(controllers=controllers_from_arrays(arrays, "last/controller", M, self.controller_shape),
                                  dynamics=dynamics_from_arrays(arrays, "last/dynamics", M),
                                  costs=quadratic_costs_from_arrays(arrays, "last/cost", M))
-        policy_weight = require(arrays, "policy_weight", (M, agent.T))
+        if np.shape(arrays.get("policy_weight")) == (M, agent.T):
+            raise UserError("checkpoint array 'policy_weight' holds one ν per step (M, T), from before BADMM "
+                            "kept one ν per condition; start a new run")
+        policy_weight = require(arrays, "policy_weight", (M,))
         if not (policy_weight > 0).all():
             raise UserError("checkpoint array 'policy_weight' has entries ≤ 0")
         return BADMMState(**fields, dual=require(arrays, "dual", (M, agent.T, agent.dU)),
