@@ -56,22 +56,28 @@ def interrupt_signal(interrupt: KeyboardInterrupt) -> int:
 
 @contextlib.contextmanager
 def deferred_interrupts() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM while the block runs; one that came is delivered when it ends.
+    """Hold SIGINT and SIGTERM while the block runs; one that came is raised again when it ends.
 
-    For importing extension modules (torch, MuJoCo, pinocchio) and building on them: an
-    interrupt inside an extension's initialisation can surface as ``ImportError: initialization
-    failed`` or be swallowed by the import machinery instead of stopping the command.
+    For importing extension modules (torch, MuJoCo, pinocchio) and for matplotlib's renderer:
+    an interrupt inside C++ code that calls back into Python can surface as another error
+    (``ImportError: initialization failed``, ``ValueError: Invalid bounding box``) or be
+    swallowed. A Python-level handler that only records the signal holds it whatever thread
+    the kernel delivers it to (a signal mask would hold it only for this thread's share).
     """
-    held = {signal.SIGINT, signal.SIGTERM}
+    received: list[int] = []
     try:
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-    except (AttributeError, OSError, ValueError):  # no POSIX signal masks here
+        previous = {number: signal.signal(number, lambda number, frame: received.append(number))
+                    for number in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:  # not the main thread: signals are not ours to hold
         yield
         return
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        for number, handler in previous.items():
+            signal.signal(number, handler if handler is not None else signal.SIG_DFL)
+        if received:
+            signal.raise_signal(received[0])  # now handled as it would have been
 
 
 def describe_os_error(error: OSError) -> str:

@@ -419,16 +419,24 @@ def test_a_non_finite_metric_fails_the_run_and_is_not_recorded(tmp_path, capsys,
 
 def test_deferred_interrupts_hold_a_signal_until_the_block_ends():
     import signal
+    import threading
+    import time
 
     from gps.errors import deferred_interrupts
 
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    worker = threading.Thread(target=time.sleep, args=(1.0,))  # like torch's threads: it may get the signal
+    worker.start()
     try:
-        finished_block = False
-        with pytest.raises(KeyboardInterrupt):
-            with deferred_interrupts():
-                signal.raise_signal(signal.SIGINT)  # as if during an extension module's initialisation
-                finished_block = True
-        assert finished_block
+        for deliver in (lambda: signal.raise_signal(signal.SIGINT),
+                        lambda: signal.pthread_kill(worker.ident, signal.SIGINT)):
+            finished_block = False
+            with pytest.raises(KeyboardInterrupt):
+                with deferred_interrupts():
+                    deliver()  # as if during an extension module's initialisation
+                    time.sleep(0.05)
+                    finished_block = True
+            assert finished_block
     finally:
         signal.signal(signal.SIGINT, previous)
+        worker.join()
