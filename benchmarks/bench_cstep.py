@@ -21,7 +21,7 @@ from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
 from gps.traj_opt import ControllerBatch, CostBatch, DynamicsBatch, KLConstrainedLQR, forward_pass, trajectory_kl
-from gps.traj_opt.lqr import homogeneous_cost, homogeneous_dynamics, kl_cost, lqr_backward
+from gps.traj_opt.lqr import deviation_backward, deviation_problem
 
 T, DX, DU, M = 100, 32, 7, 4
 
@@ -68,12 +68,11 @@ def main() -> None:
     kl_target = np.full(M, 0.2 * T)
 
     dyn_b, cost_b, ref_b = DynamicsBatch.stack(dynamics), CostBatch.stack(costs), ControllerBatch.stack(references)
-    F_tilde = homogeneous_dynamics(dyn_b)
-    cost_tilde, kl_tilde = homogeneous_cost(cost_b.C, cost_b.c, DX), kl_cost(ref_b)
+    problem = deviation_problem(dyn_b, cost_b, ref_b)
     eta = np.ones(M)
 
     def backward():
-        return lqr_backward(F_tilde, cost_tilde, kl_tilde, eta, 0.0)
+        return deviation_backward(problem, eta, 0.0)
 
     def full_pass():
         result = backward()

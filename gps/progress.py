@@ -31,9 +31,13 @@ class ProgressDisplay:
             yield
 
     def iteration(self, record: dict) -> None:
-        """Show one ``metrics.jsonl`` record."""
-        if self.quiet:
-            return
+        """Show one ``metrics.jsonl`` record: its table (unless quiet), then its warnings (always)."""
+        if not self.quiet:
+            self.console.print(self._iteration_table(record))
+        for warning in record.get("warnings", []):
+            self.warning(f"iteration {record['iteration']}: {warning}")
+
+    def _iteration_table(self, record: dict) -> Table:
         seconds = record["seconds"]
         title = (f"iteration {record['iteration']} · {record['episodes_total']} episodes · "
                  + " ".join(f"{name} {value:.2f}s" for name, value in seconds.items()))
@@ -49,7 +53,11 @@ class ProgressDisplay:
             if "policy_final_distance" in record:
                 row.append(f"{record['policy_final_distance'][m]:.4f}")
             table.add_row(*row)
-        self.console.print(table)
+        return table
+
+    def warning(self, text: str) -> None:
+        """A line on stderr, shown even when quiet: something worked around that the user should know."""
+        print(f"gps: warning: {text}", file=sys.stderr)
 
     def evaluation(self, record: dict) -> None:
         """Show a ``gps eval`` record: per condition and overall success and distances."""

@@ -7,6 +7,10 @@ the value function 0.5 x̃ᵀ Ṽ x̃ (up to a constant) with x̃ = [x; 1] carri
 calls: Q̃ = C̃ + F̃ᵀ Ṽ F̃, one Cholesky factorisation of Q_uu (the PD test), one
 batched inverse Σ = Q_uu⁻¹ (cheaper than a solve with dX+1 right-hand sides),
 [K k] = −Σ Q̃_us, and the update of Ṽ.
+
+The C-step solves for the deviation δu = u − K̄x − k̄ from its reference controller
+(:func:`deviation_problem`), where the KL term is 0.5 η δuᵀP̄δu with no state coupling; see
+:class:`DeviationProblem` for why the textbook coordinates fail at large η.
 """
 
 from __future__ import annotations
