@@ -12,7 +12,8 @@ without the wall-clock ``seconds`` (as the resume tests compare), and the final 
 (``state.npz`` arrays bit for bit, ``state.json``, and every other file byte for byte).
 
 For SIGINT and SIGTERM it also checks the clean exit: status 130 or 143, one line on stderr
-whose count of completed iterations is the one on disk, and no temporary file left behind.
+(besides the iterations' ``gps: warning:`` lines) whose count of completed iterations is the one
+on disk, and no temporary file left behind.
 
 Last, the reference is run once more, uninterrupted: if that differs, the run is not
 deterministic or the code changed while the benchmark ran (run it from a quiet checkout), and
@@ -136,7 +137,7 @@ class Kill:
 
 def check_clean_exit(kill: Kill, run_dir: Path, stderr: str) -> None:
     """SIGINT/SIGTERM that gps handled: the right status, one true line, no temporaries."""
-    lines = stderr.strip().splitlines()
+    lines = [line for line in stderr.strip().splitlines() if not line.startswith("gps: warning: ")]
     # Death by the signal itself (-N here, 128 + N to a shell) counts as clean when the line is
     # there: Python can re-raise SIGINT at exit after a KeyboardInterrupt met inside an import.
     if kill.exit_code not in (CLEAN_EXIT[kill.signal_number], -kill.signal_number):
