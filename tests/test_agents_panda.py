@@ -207,3 +207,31 @@ def test_render_shows_the_arm_and_moves_with_the_target(agent):
     assert image.std() > 5.0
     other_target = agent.render(3, q, height=48, width=64)
     assert np.abs(image.astype(int) - other_target).sum() > 0
+
+
+def test_reach_joint_limit_terms_match_the_urdf_and_the_mujoco_model():
+    """The optional joint-limit and joint-centring terms of the reach cost: zero inside the margins and at
+    mid-range respectively, and the URDF limits they use are the ones MuJoCo enforces."""
+    from agents.panda.model import urdf_joint_limits
+    from agents.panda.reach_task import ReachTaskConfig
+    from gps.samples import SampleBatch
+
+    lower, upper = urdf_joint_limits()
+    config = ReachTaskConfig(agent=PandaReachConfig(T=5), joint_limit_weight=20.0, joint_limit_margin=0.2,
+                             joint_centring_weight=0.5)
+    task = config.build()
+    np.testing.assert_allclose(task.agent.physics.model.jnt_range[:7], np.stack([lower, upper], axis=1), atol=1e-6)
+    limit_term, centring_term = task.cost.terms[-2][0], task.cost.terms[-1][0]
+    X = np.zeros((2, 5, task.agent.dX))
+    X[0, :, :7] = (lower + upper) / 2
+    X[1, :, :7] = (lower + upper) / 2
+    X[1, :, 3] = upper[3] + 0.1  # 0.3 rad beyond the margin of joint 4
+    batch = SampleBatch(X=X, U=np.zeros((2, 5, 7)), noise=np.zeros((2, 5, 7)), layout=task.agent.layout)
+    np.testing.assert_allclose(limit_term.evaluate(batch).l, [[0.0] * 5, [0.5 * 20.0 * 0.3 ** 2] * 5])
+    half_range = (upper[3] - lower[3]) / 2
+    np.testing.assert_allclose(centring_term.evaluate(batch).l[1], 0.5 * 0.5 * ((upper[3] + 0.1 - (lower[3] + upper[3]) / 2)
+                                                                               / half_range) ** 2)
+    assert not centring_term.evaluate(batch).l[0].any()
+    assert len(ReachTaskConfig(agent=PandaReachConfig(T=5)).build().cost.terms) == 3  # both off by default
+    with pytest.raises(ValueError, match="joint_limit_weight"):
+        ReachTaskConfig(joint_limit_weight=float("inf"))

@@ -30,9 +30,12 @@ class ReachTaskConfig:
         ee_final: the end-effector cost at the last step.
         joint_limit_margin: the joint-limit cost starts this far inside the URDF's position limits, rad.
         joint_limit_weight: w of the joint-limit cost 0.5 w (rad beyond the margin)² per joint and step
-            (:class:`gps.costs.StateBoundsCost`); 0 turns it off. MuJoCo enforces the limits as
-            constraints the fitted linear models cannot represent, so without it a condition can
-            stall with a joint against its limit.
+            (:class:`gps.costs.StateBoundsCost`); 0 (the default) turns it off. MuJoCo enforces the
+            limits as constraints the fitted linear models cannot represent, so a condition can stall
+            with a joint against its limit; but the hinge's expansion jumps between iterations as
+            samples enter and leave the margin, which the step adaptation reads as model error:
+            over arm_reach seeds 0–29 it solved no more seeds and slowed MDGPS and BADMM
+            (benchmarks/bench_seeds.py with ``--set task.joint_limit_weight=20``).
         joint_centring_weight: w of 0.5 w Σ_i ((q_i − mid_i) / half-range_i)² per step, the classic
             joint-limit avoidance objective of redundancy resolution: unlike the limit cost it has a
             gradient everywhere, so the C-step sees it before a step carries a joint to its limit.
@@ -47,7 +50,7 @@ class ReachTaskConfig:
     ee_final: EndEffectorCostConfig = field(default_factory=lambda: EndEffectorCostConfig(
         l1=1.0, l2=10.0, alpha=1e-5, ramp="final_only", final_weight=10.0, velocity_weight=1.0))
     joint_limit_margin: float = 0.2
-    joint_limit_weight: float = 20.0
+    joint_limit_weight: float = 0.0
     joint_centring_weight: float = 0.0
     test_conditions: tuple[ReachCondition, ...] = field(default_factory=default_test_conditions)
 
