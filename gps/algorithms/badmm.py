@@ -63,7 +63,7 @@ from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_a
 from gps.algorithms.global_policy import (GlobalPolicyAlgorithm, GlobalPolicyConfig, controller_targets,
                                           linearize_global_policy, policy_inputs, row_time_steps, stream_seed)
 from gps.algorithms.initial import InitialControllerConfig, initial_controllers
-from gps.algorithms.traj_opt import LastIteration, controller_step_mult, sample_costs
+from gps.algorithms.traj_opt import LastIteration, controller_step_mult, kept_reference_warnings, sample_costs
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.mixture_prior import NormalisedMixture
@@ -328,8 +328,10 @@ class BADMM(GlobalPolicyAlgorithm):
         config = self.config
         seconds = {"dynamics": 0.0, "cost": 0.0, "policy_fit": 0.0, "cstep": 0.0, "sstep": 0.0}
         clock = time.perf_counter()
-        priors, dynamics = self.fitter.update(state.priors, samples, seed, iteration)
+        fit = self.fitter.fit(state.priors, samples, seed, iteration, controllers=self.sampled_controllers(state))
+        priors, dynamics = fit.priors, fit.dynamics
         seconds["dynamics"] = time.perf_counter() - clock
+        kept_reference: dict[int, str] = {}
 
         clock = time.perf_counter()
         costs, sample_cost = sample_costs(self.task, samples)
@@ -365,6 +367,8 @@ class BADMM(GlobalPolicyAlgorithm):
             results = [self.cstep(dynamics[m], augmented[m], state.controllers[m], targets[m], eta[m],
                                   policy_weight[m]) for m in range(self.n_conditions)]
             controllers = tuple(result.controllers[0] for result in results)
+            kept_reference.update({m: reason for m, result in enumerate(results)
+                                   for reason in result.kept_reference.values()})
             eta = np.concatenate([result.eta for result in results])
             kl = np.concatenate([result.kl for result in results])
             marginals = Marginals(mean=np.concatenate([result.marginals.mean for result in results]),
@@ -407,7 +411,10 @@ class BADMM(GlobalPolicyAlgorithm):
                    "step_mult": np.asarray(step_mult).tolist(), "cstep_backward_passes": backward_passes.tolist(),
                    "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.sum(axis=1).tolist(),
                    "kl_policy_mean": kl_policy_mean.sum(axis=1).tolist(),
-                   "policy_weight": policy_weight.tolist()}
+                   "policy_weight": policy_weight.tolist(), **fit.metrics()}
+        warnings = list(fit.warnings) + kept_reference_warnings(kept_reference)
+        if warnings:
+            metrics["warnings"] = warnings
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
     def cstep(self, dynamics, cost: QuadraticCost, previous: LinearGaussianController, kl_target: float,
