@@ -427,3 +427,43 @@ def test_traj_opt_rejects_a_step_whose_samples_got_worse_and_restarts_from_its_r
     restored = algorithm.state_from_arrays(*algorithm.state_to_arrays(state3))
     np.testing.assert_array_equal(restored.last.sample_cost, state3.last.sample_cost)
     np.testing.assert_array_equal(restored.last.sample_cost_se, state3.last.sample_cost_se)
+
+
+def test_a_condition_whose_step_collapsed_restarts_exploration_once():
+    """On the point mass: a multiplier at its floor makes a condition sample its reference controller again
+    with the initial exploration added, at the initial multiplier; the next iteration neither adapts nor
+    judges that condition's (non-)step, and then it goes on as usual."""
+    import dataclasses
+
+    from gps.algorithms.initial import initial_controllers
+    from gps.algorithms.traj_opt import TrajOpt
+    from gps.noise import make_noise
+    from hyperparams import point_mass
+
+    task = point_mass.task.build()
+    config = point_mass.algorithms["traj_opt"]
+    algorithm = TrajOpt(config, task)
+    agent = task.agent
+
+    def sample(state, iteration):
+        return [agent.sample(controller, m, make_noise(np.random.default_rng([iteration, m]),
+                                                       task.samples_per_condition, agent.T, agent.dU, 1.0))
+                for m, controller in enumerate(algorithm.sampling_policies(state))]
+
+    state, _ = algorithm.iterate(algorithm.initial_state(), sample(algorithm.initial_state(), 0), 0, seed=0)
+    state, _ = algorithm.iterate(state, sample(state, 1), 1, seed=0)
+    collapsed = dataclasses.replace(state, step_mult=np.array([1.0, config.step_size.min_step_mult]))
+    restarted, report = algorithm.iterate(collapsed, sample(collapsed, 2), 2, seed=0)
+    assert report.metrics["exploration_restarted"] == [False, True]
+    exploration = initial_controllers(config.initial_controller, task)[1].cov
+    reference = restarted.last.controllers[1]
+    assert reference is collapsed.controllers[1]
+    np.testing.assert_array_equal(restarted.controllers[1].K, reference.K)
+    np.testing.assert_allclose(restarted.controllers[1].cov, reference.cov + exploration)
+    assert restarted.step_mult[1] == config.initial_step_mult and restarted.last.restarted.tolist() == [False, True]
+    reloaded = algorithm.state_from_arrays(*algorithm.state_to_arrays(restarted))
+    assert reloaded.last.restarted.tolist() == [False, True]
+    after, report = algorithm.iterate(reloaded, sample(reloaded, 3), 3, seed=0)
+    assert report.metrics["exploration_restarted"] == [False, False] and report.metrics["step_rejected"][1] is False
+    assert report.metrics["step_mult"][1] == config.initial_step_mult  # not adapted after the restart
+    assert after.last.restarted is None

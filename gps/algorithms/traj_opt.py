@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,6 +73,8 @@ class LastIteration:
         sample_cost: (M,) mean total cost of the reference controllers' samples; None in checkpoints
             written before step rejection existed (nothing is rejected then).
         sample_cost_se: (M,) its standard error (None with ``sample_cost``).
+        restarted: (M,) bool, conditions whose last iteration restarted exploration instead of a C-step
+            (their next step is neither adapted nor judged); None: none.
     """
 
     controllers: tuple[LinearGaussianController, ...]
@@ -79,6 +82,7 @@ class LastIteration:
     costs: tuple[QuadraticCost, ...]
     sample_cost: np.ndarray | None = None
     sample_cost_se: np.ndarray | None = None
+    restarted: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -297,6 +301,7 @@ class TrajOpt:
         self.task = task
         self.n_conditions = task.agent.n_conditions
         self.fitter = DynamicsFitter(config.dynamics, config.prior_per_condition)
+        self._exploration: list[np.ndarray] | None = None  # the initial controllers' covariances, on demand
 
     def initial_state(self) -> TrajOptState:
         M = self.n_conditions
@@ -320,12 +325,16 @@ class TrajOpt:
         rejected = np.zeros(self.n_conditions, dtype=bool)
         reference = LastIteration(controllers=state.controllers, dynamics=dynamics, costs=tuple(costs),
                                   sample_cost=sample_cost, sample_cost_se=local.sample_cost_se)
+        restart = np.zeros(self.n_conditions, dtype=bool)
         if state.last is not None:
-            step_mult = self.adapted_step_mult(state, dynamics, costs)
+            # A condition that just restarted took no C-step: there is nothing to adapt or judge.
+            fresh = np.zeros(self.n_conditions, dtype=bool) if state.last.restarted is None else state.last.restarted
+            step_mult = np.where(fresh, state.step_mult, self.adapted_step_mult(state, dynamics, costs))
             rejected = rejected_steps(sample_cost, local.sample_cost_se, state.last.sample_cost,
-                                      state.last.sample_cost_se, self.config.step_size)
+                                      state.last.sample_cost_se, self.config.step_size) & ~fresh
             reference = keep_rejected(reference, state.last, rejected)
             step_mult = np.where(rejected, rejected_step_mult(state.step_mult, self.config.step_size), step_mult)
+            restart = (step_mult <= self.config.step_size.restart_step_mult) & ~fresh
         targets = kl_target(step_mult, self.task.agent.T, self.config.step_size)
         result = self.config.lqr.solve(reference.dynamics, reference.costs, reference.controllers, targets,
                                        state.eta)
@@ -335,15 +344,29 @@ class TrajOpt:
             kept = np.zeros(self.n_conditions, dtype=bool)
             kept[list(result.kept_reference)] = True
             step_mult = np.where(kept, rejected_step_mult(step_mult, self.config.step_size), step_mult)
+        controllers = tuple(result.controllers)
+        if restart.any():
+            controllers = self.restarted(controllers, reference.controllers, restart)
+            step_mult = np.where(restart, self.config.initial_step_mult, step_mult)
+            reference = dataclasses.replace(reference, restarted=restart)
 
-        new_state = TrajOptState(controllers=tuple(result.controllers), eta=result.eta, step_mult=step_mult,
+        new_state = TrajOptState(controllers=controllers, eta=result.eta, step_mult=step_mult,
                                  priors=priors, last=reference)
         metrics = {"kl": result.kl.tolist(), "kl_target": targets.tolist(), "eta": result.eta.tolist(),
                    "step_mult": np.asarray(step_mult).tolist(), "step_rejected": rejected.tolist(),
+                   "exploration_restarted": restart.tolist(),
                    "cstep_backward_passes": np.asarray(result.backward_passes).tolist(), **local.fit.metrics()}
         if warnings:
             metrics["warnings"] = warnings
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
+
+    def restarted(self, controllers, references, restart: np.ndarray) -> tuple[LinearGaussianController, ...]:
+        """Where ``restart``: the reference controller again, its covariance widened by the initial
+        exploration, so that the next models are fitted from samples that excite the system again."""
+        if self._exploration is None:
+            self._exploration = [c.cov for c in initial_controllers(self.config.initial_controller, self.task)]
+        return tuple(LinearGaussianController.from_covariance(ref.K, ref.k, ref.cov + self._exploration[m])
+                     if restart[m] else new for m, (new, ref) in enumerate(zip(controllers, references)))
 
     def adapted_step_mult(self, state: TrajOptState, dynamics, costs) -> np.ndarray:
         """Rescale the step from predicted versus actual improvement of the last C-step."""
@@ -369,6 +392,8 @@ class TrajOpt:
             if state.last.sample_cost is not None:
                 arrays["last/sample_cost"] = np.asarray(state.last.sample_cost, dtype=np.float64)
                 arrays["last/sample_cost_se"] = np.asarray(state.last.sample_cost_se, dtype=np.float64)
+            if state.last.restarted is not None:
+                arrays["last/restarted"] = np.asarray(state.last.restarted, dtype=bool)
         meta = {"algorithm": self.name, "n_conditions": self.n_conditions, "n_priors": len(state.priors),
                 "has_last": state.last is not None}
         return arrays, meta
@@ -391,7 +416,9 @@ class TrajOpt:
                                  sample_cost=require(arrays, "last/sample_cost", (M,))
                                  if "last/sample_cost" in arrays else None,
                                  sample_cost_se=require(arrays, "last/sample_cost_se", (M,))
-                                 if "last/sample_cost" in arrays else None)
+                                 if "last/sample_cost" in arrays else None,
+                                 restarted=require(arrays, "last/restarted", (M,)).astype(bool)
+                                 if "last/restarted" in arrays else None)
         eta = require(arrays, "eta", (M,))
         step_mult = require(arrays, "step_mult", (M,))
         return TrajOptState(controllers=controllers, eta=eta, step_mult=step_mult, priors=priors, last=last)

@@ -19,6 +19,10 @@ class StepSizeConfig:
             samples by this fraction (of |reference cost|), and significantly so, is rejected
             (:func:`rejected_steps`).
         rejection_z: "significantly": by more than this many standard errors of the difference.
+        restart_step_mult: a condition whose multiplier has fallen to this (the models keep promising
+            more than the samples deliver) restarts: its controller is sampled again with the initial
+            exploration added to its covariance, at the initial multiplier. Below ``min_step_mult``:
+            never.
     """
 
     base_kl_step: float = 1.0
@@ -28,6 +32,7 @@ class StepSizeConfig:
     max_ratio: float = 5.0
     max_cost_increase: float = 0.1
     rejection_z: float = 2.0
+    restart_step_mult: float = 0.1
 
     def __post_init__(self) -> None:
         for f in fields(self):
