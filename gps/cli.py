@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Iterator, Sequence
 
 from gps.errors import RunError, RunInterrupted, Terminated, UserError, deferred_interrupts, describe_os_error
-from gps.errors import interrupt_signal
+from gps.errors import interrupt_handlers, interrupt_signal
 
 EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -155,16 +155,8 @@ def _signal_handlers(program: bool) -> Iterator[None]:
     (torch, MuJoCo) can take a second, in which Python has already put back the default
     handlers — a signal then would die by it or print a traceback instead of the true status.
     """
-    try:
-        previous = {number: signal.signal(number, _on_signal) for number in (signal.SIGINT, signal.SIGTERM)}
-    except ValueError:  # not the main thread (an embedding application): leave its signals alone
+    with interrupt_handlers(_on_signal, afterwards=signal.SIG_IGN if program else None):
         yield
-        return
-    try:
-        yield
-    finally:
-        for number, handler in previous.items():
-            signal.signal(number, signal.SIG_IGN if program else handler if handler is not None else signal.SIG_DFL)
 
 
 def _run_command(argv: list[str]) -> int:

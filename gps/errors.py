@@ -66,18 +66,32 @@ def deferred_interrupts() -> Iterator[None]:
     """
     received: list[int] = []
     try:
-        previous = {number: signal.signal(number, lambda number, frame: received.append(number))
-                    for number in (signal.SIGINT, signal.SIGTERM)}
-    except ValueError:  # not the main thread: signals are not ours to hold
+        with interrupt_handlers(lambda number, frame: received.append(number)):
+            yield
+    finally:
+        if received:
+            signal.raise_signal(received[0])  # now handled as it would have been
+
+
+@contextlib.contextmanager
+def interrupt_handlers(handler, afterwards=None) -> Iterator[None]:
+    """Install ``handler`` for SIGINT and SIGTERM while the block runs.
+
+    Afterwards each signal gets ``afterwards`` if given, else the handler it had before (the
+    default one where that was not set from Python). Outside the main thread signals are not
+    ours to change: the block runs with them untouched.
+    """
+    try:
+        previous = {number: signal.signal(number, handler) for number in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:
         yield
         return
     try:
         yield
     finally:
-        for number, handler in previous.items():
-            signal.signal(number, handler if handler is not None else signal.SIG_DFL)
-        if received:
-            signal.raise_signal(received[0])  # now handled as it would have been
+        for number, before in previous.items():
+            signal.signal(number, afterwards if afterwards is not None else before if before is not None
+                          else signal.SIG_DFL)
 
 
 def describe_os_error(error: OSError) -> str:
