@@ -63,7 +63,7 @@ from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_a
 from gps.algorithms.global_policy import (GlobalPolicyAlgorithm, GlobalPolicyConfig, controller_targets,
                                           linearize_global_policy, policy_inputs, row_time_steps, stream_seed)
 from gps.algorithms.initial import InitialControllerConfig, initial_controllers
-from gps.algorithms.traj_opt import LastIteration, controller_step_mult, kept_reference_warnings, sample_costs
+from gps.algorithms.traj_opt import LastIteration, controller_step_mult, model_and_cstep_metrics, sample_costs
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.mixture_prior import NormalisedMixture
@@ -411,10 +411,7 @@ class BADMM(GlobalPolicyAlgorithm):
                    "step_mult": np.asarray(step_mult).tolist(), "cstep_backward_passes": backward_passes.tolist(),
                    "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.sum(axis=1).tolist(),
                    "kl_policy_mean": kl_policy_mean.sum(axis=1).tolist(),
-                   "policy_weight": policy_weight.tolist(), **fit.metrics()}
-        warnings = list(fit.warnings) + kept_reference_warnings(kept_reference)
-        if warnings:
-            metrics["warnings"] = warnings
+                   "policy_weight": policy_weight.tolist(), **model_and_cstep_metrics(fit, kept_reference)}
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
     def cstep(self, dynamics, cost: QuadraticCost, previous: LinearGaussianController, kl_target: float,

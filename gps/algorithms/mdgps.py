@@ -22,7 +22,7 @@ from gps.algorithms.global_policy import (POLICY_FILE, GlobalPolicyAlgorithm, Gl
                                           controller_targets, linearize_global_policy, load_policy_into,
                                           policy_inputs, row_time_steps, stream_seed)
 from gps.algorithms.initial import InitialControllerConfig, initial_controllers
-from gps.algorithms.traj_opt import fit_local_models, kept_reference_warnings, laplace_costs
+from gps.algorithms.traj_opt import fit_local_models, laplace_costs, model_and_cstep_metrics
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
@@ -168,10 +168,8 @@ class MDGPS(GlobalPolicyAlgorithm):
         metrics = {"kl": result.kl.tolist(), "kl_target": targets.tolist(), "eta": result.eta.tolist(),
                    "step_mult": np.asarray(step_mult).tolist(),
                    "cstep_backward_passes": np.asarray(result.backward_passes).tolist(),
-                   "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.tolist(), **local.fit.metrics()}
-        warnings = list(local.fit.warnings) + kept_reference_warnings(result.kept_reference)
-        if warnings:
-            metrics["warnings"] = warnings
+                   "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.tolist(),
+                   **model_and_cstep_metrics(local.fit, result.kept_reference)}
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
     def sstep(self, trainer: PolicyTrainer, policy: GlobalPolicy, inputs, samples, controllers, iteration: int,

@@ -118,9 +118,13 @@ def keep_rejected(reference: LastIteration, last: LastIteration, rejected: np.nd
                          sample_cost_se=np.where(rejected, last.sample_cost_se, reference.sample_cost_se))
 
 
-def kept_reference_warnings(kept_reference: dict[int, str]) -> list[str]:
-    """One warning line per condition whose C-step kept its reference controller."""
-    return [f"condition {m}: kept its reference controller: {reason}" for m, reason in sorted(kept_reference.items())]
+def model_and_cstep_metrics(fit: "ModelFit", kept_reference: dict[int, str]) -> dict:
+    """What every algorithm records of its model fit and C-step: the fit's per-condition figures, and
+    ``warnings`` (only when there are any) for models that failed their check and for conditions
+    whose C-step kept its reference controller."""
+    warnings = list(fit.warnings) + [f"condition {m}: kept its reference controller: {reason}"
+                                     for m, reason in sorted(kept_reference.items())]
+    return {**fit.metrics(), **({"warnings": warnings} if warnings else {})}
 
 
 def laplace_costs(dynamics, controllers, costs) -> np.ndarray:
@@ -203,11 +207,6 @@ class DynamicsFitter:
 
     def empty_priors(self, n_conditions: int) -> tuple[DynamicsPrior, ...]:
         return tuple(DynamicsPrior(self.config) for _ in range(n_conditions if self.per_condition else 1))
-
-    def update(self, priors: tuple[DynamicsPrior, ...], samples: list[SampleBatch], seed: int, iteration: int):
-        """New priors and dynamics (one per condition) from this iteration's samples, unchecked."""
-        fit = self.fit(priors, samples, seed, iteration)
-        return fit.priors, fit.dynamics
 
     def fit(self, priors: tuple[DynamicsPrior, ...], samples: list[SampleBatch], seed: int, iteration: int,
             controllers: Sequence[LinearGaussianController] | None = None) -> ModelFit:
@@ -339,7 +338,6 @@ class TrajOpt:
         result = self.config.lqr.solve(reference.dynamics, reference.costs, reference.controllers, targets,
                                        state.eta)
         seconds["cstep"] = time.perf_counter() - started
-        warnings = list(local.fit.warnings) + kept_reference_warnings(result.kept_reference)
         if result.kept_reference:  # no step could be taken: try a smaller one next time
             kept = np.zeros(self.n_conditions, dtype=bool)
             kept[list(result.kept_reference)] = True
@@ -355,9 +353,8 @@ class TrajOpt:
         metrics = {"kl": result.kl.tolist(), "kl_target": targets.tolist(), "eta": result.eta.tolist(),
                    "step_mult": np.asarray(step_mult).tolist(), "step_rejected": rejected.tolist(),
                    "exploration_restarted": restart.tolist(),
-                   "cstep_backward_passes": np.asarray(result.backward_passes).tolist(), **local.fit.metrics()}
-        if warnings:
-            metrics["warnings"] = warnings
+                   "cstep_backward_passes": np.asarray(result.backward_passes).tolist(),
+                   **model_and_cstep_metrics(local.fit, result.kept_reference)}
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
     def restarted(self, controllers, references, restart: np.ndarray) -> tuple[LinearGaussianController, ...]:

@@ -202,13 +202,13 @@ def deviation_problem(dynamics: DynamicsBatch, cost: CostBatch, reference: Contr
     cost_tilde = homogeneous_cost(cost.C, cost.c, dX)
     reference_gains = np.concatenate([reference.K, reference.k[..., None]], axis=-1)  # (B, T, dU, n)
     F_tilde[..., :n] += F_tilde[..., n:] @ reference_gains
-    # Mᵀ C̃ M by blocks: C'_su = C_su + Gᵀ C_uu, C'_ss = C_ss + C_su G + Gᵀ C_us + Gᵀ C_uu G.
+    # Mᵀ C̃ M by blocks, G = [K̄ k̄]: C'_su = C_su + Gᵀ C_uu, C'_ss = C_ss + C_su G + (C_su G)ᵀ + Gᵀ C_uu G.
     gains_T = np.swapaxes(reference_gains, -1, -2)
-    uu_times_gains = cost_tilde[..., n:, n:] @ reference_gains  # C_uu G, (B, T, dU, n)
+    su_times_gains = cost_tilde[..., :n, n:] @ reference_gains
     su = cost_tilde[..., :n, n:] + gains_T @ cost_tilde[..., n:, n:]
-    ss = cost_tilde[..., :n, :n] + cost_tilde[..., :n, n:] @ reference_gains
-    ss += np.swapaxes(ss, -1, -2) - cost_tilde[..., :n, :n] + gains_T @ uu_times_gains
-    cost_tilde[..., :n, :n] = 0.5 * (ss + np.swapaxes(ss, -1, -2))
+    ss = (cost_tilde[..., :n, :n] + su_times_gains + np.swapaxes(su_times_gains, -1, -2)
+          + gains_T @ cost_tilde[..., n:, n:] @ reference_gains)
+    cost_tilde[..., :n, :n] = 0.5 * (ss + np.swapaxes(ss, -1, -2))  # symmetric up to rounding in the last term
     cost_tilde[..., :n, n:] = su
     cost_tilde[..., n:, :n] = np.swapaxes(su, -1, -2)
     return DeviationProblem(F_tilde=F_tilde, cost_tilde=cost_tilde, kl_precision=reference.inv_cov,
