@@ -15,6 +15,7 @@ from gps.costs.action import ActionCost, ActionCostConfig
 from gps.costs.state import StateCost, StateCostConfig
 from gps.costs.sum import WeightedSumCost
 from gps.samples import SampleBatch, StateLayout
+from gps.task import Metric
 
 
 @dataclass(frozen=True)
@@ -101,6 +102,7 @@ class PointMassTaskConfig:
         position_weight: weight of the position term (l2 + l1 penalty).
         velocity_weight: weight on the final velocity.
         final_weight: multiplier of the last step's cost.
+        success_distance: a sample succeeds when it ends closer than this to the origin, m.
     """
 
     system: PointMassConfig = PointMassConfig()
@@ -110,10 +112,13 @@ class PointMassTaskConfig:
     position_weight: float = 1.0
     velocity_weight: float = 0.1
     final_weight: float = 10.0
+    success_distance: float = 0.05
 
     def __post_init__(self) -> None:
         if self.samples_per_condition < 1:
             raise ValueError(f"samples_per_condition must be at least 1, got {self.samples_per_condition}")
+        if not 0 < self.success_distance < float("inf"):
+            raise ValueError(f"success_distance must be a positive number of metres, got {self.success_distance}")
 
     def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
               initial_joint_noise: float = 0.0) -> "PointMassTask":
@@ -136,11 +141,18 @@ class PointMassTaskConfig:
 
 
 class PointMassTask:
-    """The point-mass agent with its cost (the task protocol of ``gps.task``)."""
+    """The point-mass agent with its cost (the task protocol of ``gps.task``; it plots its paths)."""
+
+    path_label = "point-mass"
+    image_shape = None  # no camera
 
     def __init__(self, config: PointMassTaskConfig) -> None:
         self.config = config
         self.agent = PointMassAgent(config.system)
+        self.layout = self.agent.layout
+        self.metric_specs = (Metric("final_distance", "final distance", "m", "dist",
+                                    threshold=config.success_distance, log_scale=True),)
+        self.success_parameters = {"success_distance": config.success_distance}
         d = config.system.dim
         self.samples_per_condition = config.samples_per_condition
         self.noise_smoothing = config.noise_smoothing
@@ -163,14 +175,26 @@ class PointMassTask:
         """Acceleration per unit force, 1/mass, (dU,)."""
         return np.full(self.agent.dU, 1.0 / self.config.system.mass)
 
-    def final_distance(self, samples: SampleBatch) -> np.ndarray:
-        return np.linalg.norm(samples.state("joint_pos")[:, -1], axis=-1)
+    def metrics(self, samples: SampleBatch) -> dict[str, np.ndarray]:
+        """``final_distance``: distance from the origin at the last step, metres, (N,)."""
+        return {"final_distance": _final_distance(samples)}
 
-    def end_effector_path(self, samples: SampleBatch, condition: int) -> np.ndarray:
+    def success(self, samples: SampleBatch) -> np.ndarray:
+        """The sample ends within ``success_distance`` of the origin, bool (N,)."""
+        return _final_distance(samples) < self.config.success_distance
+
+    def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
+        """The mass's positions, padded with zeros to 3D, (N, T, 3), metres."""
         positions = samples.state("joint_pos")
         path = np.zeros(positions.shape[:2] + (3,))
         path[..., : min(3, positions.shape[-1])] = positions[..., :3]
         return path
 
-    def target(self, condition: int) -> np.ndarray:
+    def plotted_goal(self, condition: int) -> np.ndarray:
+        """The origin, (3,)."""
         return np.zeros(3)
+
+
+def _final_distance(samples: SampleBatch) -> np.ndarray:
+    """Distance of the mass from the origin at the last step, metres, (N,)."""
+    return np.linalg.norm(samples.state("joint_pos")[:, -1], axis=-1)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +13,8 @@ from gps.algorithms.global_policy import POLICY_FILE, load_policy_into
 from gps.errors import UserError, describe_os_error
 from gps.experiment import ExperimentConfig
 from gps.io import atomic_write_json, check_can_create
-from gps.runner import SUCCESS_DISTANCE, checkpoint_path, read_run
+from gps.runner import checkpoint_path, read_run
+from gps.task import RendersVideo, Task, task_figures
 from gps.threads import single_threaded
 
 EVAL_FILE = "eval.json"
@@ -47,10 +49,15 @@ def load_trained_policy(run_dir: Path, config: ExperimentConfig, iteration: int,
     return load_policy_into(policy, path)
 
 
-def _summary(distances: np.ndarray, costs: np.ndarray) -> dict:
-    return {"episodes": int(distances.size), "success_rate": float(np.mean(distances < SUCCESS_DISTANCE)),
-            "mean_final_distance": float(distances.mean()), "max_final_distance": float(distances.max()),
-            "mean_cost": float(costs.mean())}
+def _summary(task: Task, metrics: dict[str, np.ndarray], success: np.ndarray, costs: np.ndarray) -> dict:
+    """Episodes, success rate, mean and max of each metric, and mean cost of some episodes."""
+    summary = {"episodes": int(success.size), "success_rate": float(success.mean())}
+    for metric in task.metric_specs:
+        values = metrics[metric.name]
+        summary[f"mean_{metric.name}"] = float(values.mean())
+        summary[f"max_{metric.name}"] = float(values.max())
+    summary["mean_cost"] = float(costs.mean())
+    return summary
 
 
 def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, seed: int = 0,
@@ -66,8 +73,9 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
         video: if given, an ``.mp4`` or ``.gif`` of every episode rendered offscreen.
         camera: the camera of the video (default: the task's).
     Returns:
-        The evaluation record: per condition and overall success rate (final distance < 0.05 m),
-        mean and max final distance (m), mean cost.
+        The evaluation record: per condition and overall the task's success rate, the mean and max
+        of each of its metrics (``mean_<metric>``, ``max_<metric>``) and the mean cost; ``metrics``
+        describes the metrics, and the task's success parameters are recorded alongside.
     """
     run_dir = Path(run_dir)
     config, iteration = load_run(run_dir)
@@ -86,27 +94,30 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
     policy = load_trained_policy(run_dir, config, iteration, task)
     rollout_policy = ObservingPolicy(policy, observed_indices(task.agent.layout, config.algorithm.policy.observed_state))
     agent = task.agent
-    batches, distances, costs = [], [], []
+    batches = []
     with single_threaded():
         for condition in range(agent.n_conditions):
-            batch = agent.sample(rollout_policy, condition, np.zeros((1, agent.T, agent.dU)))
-            batches.append(batch)
-            distances.append(float(task.final_distance(batch)[0]))
-            costs.append(float(task.cost.evaluate(batch).l.sum()))
-    distances_by_condition = np.array(distances).reshape(-1, episodes)
-    costs_by_condition = np.array(costs).reshape(-1, episodes)
+            batches.append(agent.sample(rollout_policy, condition, np.zeros((1, agent.T, agent.dU))))
+    figures = [task_figures(task, batch) for batch in batches]
+    # Condition c of the built task is base condition c // episodes, repeat c % episodes.
+    metrics = {metric.name: np.concatenate([f[metric.name] for f, _ in figures]).reshape(-1, episodes)
+               for metric in task.metric_specs}
+    success = np.concatenate([s for _, s in figures]).reshape(-1, episodes)
+    costs = np.array([float(task.cost.evaluate(batch).l.sum()) for batch in batches]).reshape(-1, episodes)
     record = {
         "run": str(run_dir), "iteration": iteration, "conditions": conditions, "episodes_per_condition": episodes,
-        "seed": seed, "initial_joint_noise": initial_joint_noise, "success_distance": SUCCESS_DISTANCE,
-        "per_condition": [_summary(d, c) for d, c in zip(distances_by_condition, costs_by_condition)],
-        "overall": _summary(distances_by_condition.ravel(), costs_by_condition.ravel()),
+        "seed": seed, "initial_joint_noise": initial_joint_noise, **task.success_parameters,
+        "metrics": [dataclasses.asdict(metric) for metric in task.metric_specs],
+        "per_condition": [_summary(task, {name: values[m] for name, values in metrics.items()}, success[m], costs[m])
+                          for m in range(success.shape[0])],
+        "overall": _summary(task, {name: values.ravel() for name, values in metrics.items()}, success.ravel(),
+                            costs.ravel()),
     }
     if video is not None:
-        writer = getattr(task, "write_video", None)
-        if writer is None:
+        if not isinstance(task, RendersVideo):
             raise UserError(f"task {config.task_name!r} cannot render videos")
         try:
-            writer(batches, list(range(agent.n_conditions)), Path(video), camera=camera)
+            task.write_video(batches, list(range(agent.n_conditions)), Path(video), camera=camera)
         except ValueError as error:
             raise UserError(f"--video: {error}") from None
         except OSError as error:

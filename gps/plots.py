@@ -1,4 +1,4 @@
-"""PNG curves of a run: cost and final distance against iteration, end-effector paths."""
+"""PNG curves of a run: cost, success rate and the task's metrics against iteration; paths of a task point."""
 
 from __future__ import annotations
 
@@ -6,6 +6,8 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+
+from gps.task import Metric
 
 
 def _pyplot():
@@ -25,14 +27,18 @@ def _save(fig, path: Path) -> None:
     tmp.replace(path)
 
 
-def plot_curves(records: Sequence[dict], plots_dir: Path, success_distance: float = 0.05) -> None:
-    """Write ``cost.png`` and ``final_distance.png`` from ``metrics.jsonl`` records."""
+def plot_curves(records: Sequence[dict], plots_dir: Path, metrics: Sequence[Metric] = ()) -> None:
+    """Write ``cost.png``, ``success_rate.png`` and one ``<metric>.png`` per task metric from
+    ``metrics.jsonl`` records, one line per condition (and the global policy's mean, when recorded)."""
     if not records:
         return
     plt = _pyplot()
     iterations = np.array([r["iteration"] for r in records])
-    for key, label, filename in (("cost", "mean total cost", "cost.png"),
-                                 ("final_distance", "final distance [m]", "final_distance.png")):
+    curves = [("cost", "mean total cost", None, False), ("success_rate", "success rate", None, False)]
+    curves += [(m.name, f"{m.label} [{m.unit}]" if m.unit else m.label, m.threshold, m.log_scale) for m in metrics]
+    for key, label, threshold, log_scale in curves:
+        if not all(key in r for r in records):  # a run older than the key
+            continue
         values = np.array([r[key] for r in records], dtype=float)  # (iterations, M)
         fig, ax = plt.subplots(figsize=(6, 4))
         for m in range(values.shape[1]):
@@ -41,46 +47,46 @@ def plot_curves(records: Sequence[dict], plots_dir: Path, success_distance: floa
         if all(policy_key in r for r in records):
             policy = np.array([r[policy_key] for r in records], dtype=float)
             ax.plot(iterations, policy.mean(axis=1), "k--", label="global policy (mean)")
-        if key == "final_distance":
-            ax.axhline(success_distance, color="grey", linestyle=":", label=f"{success_distance} m")
-            ax.set_yscale("log")
-        elif np.all(values > 0):
+        if threshold is not None:
+            ax.axhline(threshold, color="grey", linestyle=":", label=f"success threshold {threshold:g}")
+        if (key == "cost" or log_scale) and np.all(values > 0):
             ax.set_yscale("log")
         ax.set_xlabel("iteration")
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
         fig.tight_layout()
-        _save(fig, plots_dir / filename)
+        _save(fig, plots_dir / f"{key}.png")
         plt.close(fig)
 
 
-def plot_end_effector_paths(paths: Sequence[np.ndarray], targets: Sequence[np.ndarray], plots_dir: Path,
-                            iteration: int) -> None:
-    """Write ``ee_paths.png``: top (x–y) and side (x–z) views of each condition's samples.
+def plot_task_paths(paths: Sequence[np.ndarray], goals: Sequence[np.ndarray], plots_dir: Path,
+                    iteration: int, label: str) -> None:
+    """Write ``paths.png``: top (x–y) and side (x–z) views of each condition's samples.
 
     Args:
-        paths: per condition, world positions of the end effector, (N, T, 3), metres.
-        targets: per condition, the target position, (3,), metres.
+        paths: per condition, world positions of the task's plotted point, (N, T, 3), metres.
+        goals: per condition, where the point should end, (3,), metres.
+        label: what the point is, for the title (e.g. ``"end-effector"``).
     """
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for m, (path, target) in enumerate(zip(paths, targets)):
+    for m, (path, goal) in enumerate(zip(paths, goals)):
         colour = colours[m % len(colours)]
         for view, (i, j) in zip(axes, ((0, 1), (0, 2))):
             for n in range(path.shape[0]):
                 view.plot(path[n, :, i], path[n, :, j], color=colour, alpha=0.6, linewidth=1,
                           label=f"condition {m}" if n == 0 else None)
             view.plot(path[:, 0, i], path[:, 0, j], "o", color=colour, markersize=4)
-            view.plot(target[i], target[j], "*", color=colour, markersize=14, markeredgecolor="k")
+            view.plot(goal[i], goal[j], "*", color=colour, markersize=14, markeredgecolor="k")
     for view, (xlabel, ylabel) in zip(axes, (("x [m]", "y [m]"), ("x [m]", "z [m]"))):
         view.set_xlabel(xlabel)
         view.set_ylabel(ylabel)
         view.set_aspect("equal", adjustable="datalim")
         view.grid(True, alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"end-effector paths, iteration {iteration} (o start, * target)")
+    fig.suptitle(f"{label} paths, iteration {iteration} (o start, * goal)")
     fig.tight_layout()
-    _save(fig, plots_dir / "ee_paths.png")
+    _save(fig, plots_dir / "paths.png")
     plt.close(fig)

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import contextlib
 import sys
-from typing import Iterator
+from typing import Iterator, Sequence
 
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
+
+from gps.task import Metric
 
 
 class ProgressDisplay:
@@ -30,28 +33,36 @@ class ProgressDisplay:
         with self.console.status(text, spinner="dots"):
             yield
 
-    def iteration(self, record: dict) -> None:
-        """Show one ``metrics.jsonl`` record: its table (unless quiet), then its warnings (always)."""
+    def iteration(self, record: dict, metrics: Sequence[Metric] = ()) -> None:
+        """Show one ``metrics.jsonl`` record: its table (unless quiet), then its warnings (always).
+
+        Args:
+            metrics: the task's metrics, shown per condition (and the global policy's, when recorded).
+        """
         if not self.quiet:
-            self.console.print(self._iteration_table(record))
+            self.console.print(self._iteration_table(record, metrics))
         for warning in record.get("warnings", []):
             self.warning(f"iteration {record['iteration']}: {warning}")
 
-    def _iteration_table(self, record: dict) -> Table:
+    def _iteration_table(self, record: dict, metrics: Sequence[Metric]) -> Table:
         seconds = record["seconds"]
         title = (f"iteration {record['iteration']} · {record['episodes_total']} episodes · "
                  + " ".join(f"{name} {value:.2f}s" for name, value in seconds.items()))
         table = Table(title=title, title_justify="left", show_edge=False, pad_edge=False)
-        for column in ("cond", "cost", "dist [m]", "kl/target", "eta", "step"):
+        shown = [m for m in metrics if m.name in record]
+        policy = [m for m in shown if f"policy_{m.name}" in record]
+        columns = ["cond", "cost", *(_header(m) for m in shown)]
+        columns += ["success"] if "success_rate" in record else []
+        columns += ["kl/target", "eta", "step", *(f"policy {_header(m)}" for m in policy)]
+        for column in columns:
             table.add_column(column, justify="right")
-        if "policy_final_distance" in record:
-            table.add_column("policy dist [m]", justify="right")
         for m, cost in enumerate(record["cost"]):
-            row = [str(m), f"{cost:.2f}", f"{record['final_distance'][m]:.4f}",
-                   f"{record['kl'][m]:.1f}/{record['kl_target'][m]:.1f}", f"{record['eta'][m]:.2g}",
-                   f"{record['step_mult'][m]:.2g}"]
-            if "policy_final_distance" in record:
-                row.append(f"{record['policy_final_distance'][m]:.4f}")
+            row = [str(m), f"{cost:.2f}", *(f"{record[metric.name][m]:.4f}" for metric in shown)]
+            if "success_rate" in record:
+                row.append(f"{100 * record['success_rate'][m]:.0f} %")
+            row += [f"{record['kl'][m]:.1f}/{record['kl_target'][m]:.1f}", f"{record['eta'][m]:.2g}",
+                    f"{record['step_mult'][m]:.2g}"]
+            row += [f"{record[f'policy_{metric.name}'][m]:.4f}" for metric in policy]
             table.add_row(*row)
         return table
 
@@ -60,17 +71,29 @@ class ProgressDisplay:
         print(f"gps: warning: {text}", file=sys.stderr)
 
     def evaluation(self, record: dict) -> None:
-        """Show a ``gps eval`` record: per condition and overall success and distances."""
+        """Show a ``gps eval`` record: per condition and overall the success rate, the mean and max
+        of each of the task's metrics (named in ``record["metrics"]``) and the mean cost."""
         if self.quiet:
             return
         table = Table(title=f"global policy at iteration {record['iteration']}, {record['conditions']} conditions, "
                             f"{record['episodes_per_condition']} episode(s) each", title_justify="left",
                       show_edge=False, pad_edge=False)
-        for column in ("condition", "success", "mean dist [m]", "max dist [m]", "cost"):
+        metrics = [Metric(**spec) for spec in record["metrics"]]
+        columns = ["condition", "success"]
+        for metric in metrics:
+            columns += [f"mean {_header(metric)}", f"max {_header(metric)}"]
+        for column in columns + ["cost"]:
             table.add_column(column, justify="right")
         rows = [(str(m), summary) for m, summary in enumerate(record["per_condition"])]
         rows.append(("all", record["overall"]))
         for name, summary in rows:
-            table.add_row(name, f"{100 * summary['success_rate']:.0f} %", f"{summary['mean_final_distance']:.4f}",
-                          f"{summary['max_final_distance']:.4f}", f"{summary['mean_cost']:.2f}")
+            cells = [name, f"{100 * summary['success_rate']:.0f} %"]
+            for metric in metrics:
+                cells += [f"{summary[f'mean_{metric.name}']:.4f}", f"{summary[f'max_{metric.name}']:.4f}"]
+            table.add_row(*cells, f"{summary['mean_cost']:.2f}")
         self.console.print(table)
+
+
+def _header(metric: Metric) -> str:
+    """A metric's table header: its short name and unit, e.g. ``dist [m]``."""
+    return escape(f"{metric.column} [{metric.unit}]" if metric.unit else metric.column)  # "[m]" is not markup

@@ -27,17 +27,16 @@ from gps.experiment import ExperimentConfig, config_from_json
 from gps.io import append_jsonl, atomic_write_json, check_writable, is_temporary, load_json, read_jsonl
 from gps.io import remove_temporaries
 from gps.noise import make_noise
-from gps.plots import plot_curves, plot_end_effector_paths
+from gps.plots import plot_curves, plot_task_paths
 from gps.progress import ProgressDisplay
 from gps.samples import SampleBatch
-from gps.task import Task
+from gps.task import PlotsPaths, Task, TimesRendering, condition_means
 from gps.threads import single_threaded
 
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.jsonl"
 CHECKPOINT_DIR = "checkpoints"
 ITERATION_FILE = "iteration.json"
-SUCCESS_DISTANCE = 0.05  # metres
 KEEP_CHECKPOINTS = 2  # the latest ones; resuming needs only the last (~4 MB per arm condition each)
 MIN_STEPS = 2  # the dynamics are fitted on (x_t, u_t, x_{t+1}): an episode needs two steps at least
 
@@ -109,7 +108,8 @@ class Run:
         """Run iterations ``start .. stop-1``, appending one metrics line per completed iteration."""
         for iteration in range(start, stop):
             started = time.perf_counter()
-            rendering_before = getattr(self.task.agent, "rendering_seconds", None)
+            timed = isinstance(self.task.agent, TimesRendering)
+            rendering_before = self.task.agent.rendering_seconds if timed else 0.0
             with self.display.phase(f"iteration {iteration}: sampling"), single_threaded():
                 samples = self.sample(state, iteration)
             sampling_seconds = time.perf_counter() - started
@@ -119,9 +119,9 @@ class Run:
                 state, report = self.algorithm.iterate(state, samples, iteration, self.config.seed)
             episodes_total += sum(batch.N for batch in samples)
             steps_total += sum(batch.N * batch.T for batch in samples)
-            final_distance = [float(self.task.final_distance(batch).mean()) for batch in samples]
+            figures = condition_means(self.task, samples)  # the task's metrics and success_rate per condition
             seconds = {"sampling": sampling_seconds, **report.seconds}
-            if rendering_before is not None and self.task.agent.rendering_seconds > rendering_before:
+            if timed and self.task.agent.rendering_seconds > rendering_before:
                 # part of "sampling": the camera images of the rollouts
                 seconds = {"sampling": sampling_seconds,
                            "rendering": self.task.agent.rendering_seconds - rendering_before, **report.seconds}
@@ -137,7 +137,7 @@ class Run:
                 "episodes_total": episodes_total,
                 "env_steps_total": steps_total,
                 "cost": [float(c) for c in report.sample_cost],
-                "final_distance": final_distance,
+                **figures,
                 **report.metrics,
                 **policy_metrics,
             }
@@ -150,26 +150,28 @@ class Run:
             record["seconds"] = {k: round(float(v), 4) for k, v in seconds.items()}
             append_jsonl(self.run_dir / METRICS_FILE, record)
             self.prune_checkpoints(iteration)
-            self.display.iteration(record)
+            self.display.iteration(record, self.task.metric_specs)
             with deferred_interrupts():  # the first call imports matplotlib's extension modules
                 self.write_plots(samples, iteration)
 
     def evaluate_policy(self, policy) -> dict:
-        """Noiseless rollouts of the global policy, one per training condition."""
+        """Noiseless rollouts of the global policy, one per training condition: per condition
+        ``policy_<metric>`` for each of the task's metrics, ``policy_cost`` and ``policy_success_rate``."""
         agent = self.task.agent
-        distances, costs = [], []
-        for condition in range(agent.n_conditions):
-            batch = agent.sample(policy, condition, np.zeros((1, agent.T, agent.dU)))
-            distances.append(float(self.task.final_distance(batch)[0]))
-            costs.append(float(self.task.cost.evaluate(batch).l.sum()))
-        return {"policy_final_distance": distances, "policy_cost": costs}
+        batches = [agent.sample(policy, condition, np.zeros((1, agent.T, agent.dU)))
+                   for condition in range(agent.n_conditions)]
+        figures = condition_means(self.task, batches, prefix="policy_")
+        success_rate = figures.pop("policy_success_rate")
+        costs = [float(self.task.cost.evaluate(batch).l.sum()) for batch in batches]
+        return {**figures, "policy_cost": costs, "policy_success_rate": success_rate}
 
     def write_plots(self, samples: list[SampleBatch], iteration: int) -> None:
         plots_dir = self.run_dir / "plots"
-        plot_curves(read_jsonl(self.run_dir / METRICS_FILE), plots_dir, SUCCESS_DISTANCE)
-        paths = [self.task.end_effector_path(batch, m) for m, batch in enumerate(samples)]
-        targets = [self.task.target(m) for m in range(len(samples))]
-        plot_end_effector_paths(paths, targets, plots_dir, iteration)
+        plot_curves(read_jsonl(self.run_dir / METRICS_FILE), plots_dir, self.task.metric_specs)
+        if isinstance(self.task, PlotsPaths):
+            paths = [self.task.plotted_paths(batch, m) for m, batch in enumerate(samples)]
+            goals = [self.task.plotted_goal(m) for m in range(len(samples))]
+            plot_task_paths(paths, goals, plots_dir, iteration, self.task.path_label)
 
 
 def _non_finite_key(record: dict) -> str | None:

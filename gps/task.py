@@ -1,14 +1,61 @@
-"""The protocols between the algorithms and whatever simulates the robot."""
+"""The protocols between the algorithms and whatever simulates the robot and defines the task.
+
+``gps`` knows a task only through these protocols: an agent that rolls out policies, a cost, a
+named state layout, a success test and a set of named per-sample figures (:class:`Metric`). What
+a task may do besides — render camera images, write a video, plot paths of a tracked point — it
+declares explicitly (``Task.image_shape``, and the capability protocols :class:`RendersVideo`,
+:class:`PlotsPaths`, :class:`TimesRendering` checked with ``isinstance``).
+"""
 
 from __future__ import annotations
 
-from typing import Protocol
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
 from gps.costs.base import Cost
 from gps.policy import Policy
 from gps.samples import SampleBatch, StateLayout
+
+#: The condition sets a task config builds: its training conditions, its held-out ones, or both.
+CONDITION_SETS = ("train", "test", "all")
+
+
+@dataclass(frozen=True)
+class Metric:
+    """A per-sample figure a task reports: a ``metrics.jsonl`` key, a table column, a plot.
+
+    Args:
+        name: its key in ``metrics.jsonl`` and ``eval.json`` (an identifier).
+        label: words for a plot axis.
+        unit: its unit, e.g. ``"m"``.
+        column: a short table header.
+        threshold: the value the task's success test compares it with, drawn on its plot; None if none.
+        log_scale: plot it on a logarithmic axis (for positive figures spanning decades).
+    """
+
+    name: str
+    label: str
+    unit: str
+    column: str
+    threshold: float | None = None
+    log_scale: bool = False
+
+    def __post_init__(self) -> None:
+        for field_name in ("name", "label", "column"):
+            value = getattr(self, field_name)
+            if not isinstance(value, str) or not value:
+                raise ValueError(f"Metric.{field_name} must be a non-empty string, got {value!r}")
+        if not self.name.isidentifier():
+            raise ValueError(f"Metric.name must be an identifier (a metrics key), got {self.name!r}")
+        if not isinstance(self.unit, str):
+            raise ValueError(f"Metric.unit must be a string, got {self.unit!r}")
+        if self.threshold is not None and not (isinstance(self.threshold, (int, float))
+                                               and math.isfinite(self.threshold)):
+            raise ValueError(f"Metric.threshold must be a finite number or None, got {self.threshold!r}")
 
 
 class Agent(Protocol):
@@ -29,12 +76,30 @@ class Agent(Protocol):
 
 
 class Task(Protocol):
-    """An agent with its cost and its conditions, as the runner and algorithms see it."""
+    """An agent with its conditions, cost, success test and figures, as the runner and algorithms see it.
+
+    Attributes:
+        agent: rolls out the task's conditions (``agent.n_conditions`` of them, in the order the
+            task config's ``build`` chose: training, held-out or both).
+        cost: the cost of a sample batch, with its quadratic expansion.
+        layout: names the slices of the state x (the agent's layout).
+        samples_per_condition: rollouts per condition per iteration.
+        noise_smoothing: σ of the temporal noise filter, in control steps.
+        metric_specs: the figures ``metrics`` returns, in order.
+        success_parameters: JSON-ready parameters of the success test (reach: the success
+            distance), recorded with an evaluation.
+        image_shape: (C, H, W) of the camera images the agent passes to a policy, or None when it
+            renders none.
+    """
 
     agent: Agent
     cost: Cost
+    layout: StateLayout
     samples_per_condition: int
-    noise_smoothing: float  # σ of the temporal noise filter, in control steps
+    noise_smoothing: float
+    metric_specs: tuple[Metric, ...]
+    success_parameters: Mapping[str, float]
+    image_shape: tuple[int, int, int] | None
 
     def initial_state(self, condition: int) -> np.ndarray:
         """The condition's initial state x_0, (dX,)."""
@@ -49,14 +114,93 @@ class Task(Protocol):
         double-integrator model of the initial LQR controller."""
         ...
 
-    def final_distance(self, samples: SampleBatch) -> np.ndarray:
-        """Distance in metres from the end effector to the target at the last step, (N,)."""
+    def success(self, samples: SampleBatch) -> np.ndarray:
+        """Whether each sample achieved the task, bool (N,)."""
         ...
 
-    def end_effector_path(self, samples: SampleBatch, condition: int) -> np.ndarray:
-        """World positions of the end-effector's centre point, (N, T, 3), metres."""
+    def metrics(self, samples: SampleBatch) -> dict[str, np.ndarray]:
+        """The task's figures of each sample, ``{metric.name: (N,)}`` for every entry of ``metric_specs``."""
         ...
 
-    def target(self, condition: int) -> np.ndarray:
-        """The condition's target position in the world, (3,), metres."""
+
+class TaskConfig(Protocol):
+    """A task's typed configuration (``hyperparams/<task>.py``'s ``task``): builds the task."""
+
+    def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
+              initial_joint_noise: float = 0.0) -> Task:
+        """The task on one of ``CONDITION_SETS``; each condition repeated ``episodes`` times, repeats
+        after the first starting at joint angles perturbed by N(0, initial_joint_noise²), drawn from ``seed``."""
         ...
+
+
+@runtime_checkable
+class RendersVideo(Protocol):
+    """A task that can render rollouts offscreen and write them as a video."""
+
+    def write_video(self, batches: list[SampleBatch], conditions: list[int], path: Path,
+                    camera: str | None = None) -> Path:
+        """Write every rollout of ``batches`` (sampled from ``conditions``) one after another to
+        ``path`` (``.mp4`` or ``.gif``); ValueError for an unknown camera or a bad path."""
+        ...
+
+
+@runtime_checkable
+class PlotsPaths(Protocol):
+    """A task with a point worth plotting along its rollouts (the arm's tool centre, a point mass).
+
+    Attributes:
+        path_label: what the point is, for the plot's title, e.g. ``"end-effector"``.
+    """
+
+    path_label: str
+
+    def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
+        """World positions of the point along each rollout, (N, T, 3), metres."""
+        ...
+
+    def plotted_goal(self, condition: int) -> np.ndarray:
+        """Where the point should end up in the condition, (3,), metres."""
+        ...
+
+
+@runtime_checkable
+class TimesRendering(Protocol):
+    """An agent that counts the seconds it spends rendering camera images during rollouts."""
+
+    rendering_seconds: float
+
+
+def task_figures(task: Task, samples: SampleBatch) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The task's metrics ``{name: float (N,)}`` and success bool (N,) of a batch, checked.
+
+    Raises:
+        ValueError: the task returned other metrics than it declares, or arrays of the wrong shape.
+    """
+    figures = task.metrics(samples)
+    names = [metric.name for metric in task.metric_specs]
+    if list(figures) != names:
+        raise ValueError(f"the task's metrics returned {list(figures)}, but it declares {names}")
+    checked = {}
+    for name, values in figures.items():
+        values = np.asarray(values, dtype=np.float64)
+        if values.shape != (samples.N,):
+            raise ValueError(f"the task's metric {name!r} has shape {values.shape}, expected ({samples.N},)")
+        checked[name] = values
+    success = np.asarray(task.success(samples))
+    if success.shape != (samples.N,) or success.dtype != np.bool_:
+        raise ValueError(f"the task's success must be bool ({samples.N},), got {success.dtype} {success.shape}")
+    return checked, success
+
+
+def condition_means(task: Task, batches: Sequence[SampleBatch], prefix: str = "") -> dict[str, list[float]]:
+    """Per condition, the mean of each metric and the success rate, keyed ``prefix + name``.
+
+    Returns:
+        ``{prefix + metric.name: [mean over the batch's samples, per batch], ...,
+        prefix + "success_rate": [fraction of the batch's samples that succeed, per batch]}``.
+    """
+    figures = [task_figures(task, batch) for batch in batches]
+    record = {f"{prefix}{metric.name}": [float(metrics[metric.name].mean()) for metrics, _ in figures]
+              for metric in task.metric_specs}
+    record[f"{prefix}success_rate"] = [float(success.mean()) for _, success in figures]
+    return record

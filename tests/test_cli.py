@@ -13,8 +13,8 @@ import pytest
 import hyperparams
 from gps.cli import main
 
-REQUIRED_KEYS = {"iteration", "episodes_total", "env_steps_total", "cost", "final_distance", "kl", "kl_target",
-                 "eta", "step_mult", "seconds"}
+REQUIRED_KEYS = {"iteration", "episodes_total", "env_steps_total", "cost", "final_distance", "success_rate", "kl",
+                 "kl_target", "eta", "step_mult", "seconds"}
 
 
 def write_experiment(folder: Path, body: str = "") -> Path:
@@ -58,9 +58,15 @@ def test_run_writes_metrics_checkpoints_and_plots(finished_run):
         assert REQUIRED_KEYS <= set(record)
         assert {"sampling", "dynamics", "cstep", "total"} <= set(record["seconds"])
         assert len(record["cost"]) == len(record["final_distance"]) == len(record["kl"]) == 2
+        # The fraction of the iteration's samples within the point mass's success distance of the origin
+        # (5 samples per condition); final_distance is their mean, so success at every sample bounds it.
+        assert all(rate in (0.0, 0.2, 0.4, 0.6, 0.8, 1.0) for rate in record["success_rate"])
+        for rate, distance in zip(record["success_rate"], record["final_distance"]):
+            assert rate < 1.0 or distance < 0.05
     assert records[-1]["episodes_total"] == 3 * 2 * 5
     assert records[-1]["env_steps_total"] == 3 * 2 * 5 * 40
-    for name in ("cost.png", "final_distance.png", "ee_paths.png"):
+    assert records[0]["success_rate"] == [0.0, 0.0]  # the initial controllers start 0.58 and 0.72 m away
+    for name in ("cost.png", "success_rate.png", "final_distance.png", "paths.png"):
         assert (finished_run / "plots" / name).stat().st_size > 1000
     checkpoint = finished_run / "checkpoints" / "iteration_0002"
     with np.load(checkpoint / "state.npz", allow_pickle=False) as arrays:
@@ -403,14 +409,14 @@ def test_a_table_override_changes_only_the_fields_it_names(tmp_path):
 def test_a_non_finite_metric_fails_the_run_and_is_not_recorded(tmp_path, capsys, monkeypatch):
     from agents.linear_system import PointMassTask
 
-    real = PointMassTask.final_distance
+    real = PointMassTask.metrics
     calls = []
 
-    def final_distance(self, samples):  # NaN from the second iteration on (metrics.jsonl cannot hold it)
+    def metrics(self, samples):  # NaN from the second iteration on (metrics.jsonl cannot hold it)
         calls.append(1)
-        return real(self, samples) * (np.nan if len(calls) > 2 else 1.0)
+        return {name: values * (np.nan if len(calls) > 2 else 1.0) for name, values in real(self, samples).items()}
 
-    monkeypatch.setattr(PointMassTask, "final_distance", final_distance)
+    monkeypatch.setattr(PointMassTask, "metrics", metrics)
     run_dir, code, err = start(tmp_path, capsys)
     assert code == 1 and "iteration 1 produced a non-finite 'final_distance'" in err, err
     assert "1 completed iteration(s) are kept" in err

@@ -14,6 +14,7 @@ from agents.panda.reach import PandaReachAgent, PandaReachConfig
 from gps.costs import (ActionCost, ActionCostConfig, EndEffectorCost, EndEffectorCostConfig, StateBoundsCost,
                        StateBoundsCostConfig, StateCost, StateCostConfig, WeightedSumCost)
 from gps.samples import SampleBatch
+from gps.task import Metric
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,8 @@ class ReachTaskConfig:
             joint-limit avoidance objective of redundancy resolution: unlike the limit cost it has a
             gradient everywhere, so the C-step sees it before a step carries a joint to its limit.
         test_conditions: held-out conditions (targets not seen in training) for ``gps eval``.
+        success_distance: a sample succeeds when its tool centre point ends closer than this to
+            the target, metres.
     """
 
     agent: PandaReachConfig = field(default_factory=PandaReachConfig)
@@ -53,6 +56,7 @@ class ReachTaskConfig:
     joint_limit_weight: float = 0.0
     joint_centring_weight: float = 0.0
     test_conditions: tuple[ReachCondition, ...] = field(default_factory=default_test_conditions)
+    success_distance: float = 0.05
 
     def __post_init__(self) -> None:
         if self.samples_per_condition < 1:
@@ -63,6 +67,8 @@ class ReachTaskConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < float("inf"):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if isinstance(self.success_distance, bool) or not 0 < self.success_distance < float("inf"):
+            raise ValueError(f"success_distance must be a positive number of metres, got {self.success_distance!r}")
 
     def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
               initial_joint_noise: float = 0.0) -> "ReachTask":
@@ -100,11 +106,17 @@ class ReachTaskConfig:
 
 
 class ReachTask:
-    """The task protocol (``gps.task.Task``) for the Panda reach."""
+    """The task protocol (``gps.task.Task``) for the Panda reach; it renders videos and plots paths."""
+
+    path_label = "end-effector"
 
     def __init__(self, config: ReachTaskConfig) -> None:
         self.config = config
         self.agent = PandaReachAgent(config.agent)
+        self.layout = self.agent.layout
+        self.metric_specs = (Metric("final_distance", "final distance", "m", "dist",
+                                    threshold=config.success_distance, log_scale=True),)
+        self.success_parameters = {"success_distance": config.success_distance}
         self.samples_per_condition = config.samples_per_condition
         self.noise_smoothing = config.agent.noise_smoothing
         self._kinematics = None
@@ -147,8 +159,13 @@ class ReachTask:
         inertia = np.diag(self._kinematics.mass_matrix(q0)) + self.agent.config.joint_armature
         return 1.0 / inertia
 
-    def final_distance(self, samples: SampleBatch) -> np.ndarray:
-        return self.agent.final_distance(samples)
+    def metrics(self, samples: SampleBatch) -> dict[str, np.ndarray]:
+        """``final_distance``: from the tool centre point to the target at the last step, metres, (N,)."""
+        return {"final_distance": self.agent.final_distance(samples)}
+
+    def success(self, samples: SampleBatch) -> np.ndarray:
+        """The tool centre point ends within ``success_distance`` of the target, bool (N,)."""
+        return self.agent.final_distance(samples) < self.config.success_distance
 
     def target(self, condition: int) -> np.ndarray:
         return np.asarray(self.agent.config.conditions[condition].target, dtype=np.float64)
@@ -156,7 +173,7 @@ class ReachTask:
     @property
     def image_shape(self) -> tuple[int, int, int] | None:
         """(C, H, W) of the camera images the agent renders, or None without a camera."""
-        camera = getattr(self.agent.config, "camera", None)
+        camera = self.config.agent.camera
         return None if camera is None else (3, camera.height, camera.width)
 
     def write_video(self, batches: list[SampleBatch], conditions: list[int], path: Path,
@@ -177,6 +194,10 @@ class ReachTask:
                   for batch, condition in zip(batches, conditions) for n in range(batch.N)]
         return write_video(np.concatenate(frames), Path(path), fps=1.0 / self.agent.dt)
 
-    def end_effector_path(self, samples: SampleBatch, condition: int) -> np.ndarray:
+    def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
         """World positions of the centre end-effector point, (N, T, 3), metres."""
         return samples.state("ee_points")[..., 0:3] + self.target(condition)
+
+    def plotted_goal(self, condition: int) -> np.ndarray:
+        """The condition's target, (3,), metres."""
+        return self.target(condition)
