@@ -24,7 +24,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 from agents.panda import PandaReachAgent, PandaReachConfig  # noqa: E402  (selects MUJOCO_GL first)
-from agents.panda.camera import CameraConfig, CameraRenderer  # noqa: E402
+from agents.camera import CameraConfig, CameraRenderer  # noqa: E402
 from agents.panda.model import CAMERA  # noqa: E402
 import mujoco  # noqa: E402
 

@@ -6,8 +6,7 @@ Every value is typed and validated when this file is imported; an experiment's
 """
 
 from agents.panda.conditions import default_reach_conditions
-from agents.panda.reach import PandaReachConfig
-from agents.panda.reach_task import ReachTaskConfig
+from agents.panda.reach import PandaReachConfig, ReachTaskConfig
 from gps.algorithms.initial import InitialControllerConfig
 from gps.algorithms.traj_opt import TrajOptConfig
 from gps.costs import EndEffectorCostConfig

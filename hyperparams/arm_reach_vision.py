@@ -28,7 +28,7 @@ dynamics ≈2.2 s, C-step ≈0.7 s. The runner and ``gps eval`` run torch on one
 
 import dataclasses
 
-from agents.panda.camera import CameraConfig
+from agents.camera import CameraConfig
 from agents.panda.conditions import planar_reach_conditions
 from gps.algorithms.global_policy import GlobalPolicyConfig
 from gps.policy_opt.networks import NetworkConfig

@@ -9,6 +9,7 @@ import pytest
 from agents.errors import SimulationError
 from agents.panda import PandaReachAgent, PandaReachConfig, ReachCondition, default_reach_conditions, default_test_conditions
 from agents.panda.kinematics import PandaKinematics
+from agents.panda.reach import final_distance
 from agents.panda.model import CAMERA, EE_SITES
 from agents.rendering import RenderingUnavailableError
 from gps.controllers import LinearGaussianController
@@ -97,7 +98,7 @@ def test_sample_shapes_and_determinism(agent):
     np.testing.assert_array_equal(a.U, noise)  # K = 0, k = 0, Σ = I: u = ε (within the limits)
     assert not np.array_equal(a.X[0], a.X[1])
     np.testing.assert_array_equal(a.X[:, 0], np.broadcast_to(agent.initial_state(1), (3, 32)))
-    distances = agent.final_distance(a)
+    distances = final_distance(a)
     assert distances.shape == (3,)
     np.testing.assert_allclose(distances, np.linalg.norm(a.X[:, -1, 14:17], axis=1))
 
@@ -213,7 +214,7 @@ def test_reach_joint_limit_terms_match_the_urdf_and_the_mujoco_model():
     """The optional joint-limit and joint-centring terms of the reach cost: zero inside the margins and at
     mid-range respectively, and the URDF limits they use are the ones MuJoCo enforces."""
     from agents.panda.model import urdf_joint_limits
-    from agents.panda.reach_task import ReachTaskConfig
+    from agents.panda.reach import ReachTaskConfig
     from gps.samples import SampleBatch
 
     lower, upper = urdf_joint_limits()

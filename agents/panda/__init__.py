@@ -1,4 +1,4 @@
-"""The Franka Panda: MuJoCo scene, pinocchio kinematics and the torque-controlled reach agent."""
+"""The Franka Panda: MuJoCo scene, pinocchio kinematics, and one module per task (reach)."""
 
 from agents.rendering import select_gl_backend
 

@@ -4,6 +4,12 @@ The arm is gravity-compensated by MuJoCo (body ``gravcomp=1``, applied as a
 passive force), so the actuator torques ``ctrl`` act *on top of* exact gravity
 compensation, as on the real arm's torque interface. The fingers are welded
 shut (their prismatic joints become fixed), so nq = nv = nu = 7.
+
+The scene is the robot, a floor, a light and the fixed ``workspace`` camera. A task adds its
+objects to the returned ``MjSpec`` before compiling it: a tool in the hand at the frame
+``TOOL_FRAME`` (the hand's flange frame, z pointing out of the hand; build the scene with
+``gripper=False`` to replace the fingers), and its objects as bodies of ``spec.worldbody``,
+mocap bodies where a condition moves them.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from agents.panda.assets import panda_urdf_path, robots_dir
 
 ARM_JOINTS: tuple[str, ...] = tuple(f"panda_joint{i}" for i in range(1, 8))
 FINGER_JOINTS: tuple[str, ...] = ("panda_finger_joint1", "panda_finger_joint2")
+FINGER_BODIES: tuple[str, ...] = ("panda_leftfinger", "panda_rightfinger")
 HAND_BODY = "panda_hand"
 #: Offset of the tool centre point (between the fingertips) in the hand frame, metres.
 TCP_IN_HAND = (0.0, 0.0, 0.1034)
@@ -28,12 +35,8 @@ EE_SITES: tuple[tuple[str, tuple[float, float, float]], ...] = (
     ("ee_x", (0.05, 0.0, TCP_IN_HAND[2])),
     ("ee_y", (0.0, 0.05, TCP_IN_HAND[2])),
 )
-TARGET_BODY = "target"
+TOOL_FRAME = "tool_mount"
 CAMERA = "workspace"
-#: Target sphere radius, metres: 4–7 pixels across at 64×64 from the default camera.
-TARGET_RADIUS = 0.04
-#: Pure red target (RGBA); nothing else in the scene is red, so a CNN (or a test) can find it.
-TARGET_RGBA = (1.0, 0.0, 0.0, 1.0)
 ARM_RGBA = (0.88, 0.88, 0.9, 1.0)
 FLOOR_RGBA = (0.3, 0.36, 0.42, 1.0)
 #: Site group hidden by MuJoCo's default visual options (groups 0–2 are shown):
@@ -132,10 +135,18 @@ def _camera_xyaxes(pos: np.ndarray, lookat: np.ndarray) -> np.ndarray:
     return np.concatenate([right, up])
 
 
-def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig()) -> mujoco.MjSpec:
-    """The Panda reach scene as an ``MjSpec``: arm, motors, floor, target, sites, camera, light."""
+def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig(), gripper: bool = True,
+                     name: str = "panda_reach") -> mujoco.MjSpec:
+    """The Panda scene as an ``MjSpec``: arm, motors, floor, camera, light, and the tool frame.
+
+    Args:
+        config: the physical options.
+        gripper: keep the (welded) fingers and their end-effector sites ``EE_SITES``; False removes
+            both, for a tool mounted at ``TOOL_FRAME`` instead.
+        name: the model's name.
+    """
     spec = mujoco.MjSpec.from_string(_mujoco_ready_urdf())
-    spec.modelname = "panda_reach"
+    spec.modelname = name
     spec.option.timestep = config.physics_timestep
     spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{config.integrator.upper()}")
     spec.visual.headlight.ambient = [0.4, 0.4, 0.4]
@@ -169,9 +180,14 @@ def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig()) -> mujoco.Mj
         motor.forcerange = [-limit, limit]
 
     hand = spec.body(HAND_BODY)
-    for name, pos in EE_SITES:
-        hand.add_site(name=name, pos=list(pos), size=[0.008, 0, 0], rgba=[0.1, 0.4, 0.9, 1.0],
-                      group=HIDDEN_SITE_GROUP)
+    hand.add_frame(name=TOOL_FRAME)  # the flange frame: a tool's geoms and sites are placed in it
+    if gripper:
+        for site_name, pos in EE_SITES:
+            hand.add_site(name=site_name, pos=list(pos), size=[0.008, 0, 0], rgba=[0.1, 0.4, 0.9, 1.0],
+                          group=HIDDEN_SITE_GROUP)
+    else:
+        for finger in FINGER_BODIES:
+            spec.delete(spec.body(finger))
 
     world = spec.worldbody
     # A plain gradient sky (seen only by cameras that look above the horizon);
@@ -183,13 +199,6 @@ def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig()) -> mujoco.Mj
                    material="floor", contype=0, conaffinity=1)
     world.add_light(name="sun", pos=[0.5, 0.0, 3.0], dir=[0.0, 0.0, -1.0], castshadow=False,
                     diffuse=[0.6, 0.6, 0.6], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
-    target = world.add_body(name=TARGET_BODY, mocap=True, pos=[0.5, 0.0, 0.4])
-    # Emissive and matte, so the target stays saturated red under any lighting
-    # (no white specular highlight); non-colliding, the arm reaches into it.
-    spec.add_material(name="target", rgba=list(TARGET_RGBA), emission=0.6, specular=0.0, shininess=0.0,
-                      reflectance=0.0)
-    target.add_geom(name="target", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[TARGET_RADIUS, 0, 0],
-                    material="target", contype=0, conaffinity=0)
     pos = np.asarray(config.camera_pos, dtype=float)
     camera = world.add_camera(name=CAMERA, pos=pos.tolist(), fovy=float(config.camera_fovy))
     camera.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
@@ -198,18 +207,6 @@ def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig()) -> mujoco.Mj
 
 
 def build_panda_model(config: PandaSceneConfig = PandaSceneConfig()) -> mujoco.MjModel:
-    """The compiled scene. Compiled from the spec directly: MJCF text would round
+    """The compiled scene with its gripper. Compiled from the spec directly: MJCF text would round
     the URDF's inertias to 6 digits."""
     return build_panda_spec(config).compile()
-
-
-def build_panda_physics(config: PandaSceneConfig = PandaSceneConfig()):
-    """The scene as a ``dm_control.mujoco.Physics`` (named access and rendering)."""
-    from dm_control.mujoco import Physics, wrapper
-
-    return Physics.from_model(wrapper.MjModel(build_panda_model(config)))
-
-
-def build_panda_xml(config: PandaSceneConfig = PandaSceneConfig()) -> str:
-    """MJCF text of the scene, for inspection (numbers rounded to 6 digits)."""
-    return build_panda_spec(config).to_xml()

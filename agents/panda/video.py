@@ -82,3 +82,19 @@ def _write_mp4(frames: np.ndarray, path: Path, fps: float) -> None:
     except Exception as error:  # ffmpeg failures surface as RuntimeError, OSError, BrokenPipeError
         raise ValueError(f"write_video: writing {path.name} with imageio-ffmpeg failed ({type(error).__name__}: "
                          f"{error}); write a .gif instead, or reinstall imageio-ffmpeg") from error
+
+
+def write_rollout_video(agent, batches: list, conditions: list[int], path: Path, camera: str,
+                        height: int = 240, width: int = 320) -> Path:
+    """Replay every rollout of ``batches`` offscreen with ``agent.render_frames`` (a
+    ``agents.rollout.MujocoAgent``) and write them one after another at the control rate.
+
+    Args:
+        batches: rollouts, one ``SampleBatch`` per entry of ``conditions``.
+        conditions: the condition each batch was sampled from.
+        path: ``.mp4`` or ``.gif``.
+        camera: a camera of the scene.
+    """
+    frames = [agent.render_frames(batch.X[n], condition, height=height, width=width, camera=camera)
+              for batch, condition in zip(batches, conditions) for n in range(batch.N)]
+    return write_video(np.concatenate(frames), Path(path), fps=1.0 / agent.dt)

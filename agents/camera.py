@@ -16,8 +16,11 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from agents.panda.model import CAMERA
 from agents.rendering import gl_context_class, rendering_error
+
+
+#: The camera a config names unless told otherwise: the Panda scene's fixed ``workspace`` camera.
+DEFAULT_CAMERA = "workspace"
 
 
 @dataclass(frozen=True)
@@ -32,7 +35,7 @@ class CameraConfig:
 
     height: int = 64
     width: int = 64
-    camera: str = CAMERA
+    camera: str = DEFAULT_CAMERA
 
     def __post_init__(self) -> None:
         for name in ("height", "width"):

@@ -1,0 +1,130 @@
+"""What every Panda task's agent shares: its typed configuration and the model-based action gains."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.camera import CameraConfig
+from agents.panda.model import PandaSceneConfig
+from agents.rollout import RolloutConfig
+
+
+@dataclass(frozen=True)
+class PandaAgentConfig:
+    """The simulated torque-controlled Panda of a task (a task's config adds its ``conditions``).
+
+    Args:
+        T: control steps per rollout.
+        control_period: seconds between actions; a whole multiple of ``physics_timestep``.
+        physics_timestep: MuJoCo timestep, s.
+        joint_damping: viscous damping per arm joint, N·m·s/rad.
+        joint_armature: rotor inertia added per arm joint, kg·m².
+        integrator: MuJoCo integrator ("implicitfast", "RK4", "Euler", "implicit").
+        max_qacc: |joint acceleration| above which a rollout counts as blown up, rad/s².
+        noise_smoothing: σ of the Gaussian time filter of the exploration noise, steps.
+        camera: when set, ``sample`` renders one image per control step, stores
+            them in ``SampleBatch.images`` and passes them to the policy as
+            ``observation``; None: no images, the policy sees x only.
+    """
+
+    T: int = 100
+    control_period: float = 0.05
+    physics_timestep: float = 0.005
+    joint_damping: float = 0.5
+    joint_armature: float = 0.1
+    integrator: str = "implicitfast"
+    max_qacc: float = 1.0e4
+    noise_smoothing: float = 1.5
+    camera: CameraConfig | None = None
+
+    def __post_init__(self) -> None:
+        name_of = type(self).__name__
+        if not isinstance(self.T, int) or isinstance(self.T, bool) or self.T <= 0:
+            raise ValueError(f"{name_of}.T must be a positive int, got {self.T!r}")
+        for name in ("control_period", "physics_timestep", "max_qacc"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise ValueError(f"{name_of}.{name} must be a positive number, got {value!r}")
+        for name in ("joint_damping", "joint_armature", "noise_smoothing"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name_of}.{name} must be a non-negative number, got {value!r}")
+        ratio = self.control_period / self.physics_timestep
+        if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+            raise ValueError(
+                f"{name_of}.control_period ({self.control_period} s) must be a whole multiple of "
+                f"physics_timestep ({self.physics_timestep} s)"
+            )
+        self.scene()  # validates the integrator name
+        if self.camera is not None and not isinstance(self.camera, CameraConfig):
+            raise ValueError(f"{name_of}.camera must be a CameraConfig or None, got {type(self.camera).__name__}")
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step."""
+        return int(round(self.control_period / self.physics_timestep))
+
+    def scene(self) -> PandaSceneConfig:
+        """The scene's physical options."""
+        return PandaSceneConfig(physics_timestep=self.physics_timestep, joint_damping=self.joint_damping,
+                                joint_armature=self.joint_armature, integrator=self.integrator)
+
+    def rollout(self) -> RolloutConfig:
+        """The control loop's settings."""
+        return RolloutConfig(T=self.T, control_period=self.control_period, substeps=self.substeps,
+                             max_qacc=self.max_qacc, noise_smoothing=self.noise_smoothing, camera=self.camera)
+
+
+class JointSpaceGains:
+    """Joint acceleration per unit torque at a configuration, 1/diag(M(q) + armature), (7,), from
+    pinocchio's mass matrix of the same URDF (the arm alone): the guessed double-integrator model of
+    the initial LQR controller. Builds the pinocchio model on first use."""
+
+    def __init__(self, armature: float) -> None:
+        self.armature = armature
+        self._kinematics = None
+
+    def __call__(self, qpos: np.ndarray) -> np.ndarray:
+        if self._kinematics is None:
+            from agents.panda.kinematics import PandaKinematics
+
+            self._kinematics = PandaKinematics()
+        inertia = np.diag(self._kinematics.mass_matrix(np.asarray(qpos, dtype=np.float64))) + self.armature
+        return 1.0 / inertia
+
+
+def choose_conditions(train: tuple, test: tuple, conditions: str, episodes: int, seed: int,
+                      initial_joint_noise: float) -> tuple:
+    """The conditions a task builds: ``train``, ``test`` or ``"all"`` of them, each repeated ``episodes`` times.
+
+    Args:
+        train, test: the task's training and held-out conditions (dataclasses with ``initial_qpos``, rad).
+        conditions: which set (``gps.task.CONDITION_SETS``).
+        episodes: repeat each condition this many times (condition index = base · episodes + e);
+            repeat e > 0 starts at joint angles perturbed by N(0, initial_joint_noise²) rad.
+        seed: seeds the perturbations.
+        initial_joint_noise: std of the perturbation, rad.
+    """
+    chosen = {"train": train, "test": test, "all": train + test}.get(conditions)
+    if chosen is None:
+        raise ValueError(f"conditions must be 'train', 'test' or 'all', got {conditions!r}")
+    if not chosen:
+        raise ValueError("the task defines no test conditions")
+    if episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    if not initial_joint_noise >= 0:
+        raise ValueError(f"initial_joint_noise must be non-negative, got {initial_joint_noise}")
+    if episodes == 1:
+        return chosen
+    rng = np.random.default_rng(seed)
+    repeated = []
+    for condition in chosen:
+        repeated.append(condition)
+        for _ in range(episodes - 1):  # draws in condition order: the same seed gives the same starts
+            qpos = np.asarray(condition.initial_qpos) + initial_joint_noise * rng.standard_normal(7)
+            repeated.append(dataclasses.replace(condition, initial_qpos=tuple(qpos.tolist())))
+    return tuple(repeated)

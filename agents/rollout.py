@@ -1,0 +1,328 @@
+"""Closed-loop rollouts of a torque-controlled MuJoCo model: the agent protocol of ``gps.task``.
+
+One loop serves every task: reset to the condition's start (joint angles at rest, mocap bodies
+placed), then per control step refresh the kinematics, let the sensors write x (and the point
+Jacobians), render the camera image if there is one, ask the policy for u given x and its noise,
+clip u to the actuator limits and advance ``substeps`` physics steps. Gravity compensation is the
+model's (``body_gravcomp``, a passive force), so u acts on top of it. A rollout that blows up (NaN,
+MuJoCo's instability warnings, or |qacc| above ``max_qacc``) raises ``SimulationError`` naming
+where.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from time import perf_counter
+from typing import Sequence
+
+import mujoco
+import numpy as np
+
+from agents.camera import DEFAULT_CAMERA, CameraConfig, CameraRenderer, camera_id
+from agents.errors import SimulationError
+from agents.rendering import select_gl_backend
+from agents.sensors import Sensor
+from gps.noise import make_noise
+from gps.policy import Policy
+from gps.samples import SampleBatch, StateLayout
+
+_BLOWUP_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL)
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    """The control loop.
+
+    Args:
+        T: control steps per rollout.
+        control_period: seconds between actions.
+        substeps: physics steps per control step.
+        max_qacc: |joint acceleration| above which a rollout counts as blown up, rad/s².
+        noise_smoothing: σ of the Gaussian time filter of the exploration noise, steps.
+        camera: when set, every step is rendered (before the action is chosen), stored in
+            ``SampleBatch.images`` and passed to the policy as ``observation``.
+        camera_state: the contiguous state slices passed with the image as ``observation["state"]``.
+        replayed: the state slice holding qpos, replayed by ``render_frames``.
+    """
+
+    T: int
+    control_period: float
+    substeps: int
+    max_qacc: float
+    noise_smoothing: float
+    camera: CameraConfig | None = None
+    camera_state: tuple[str, ...] = ("joint_pos", "joint_vel")
+    replayed: str = "joint_pos"
+
+    def __post_init__(self) -> None:
+        for name in ("T", "substeps"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"RolloutConfig.{name} must be a positive int, got {value!r}")
+        for name in ("control_period", "max_qacc"):
+            if not math.isfinite(getattr(self, name)) or getattr(self, name) <= 0:
+                raise ValueError(f"RolloutConfig.{name} must be a positive number, got {getattr(self, name)!r}")
+        if not self.noise_smoothing >= 0:
+            raise ValueError(f"RolloutConfig.noise_smoothing must be >= 0, got {self.noise_smoothing!r}")
+
+
+@dataclass(frozen=True)
+class EpisodeStarts:
+    """Where each condition's episodes start: at rest, at ``qpos``, with the mocap bodies at ``mocap_pos``.
+
+    Args:
+        qpos: (M, nq), rad.
+        mocap_pos: (M, nmocap, 3), metres (world).
+    """
+
+    qpos: np.ndarray
+    mocap_pos: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.qpos.ndim != 2 or self.mocap_pos.ndim != 3 or self.mocap_pos.shape[0] != self.qpos.shape[0] \
+                or self.mocap_pos.shape[2] != 3:
+            raise ValueError(f"EpisodeStarts: qpos must be (M, nq) and mocap_pos (M, nmocap, 3), got "
+                             f"{self.qpos.shape} and {self.mocap_pos.shape}")
+
+    @property
+    def n_conditions(self) -> int:
+        return self.qpos.shape[0]
+
+
+def physics_from_spec(spec: mujoco.MjSpec):
+    """The compiled spec as a ``dm_control.mujoco.Physics`` (named access, rendering). Compiled from
+    the spec directly: MJCF text would round the URDF's inertias to 6 digits."""
+    select_gl_backend()  # dm_control reads MUJOCO_GL once, when first imported
+    from dm_control.mujoco import Physics, wrapper
+
+    return Physics.from_model(wrapper.MjModel(spec.compile()))
+
+
+class MujocoAgent:
+    """Rolls out policies on one MuJoCo model, built once; one ``MjData``, so rollouts are sequential.
+
+    Attributes:
+        physics: the dm_control ``Physics`` (named access, rendering).
+        layout: the sensors' slices of x, in order; ``dX = layout.dim``.
+        dU, T: action dimension (the actuators), steps per rollout.
+        dt: control period, s.
+        n_conditions: number of conditions.
+        action_limits: |u| is clipped to these, (dU,).
+        camera_renderer: renders the per-step images when ``rollout.camera`` is set, else None.
+        rendering_seconds: total time spent rendering rollout images (a counter, for timing).
+    Raises:
+        agents.rendering.RenderingUnavailableError: a camera is configured but no OpenGL backend works.
+    """
+
+    def __init__(self, physics, sensors: Sequence[Sensor], starts: EpisodeStarts, rollout: RolloutConfig,
+                 action_limits: np.ndarray) -> None:
+        model = physics.model.ptr
+        self.physics = physics
+        self.rollout = rollout
+        self.starts = starts
+        self.layout = StateLayout(tuple(field for sensor in sensors for field in sensor.fields))
+        self.dX = self.layout.dim
+        self.dU = model.nu
+        self.T = rollout.T
+        self.dt = rollout.control_period
+        self.n_conditions = starts.n_conditions
+        self.action_limits = np.asarray(action_limits, dtype=np.float64)
+        if self.action_limits.shape != (self.dU,):
+            raise ValueError(f"action_limits must be ({self.dU},), got {self.action_limits.shape}")
+        if starts.qpos.shape[1] != model.nq or starts.mocap_pos.shape[1] != model.nmocap:
+            raise ValueError(f"EpisodeStarts are for nq={starts.qpos.shape[1]}, nmocap={starts.mocap_pos.shape[1]}; "
+                             f"the model has nq={model.nq}, nmocap={model.nmocap}")
+        # Each sensor's contiguous part of x and of the Jacobian rows.
+        self._readers, start, row = [], 0, 0
+        for sensor in sensors:
+            size = sum(size for _, size in sensor.fields)
+            self._readers.append((sensor.read, slice(start, start + size), slice(row, row + sensor.jacobian_rows)))
+            start, row = start + size, row + sensor.jacobian_rows
+        self._jacobian_rows = row
+        names = rollout.camera_state
+        self._camera_state = slice(self.layout[names[0]].start, self.layout[names[-1]].stop)
+        if self._camera_state.stop - self._camera_state.start != sum(self.layout[n].stop - self.layout[n].start
+                                                                     for n in names):
+            raise ValueError(f"camera_state {names} must be contiguous slices of the state, in order")
+        self._replayed = self.layout[rollout.replayed]
+        self.rendering_seconds = 0.0
+        self.camera_renderer = CameraRenderer(model, rollout.camera) if rollout.camera is not None else None
+        # Video frames: their own MjData (a replay never disturbs a rollout) and
+        # one renderer per (height, width, camera), made on first use.
+        self._frame_data = mujoco.MjData(model)
+        self._frame_renderers: dict[tuple[int, int, str], CameraRenderer] = {}
+
+    def initial_state(self, condition: int) -> np.ndarray:
+        """The state x_0 of a condition (at rest), (dX,)."""
+        self._check_condition(condition)
+        self._reset(condition)
+        x = np.empty(self.dX)
+        self._observe(x, np.empty((self._jacobian_rows, self.physics.model.ptr.nv)))
+        return x
+
+    def make_noise(self, rng: np.random.Generator, N: int) -> np.ndarray:
+        """Exploration noise for N rollouts with this agent's T, dU and smoothing, (N, T, dU)."""
+        return make_noise(rng, N, self.T, self.dU, self.rollout.noise_smoothing)
+
+    def sample(self, policy: Policy, condition: int, noise: np.ndarray) -> SampleBatch:
+        """Roll out N episodes of ``policy`` from ``condition``.
+
+        Args:
+            policy: anything with ``act(t, x, noise) -> u`` (u: (dU,)). With a camera it is called as
+                ``act(t, x, noise, observation={"image": uint8 (3, H, W), "state": x[camera_state]})``,
+                views into the returned batch (read-only by contract).
+            condition: index of the condition.
+            noise: standard-normal, time-smoothed noise, (N, T, dU).
+        Returns:
+            a SampleBatch with X (N, T, dX) (x_t is the state at which u_t is applied), U (N, T, dU)
+            clipped actions, the noise, ``ee_jacobians`` (N, T, rows, nv) of the sensors' points
+            (None if no sensor has any) and ``images`` uint8 (N, T, 3, H, W) (None without a camera).
+        Raises:
+            SimulationError: NaN or runaway accelerations, or a non-finite action.
+        """
+        self._check_condition(condition)
+        noise = np.asarray(noise, dtype=np.float64)
+        if noise.ndim != 3 or noise.shape[1:] != (self.T, self.dU):
+            raise ValueError(f"noise must be (N, {self.T}, {self.dU}), got {noise.shape}")
+        N = noise.shape[0]
+        X = np.empty((N, self.T, self.dX))
+        U = np.empty((N, self.T, self.dU))
+        jacobians = np.empty((N, self.T, self._jacobian_rows, self.physics.model.ptr.nv))
+        camera = self.rollout.camera
+        images = None if camera is None else np.empty((N, self.T, *camera.image_shape), dtype=np.uint8)
+        for n in range(N):  # rollouts are sequential: one MjData, the simulator is stateful
+            self._rollout(policy, condition, n, noise[n], X[n], U[n], jacobians[n], None if images is None else images[n])
+        return SampleBatch(X=X, U=U, noise=noise, layout=self.layout,
+                           ee_jacobians=jacobians if self._jacobian_rows else None, images=images)
+
+    def _rollout(self, policy: Policy, condition: int, n: int, noise: np.ndarray,
+                 X: np.ndarray, U: np.ndarray, jacobians: np.ndarray, images: np.ndarray | None) -> None:
+        """One episode, writing into X (T, dX), U (T, dU), jacobians (T, rows, nv) and images (T, 3, H, W)."""
+        model, data = self.physics.model.ptr, self.physics.data.ptr
+        self._reset(condition)
+        ctrl, qacc, qpos, qvel = data.ctrl, data.qacc, data.qpos, data.qvel
+        warnings = [data.warning[w] for w in _BLOWUP_WARNINGS]
+        low, high = -self.action_limits, self.action_limits
+        max_qacc, substeps, step, observe = self.rollout.max_qacc, self.rollout.substeps, mujoco.mj_step, self._observe
+        render = None if images is None else self.camera_renderer.render
+        camera_state = self._camera_state
+        for t in range(self.T):  # the control loop is inherently sequential in t
+            x = X[t]
+            observe(x, jacobians[t])
+            if render is None:
+                u = policy.act(t, x, noise[t])
+            else:
+                clock = perf_counter()
+                image = render(data, out=images[t])  # the kinematics are current after observe
+                self.rendering_seconds += perf_counter() - clock
+                u = policy.act(t, x, noise[t], observation={"image": image, "state": x[camera_state]})
+            u_applied = U[t]
+            np.clip(u, low, high, out=u_applied)
+            if not np.isfinite(u_applied).all():
+                raise SimulationError(f"condition {condition}, sample {n}, step {t}: the policy returned a non-finite action {u}")
+            ctrl[:] = u_applied
+            step(model, data, substeps)
+            # MuJoCo resets the data itself on NaN/huge values and only counts a
+            # warning, so the counters are checked as well as the state; the
+            # negated comparison also catches a NaN qacc.
+            if (any(w.number for w in warnings) or not np.isfinite(qpos).all() or not np.isfinite(qvel).all()
+                    or not np.abs(qacc).max() <= max_qacc):
+                raise SimulationError(
+                    f"condition {condition}, sample {n}, step {t}: simulation blew up "
+                    f"(max |qacc| = {np.abs(qacc).max():.3g} rad/s² > {max_qacc:.3g}, or NaN / MuJoCo instability warning)"
+                )
+
+    def _reset(self, condition: int) -> None:
+        """At rest in the condition's joint angles, with its mocap bodies in place."""
+        model, data = self.physics.model.ptr, self.physics.data.ptr
+        mujoco.mj_resetData(model, data)
+        data.qpos[:] = self.starts.qpos[condition]
+        data.mocap_pos[:] = self.starts.mocap_pos[condition]
+        mujoco.mj_forward(model, data)
+
+    def _observe(self, x: np.ndarray, jacobian: np.ndarray) -> None:
+        """Write the current state into x (dX,) and the point Jacobians into jacobian (rows, nv).
+
+        Refreshes kinematics first: after ``mj_step`` the site poses still belong
+        to the state before the last integration.
+        """
+        model, data = self.physics.model.ptr, self.physics.data.ptr
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        for read, part, rows in self._readers:
+            read(model, data, x[part], jacobian[rows])
+
+    def _check_condition(self, condition: int) -> None:
+        if not 0 <= condition < self.n_conditions:
+            raise IndexError(f"condition {condition} out of range; the agent has {self.n_conditions}")
+
+    # ----------------------------------------------------------------- benchmarks and images
+
+    def raw_step_throughput(self, n_steps: int = 20000) -> float:
+        """Physics steps per second of bare ``mujoco.mj_step`` on this model (zero action, condition 0)."""
+        model = self.physics.model.ptr
+        data = mujoco.MjData(model)
+        data.qpos[:] = self.starts.qpos[0]
+        data.mocap_pos[:] = self.starts.mocap_pos[0]
+        mujoco.mj_forward(model, data)
+        start = time.perf_counter()
+        mujoco.mj_step(model, data, n_steps)
+        return n_steps / (time.perf_counter() - start)
+
+    def render(self, condition: int, qpos: np.ndarray, height: int = 64, width: int = 64,
+               camera: str = DEFAULT_CAMERA) -> np.ndarray:
+        """Camera image of the model at ``qpos`` (nq,) in the condition's scene, uint8 (H, W, 3).
+
+        Raises:
+            ValueError: unknown camera (the message lists the model's cameras).
+            agents.rendering.RenderingUnavailableError: no OpenGL backend works; names the packages to install.
+        """
+        qpos = np.asarray(qpos, dtype=np.float64)
+        nq = self._replayed.stop - self._replayed.start
+        if qpos.shape != (nq,):
+            raise ValueError(f"qpos must be ({nq},) joint angles, got {qpos.shape}")
+        state = np.zeros(self.dX)
+        state[self._replayed] = qpos
+        return self.render_frames(state[None], condition, height=height, width=width, camera=camera)[0]
+
+    def render_frames(self, X: np.ndarray, condition: int, height: int = 240, width: int = 320,
+                      camera: str = DEFAULT_CAMERA) -> np.ndarray:
+        """Images replaying the joint angles of states X in the condition's scene, for videos.
+
+        Kinematics only (qpos set, ``mj_kinematics``): velocities and contacts do not matter to a
+        picture. Uses its own MjData and one renderer per (height, width, camera), kept for later
+        calls, so replays never disturb a rollout nor the per-step camera.
+
+        Args:
+            X: states, (T, dX) or (N, T, dX) (only the ``replayed`` slice is read, rad).
+            condition: index of the condition (its objects are drawn where it puts them).
+            height, width: image size, pixels (at most the model's offscreen buffer).
+            camera: name of a camera of the model.
+        Returns:
+            uint8 (T, H, W, 3) or (N, T, H, W, 3).
+        Raises:
+            ValueError: bad shape or unknown camera (the message lists the model's cameras).
+            agents.rendering.RenderingUnavailableError: no OpenGL backend works.
+        """
+        self._check_condition(condition)
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim not in (2, 3) or X.shape[-1] != self.dX:
+            raise ValueError(f"X must be (T, {self.dX}) or (N, T, {self.dX}), got {X.shape}")
+        model, data = self.physics.model.ptr, self._frame_data
+        key = (int(height), int(width), str(camera))
+        renderer = self._frame_renderers.get(key)
+        if renderer is None:
+            camera_id(model, camera)  # a clear ValueError before any GL work
+            renderer = CameraRenderer(model, CameraConfig(height=key[0], width=key[1], camera=key[2]))
+            self._frame_renderers[key] = renderer
+        joint_angles = X[..., self._replayed].reshape(-1, model.nq)
+        frames = np.empty((joint_angles.shape[0], key[0], key[1], 3), dtype=np.uint8)
+        mujoco.mj_resetData(model, data)
+        data.mocap_pos[:] = self.starts.mocap_pos[condition]
+        for frame, q in zip(frames, joint_angles):  # one draw call per frame: the GL context is sequential
+            data.qpos[:] = q
+            mujoco.mj_kinematics(model, data)
+            renderer.render(data, out=frame)
+        return frames.reshape(*X.shape[:-1], key[0], key[1], 3)

@@ -1,0 +1,85 @@
+"""Sensors of a MuJoCo rollout: each reads named slices of the state x from ``MjData``.
+
+A sensor declares the slices it writes (``fields``: ordered ``(name, size)`` pairs, contiguous in
+x) and how many rows of the point Jacobian it fills (``jacobian_rows``: the rows of
+``SampleBatch.ee_jacobians``, d(points)/d(joint angles), that costs on points expand through).
+The rollout loop refreshes the kinematics (``mj_kinematics``, ``mj_comPos``) before it calls
+``read``, so sensors read current poses and may compute Jacobians.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, Sequence
+
+import mujoco
+import numpy as np
+
+
+class Sensor(Protocol):
+    """Writes its slices of x (and its rows of the point Jacobian) from the current ``MjData``."""
+
+    fields: tuple[tuple[str, int], ...]
+    jacobian_rows: int
+
+    def read(self, model: mujoco.MjModel, data: mujoco.MjData, out: np.ndarray, jacobian: np.ndarray) -> None:
+        """Write this sensor's part of x into ``out`` (sum of its field sizes,) and its Jacobian rows
+        into ``jacobian`` (jacobian_rows, nv); both are views into the rollout's buffers."""
+        ...
+
+
+class JointState:
+    """Joint angles (rad) and velocities (rad/s) of a model whose coordinates are all joints.
+
+    Args:
+        model: the compiled model; nq must equal nv (hinge and slide joints only, task
+            objects fixed or mocap), so that x holds qpos and qvel whole.
+        position, velocity: the names of the two slices.
+    """
+
+    jacobian_rows = 0
+
+    def __init__(self, model: mujoco.MjModel, position: str = "joint_pos", velocity: str = "joint_vel") -> None:
+        if model.nq != model.nv:
+            raise ValueError(f"JointState needs nq == nv (hinge and slide joints only), got nq={model.nq}, "
+                             f"nv={model.nv}")
+        self.fields = ((position, model.nq), (velocity, model.nv))
+        self._nq = model.nq
+
+    def read(self, model: mujoco.MjModel, data: mujoco.MjData, out: np.ndarray, jacobian: np.ndarray) -> None:
+        out[:self._nq] = data.qpos
+        out[self._nq:] = data.qvel
+
+
+class SitePoints:
+    """World positions of sites relative to a mocap body's origin (m), their velocities (m/s), and
+    their Jacobians with respect to the joint angles (m/rad).
+
+    Args:
+        model: the compiled model.
+        sites: names of P sites, consecutive in the model (one slice of ``site_xpos``).
+        origin: a mocap body; the points are measured from its position (a target, a hole's bottom).
+        points, velocities: the names of the two slices, 3P each (stacked xyz).
+    """
+
+    def __init__(self, model: mujoco.MjModel, sites: Sequence[str], origin: str, points: str,
+                 velocities: str) -> None:
+        ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name) for name in sites]
+        if min(ids) < 0:
+            raise ValueError(f"SitePoints: site {sites[ids.index(min(ids))]!r} is not in the model")
+        if ids != list(range(ids[0], ids[0] + len(ids))):
+            raise ValueError(f"SitePoints: the sites {list(sites)} must be consecutive in the model, got ids {ids}")
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, origin)
+        if body < 0 or model.body_mocapid[body] < 0:
+            raise ValueError(f"SitePoints: origin {origin!r} must be a mocap body of the model")
+        self.fields = ((points, 3 * len(ids)), (velocities, 3 * len(ids)))
+        self.jacobian_rows = 3 * len(ids)
+        self._site_ids = tuple(ids)
+        self._rows = slice(ids[0], ids[0] + len(ids))
+        self._mocap = int(model.body_mocapid[body])
+
+    def read(self, model: mujoco.MjModel, data: mujoco.MjData, out: np.ndarray, jacobian: np.ndarray) -> None:
+        n = self.jacobian_rows
+        np.subtract(data.site_xpos[self._rows], data.mocap_pos[self._mocap], out=out[:n].reshape(-1, 3))
+        for row, site in enumerate(self._site_ids):  # one MuJoCo call per site: it fills 3 rows
+            mujoco.mj_jacSite(model, data, jacobian[3 * row:3 * row + 3], None, site)
+        np.matmul(jacobian, data.qvel, out=out[n:])
