@@ -13,6 +13,7 @@ import torch
 import warnings
 
 import hyperparams
+from gps.algorithms.mdgps import MDGPSConfig
 from gps.cli import main
 from gps.policy_opt.linearization import PolicyLinearizationConfig, fit_policy_prior, linearize_policy
 
@@ -86,6 +87,21 @@ def test_mdgps_metrics_and_learning(finished_run):
     assert max(last["final_distance"]) < 0.5 * min(first["final_distance"])
     assert np.mean(last["policy_final_distance"]) < 0.5 * np.mean([0.5831, 0.7211, 0.5831])  # the start distances
     assert len(set(last["step_mult"])) == 1  # one shared step multiplier
+    assert last["step_mult"][0] != first["step_mult"][0]  # adapted, not frozen
+
+
+def test_per_condition_step_rule_adapts_each_condition(experiment):
+    root, exp = experiment
+    run_dir = root / "per_condition"
+    assert main(["--quiet", "run", str(exp), "--out", str(run_dir), "--seed", "1", "--iterations", "2",
+                 "--set", 'algorithm.step_rule="per_condition"']) == 0
+    first, last = read_metrics(run_dir)
+    assert len(set(first["step_mult"])) == 1 and len(set(last["step_mult"])) == 3
+
+
+def test_unknown_step_rule_is_refused():
+    with pytest.raises(ValueError, match="step_rule"):
+        MDGPSConfig(step_rule="global")
 
 
 def test_mdgps_resume_matches_uninterrupted(experiment, finished_run):

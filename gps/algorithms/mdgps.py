@@ -3,8 +3,9 @@
 Each iteration: fit dynamics; linearise the global policy around the samples; C-step — improve each
 local controller by KL-constrained LQR with the linearised policy as the reference distribution (the
 same backward pass as TrajOpt); S-step — fit the global policy to the new controllers by
-precision-weighted regression. One step multiplier, shared by all conditions, is adapted from the
-predicted versus actual improvement of the linearised policy.
+precision-weighted regression. The step multiplier is adapted from the predicted versus actual
+improvement of the linearised policy: per condition (as the reference code does), or one shared by all
+conditions from their mean improvements.
 """
 
 from __future__ import annotations
@@ -37,7 +38,9 @@ from gps.traj_opt.dual import KLConstrainedLQR
 from gps.traj_opt.kl import trajectory_kl
 from gps.traj_opt.step_size import StepSizeConfig, adapt_step_mult, kl_target
 
-__all__ = ["MDGPS", "MDGPSConfig", "MDGPSState", "POLICY_FILE", "load_policy_into"]
+__all__ = ["MDGPS", "MDGPSConfig", "MDGPSState", "POLICY_FILE", "STEP_RULES", "load_policy_into"]
+
+STEP_RULES = ("per_condition", "shared")
 
 
 
@@ -55,7 +58,12 @@ class MDGPSConfig:
         sample_on_policy: after the first iteration, sample from the global policy (with its
             per-step covariance Σ_π,t as exploration) instead of the local controllers.
         initial_eta: η warm start at the first C-step.
-        initial_step_mult: the shared step multiplier at the first C-step.
+        initial_step_mult: the step multiplier at the first C-step.
+        step_rule: ``"shared"``: one multiplier from the predicted and actual improvements averaged
+            over conditions; ``"per_condition"`` (the reference code's rule): each condition's from its
+            own. The per-condition estimates rest on each condition's own few samples and policy
+            linearisation, and on arm_reach_mdgps they swing by 10x between iterations and collapse
+            to the floor late in a run (``benchmarks/bench_seeds.py --set algorithm.step_rule=...``).
     """
 
     dynamics: DynamicsPriorConfig = field(default_factory=DynamicsPriorConfig)
@@ -67,8 +75,11 @@ class MDGPSConfig:
     sample_on_policy: bool = False
     initial_eta: float = 1.0
     initial_step_mult: float = 1.0
+    step_rule: str = "shared"
 
     def __post_init__(self) -> None:
+        if self.step_rule not in STEP_RULES:
+            raise ValueError(f"step_rule must be one of {', '.join(STEP_RULES)}, got {self.step_rule!r}")
         if not self.initial_eta > 0:
             raise ValueError(f"initial_eta must be positive, got {self.initial_eta}")
         if not self.initial_step_mult > 0:
@@ -91,7 +102,7 @@ class MDGPSState:
     Args:
         controllers: the local controllers from the last C-step (sampled unless on-policy).
         eta: (M,) last C-step multipliers.
-        step_mult: (M,) the shared step multiplier (equal entries).
+        step_mult: (M,) step multipliers (equal entries under the shared step rule).
         priors: dynamics priors, one per condition.
         policy: the global policy (its weights are updated in place by each S-step).
         policy_prior: the mixture over [x; μ_θ] from the last linearisation; None before it.
@@ -185,18 +196,20 @@ class MDGPS(GlobalPolicyAlgorithm):
         return linearize_global_policy(policy, inputs, samples, previous, seed, self.config.policy_linearization)
 
     def adapted_step_mult(self, state: MDGPSState, linearizations, dynamics, costs) -> np.ndarray:
-        """One multiplier for all conditions, from improvements averaged over conditions.
+        """(M,) multipliers from predicted versus actual improvement, per the config's step rule.
 
         previous: the last linearised policy under the last dynamics; predicted: the controllers
         of the last C-step under the last dynamics; actual: the current linearised policy under the
-        current dynamics (all Laplace estimates of the expected cost).
+        current dynamics (all Laplace estimates of the expected cost, (M,) each).
         """
         last = state.last
-        previous = laplace_costs(last.dynamics, last.linearizations, last.costs).mean()
-        predicted = laplace_costs(last.dynamics, state.controllers, last.costs).mean()
-        actual = laplace_costs(dynamics, linearizations, costs).mean()
-        shared = adapt_step_mult(state.step_mult[:1], np.array([previous]), np.array([predicted]),
-                                 np.array([actual]), self.config.step_size)
+        previous = laplace_costs(last.dynamics, last.linearizations, last.costs)
+        predicted = laplace_costs(last.dynamics, state.controllers, last.costs)
+        actual = laplace_costs(dynamics, linearizations, costs)
+        if self.config.step_rule == "per_condition":
+            return adapt_step_mult(state.step_mult, previous, predicted, actual, self.config.step_size)
+        shared = adapt_step_mult(state.step_mult[:1], previous.mean(keepdims=True), predicted.mean(keepdims=True),
+                                 actual.mean(keepdims=True), self.config.step_size)
         return np.full(self.n_conditions, shared[0])
 
     # -- checkpoints -------------------------------------------------------------------------------------
