@@ -59,10 +59,12 @@ class SitePoints:
         sites: names of P sites, consecutive in the model (one slice of ``site_xpos``).
         origin: a mocap body; the points are measured from its position (a target, a hole's bottom).
         points, velocities: the names of the two slices, 3P each (stacked xyz).
+        offsets: where each point should be relative to the origin, (P, 3) metres, subtracted as
+            well (a peg's points when fully inserted); None: the origin itself.
     """
 
     def __init__(self, model: mujoco.MjModel, sites: Sequence[str], origin: str, points: str,
-                 velocities: str) -> None:
+                 velocities: str, offsets: np.ndarray | None = None) -> None:
         ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name) for name in sites]
         if min(ids) < 0:
             raise ValueError(f"SitePoints: site {sites[ids.index(min(ids))]!r} is not in the model")
@@ -76,10 +78,14 @@ class SitePoints:
         self._site_ids = tuple(ids)
         self._rows = slice(ids[0], ids[0] + len(ids))
         self._mocap = int(model.body_mocapid[body])
+        self._offsets = None if offsets is None else np.array(offsets, dtype=np.float64).reshape(len(ids), 3)
 
     def read(self, model: mujoco.MjModel, data: mujoco.MjData, out: np.ndarray, jacobian: np.ndarray) -> None:
         n = self.jacobian_rows
-        np.subtract(data.site_xpos[self._rows], data.mocap_pos[self._mocap], out=out[:n].reshape(-1, 3))
+        relative = out[:n].reshape(-1, 3)
+        np.subtract(data.site_xpos[self._rows], data.mocap_pos[self._mocap], out=relative)
+        if self._offsets is not None:
+            relative -= self._offsets
         for row, site in enumerate(self._site_ids):  # one MuJoCo call per site: it fills 3 rows
             mujoco.mj_jacSite(model, data, jacobian[3 * row:3 * row + 3], None, site)
         np.matmul(jacobian, data.qvel, out=out[n:])

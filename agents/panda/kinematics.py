@@ -14,19 +14,24 @@ from agents.panda.model import EE_SITES, FINGER_JOINTS, HAND_BODY
 
 
 class PandaKinematics:
-    """Forward kinematics of the three end-effector points and the gravity vector.
+    """Forward kinematics of points in the hand (by default the three end-effector points) and the
+    gravity vector.
+
+    Args:
+        points: ``(name, offset in the hand frame, metres)`` of the points ``ee_points`` returns;
+            the first is the one ``tcp_position_and_jacobian`` follows.
 
     Holds its own ``pin.Model`` and ``pin.Data``; not thread-safe.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, points: tuple[tuple[str, tuple[float, float, float]], ...] = EE_SITES) -> None:
         full = pin.buildModelFromUrdf(str(panda_urdf_path()))
         lock = [full.getJointId(name) for name in FINGER_JOINTS]
         self.model: pin.Model = pin.buildReducedModel(full, lock, pin.neutral(full))
         hand = self.model.getFrameId(HAND_BODY)
         hand_frame = self.model.frames[hand]
         self._point_frames: list[int] = []
-        for name, offset in EE_SITES:
+        for name, offset in points:
             placement = hand_frame.placement * pin.SE3(np.eye(3), np.asarray(offset, dtype=float))
             frame = pin.Frame(name, hand_frame.parentJoint, hand, placement, pin.FrameType.OP_FRAME)
             self._point_frames.append(self.model.addFrame(frame))
@@ -45,7 +50,7 @@ class PandaKinematics:
         return np.array(self.model.upperPositionLimit)
 
     def ee_points(self, q: np.ndarray) -> np.ndarray:
-        """World positions of the three end-effector points, metres, (3, 3) (point, xyz)."""
+        """World positions of the points, metres, (P, 3) (point, xyz)."""
         pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
         return np.stack([self.data.oMf[f].translation.copy() for f in self._point_frames])
 
@@ -68,3 +73,15 @@ class PandaKinematics:
         pin.computeJointJacobians(self.model, self.data, q)
         jacobian = pin.getFrameJacobian(self.model, self.data, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
         return position, np.array(jacobian)
+
+    def points_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions of the points, metres, (P, 3), and their positional Jacobians with respect
+        to the joint angles, stacked xyz, m/rad, (3P, 7)."""
+        q = np.asarray(q, dtype=float)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        pin.computeJointJacobians(self.model, self.data, q)
+        positions = np.stack([self.data.oMf[f].translation.copy() for f in self._point_frames])
+        jacobian = np.concatenate([pin.getFrameJacobian(self.model, self.data, f,
+                                                        pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+                                   for f in self._point_frames])
+        return positions, jacobian

@@ -1,0 +1,113 @@
+"""The peg insertion task: its scene and state, its metrics and success test, and a short TrajOpt run."""
+
+from __future__ import annotations
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+
+from agents.panda.kinematics import PandaKinematics
+from agents.panda.peg import (HOLE_DEPTH, HOLE_HALF_WIDTH, INSERTED, PEG_POINTS, PEG_RADIUS, TEST_HOLES, TRAINING_HOLES,
+                              PandaPegConfig, PegTaskConfig)
+from gps.cli import main
+from gps.samples import SampleBatch
+
+
+class ZeroTorque:
+    def act(self, t, x, noise, observation=None):
+        return np.zeros(7)
+
+
+@pytest.fixture(scope="module")
+def task():
+    return PegTaskConfig(agent=PandaPegConfig(T=10)).build()
+
+
+def test_the_peg_replaces_the_fingers_and_the_hole_is_a_mocap_body(task):
+    model = task.agent.physics.model.ptr
+    assert (model.nq, model.nv, model.nu, model.nmocap) == (7, 7, 7, 1)
+    assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "panda_leftfinger") < 0
+    peg = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "peg")
+    assert model.geom_contype[peg] == 1 and model.geom_friction[peg, 0] > 0  # it touches the blocks and table
+    blocks = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"hole_block{i}") for i in range(4)]
+    assert all(model.geom_conaffinity[b] == 1 for b in blocks)
+    assert task.layout.fields == (("joint_pos", 7), ("joint_vel", 7), ("ee_points", 6), ("ee_point_vel", 6))
+
+
+def test_initial_states_hold_the_peg_upright_above_each_hole(task):
+    kinematics = PandaKinematics(PEG_POINTS)
+    for c, condition in enumerate(task.agent.config.conditions):
+        x0 = task.initial_state(c)
+        points = x0[task.layout["ee_points"]].reshape(2, 3)
+        # pinocchio's points of the same joint angles, relative to the hole's bottom and the inserted pose
+        expected = kinematics.ee_points(np.array(condition.initial_qpos)) - condition.hole_bottom - INSERTED
+        np.testing.assert_allclose(points, expected, atol=1e-9)
+        np.testing.assert_allclose(points[0], points[1], atol=1e-5)  # the upper point straight above the tip
+        assert points[0, 2] > HOLE_DEPTH  # above the rim
+    train, test = np.array(TRAINING_HOLES), np.array(TEST_HOLES)
+    assert np.linalg.norm(test[:, None] - train[None], axis=-1).min() >= 0.03
+
+
+class PushDown:
+    """A task-space PD on the peg tip (torques Jᵀ f, pinocchio's Jacobian) towards the point at the hole
+    bottom's height straight below where the tip starts."""
+
+    def __init__(self):
+        self.kinematics = PandaKinematics(PEG_POINTS)
+        self.goal = None
+
+    def act(self, t, x, noise, observation=None):
+        tip, velocity = x[14:17], x[20:23]  # relative to the hole's bottom, m and m/s
+        if t == 0:
+            self.goal = np.array([tip[0], tip[1], 0.0])
+        _, jacobian = self.kinematics.points_and_jacobian(x[:7])
+        force = 200.0 * (self.goal - tip) - 40.0 * velocity  # N
+        return jacobian[:3].T @ force - 2.0 * x[7:14]
+
+
+def test_the_peg_cannot_pass_through_the_blocks(task):
+    """Driven straight down by a stiff PD, the peg swings a few mm sideways, lands on the rim of the
+    bore and stays on it: without contacts the PD would take the tip to the hole's bottom."""
+    agent = task.agent
+    held = agent.sample(ZeroTorque(), 0, np.zeros((1, agent.T, 7)))
+    assert np.abs(held.X[0, -1, :7] - held.X[0, 0, :7]).max() < 1e-3  # gravity compensated: it holds still
+    pushed = PegTaskConfig(agent=PandaPegConfig(T=40, conditions=task.agent.config.conditions[:1])).build()
+    batch = pushed.agent.sample(PushDown(), 0, np.zeros((1, 40, 7)))
+    tip = batch.X[0, :, 14:17]  # relative to the hole's bottom, metres
+    assert tip[:, 2].min() > HOLE_DEPTH - 0.002  # never below the rim...
+    assert np.abs(tip[-1, :2]).max() + PEG_RADIUS > HOLE_HALF_WIDTH  # ...because the peg overlaps a block
+    assert tip[-1, 2] < HOLE_DEPTH + 0.002  # and it does reach the rim, rather than stop short of it
+    assert not pushed.success(batch)[0]
+
+
+def test_metrics_and_success_from_the_tip_position(task):
+    tips = np.array([[0.0, 0.0, 0.005],  # fully inserted: success
+                     [0.0, 0.0, 0.03],  # 2 cm deep
+                     [HOLE_HALF_WIDTH + 0.01, 0.0, 0.0]])  # beside the bore, at the bottom's height: no depth
+    X = np.zeros((3, 2, task.agent.dX))
+    X[:, -1, task.layout["ee_points"].start:task.layout["ee_points"].start + 3] = tips
+    batch = SampleBatch(X=X, U=np.zeros((3, 2, 7)), noise=np.zeros((3, 2, 7)), layout=task.layout)
+    metrics = task.metrics(batch)
+    np.testing.assert_allclose(metrics["tip_distance"], np.linalg.norm(tips, axis=1))
+    np.testing.assert_allclose(metrics["insertion_depth"], [HOLE_DEPTH - 0.005, HOLE_DEPTH - 0.03, 0.0])
+    assert task.success(batch).tolist() == [True, False, False]
+
+
+def test_a_short_peg_run_records_its_metrics_and_success(tmp_path):
+    exp = tmp_path / "exp"
+    exp.mkdir()
+    (exp / "experiment.toml").write_text('task = "peg_insert"\nalgorithm = "traj_opt"\niterations = 2\n'
+                                         '[set]\n"task.samples_per_condition" = 2\n"task.agent.T" = 30\n')
+    run_dir = tmp_path / "run"
+    assert main(["--quiet", "run", str(exp), "--out", str(run_dir)]) == 0
+    records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert len(records) == 2
+    for record in records:
+        assert len(record["tip_distance"]) == len(record["insertion_depth"]) == len(record["success_rate"]) == 4
+        assert all(0.0 <= depth <= HOLE_DEPTH for depth in record["insertion_depth"])
+        assert all(rate in (0.0, 0.5, 1.0) for rate in record["success_rate"])
+    assert records[0]["success_rate"] == [0.0] * 4  # the initial controllers hold the peg above the holes
+    for name in ("tip_distance.png", "insertion_depth.png", "success_rate.png", "paths.png"):
+        assert (run_dir / "plots" / name).stat().st_size > 1000
