@@ -69,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=_non_negative_int, help="random seed (default: the experiment's)")
     run.add_argument("--out", type=Path, help="run folder (default: a new folder under EXPERIMENT/runs/)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                     help="override a hyperparameter, e.g. --set algorithm.step_size.base_kl_step=0.5")
+                     help="override a hyperparameter, e.g. --set algorithm.local.step_size.base_kl_step=0.5")
 
     resume = command("resume", help="continue a run from its last completed iteration")
     resume.add_argument("run_dir", type=Path)

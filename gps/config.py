@@ -262,5 +262,5 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     """Split ``a.b=value`` into the dotted key and the parsed value."""
     key, sep, value = text.partition("=")
     if not sep or not key.strip():
-        raise UserError(f"--set {text!r}: expected KEY=VALUE, e.g. --set algorithm.step_size.base_kl_step=0.5")
+        raise UserError(f"--set {text!r}: expected KEY=VALUE, e.g. --set algorithm.local.step_size.base_kl_step=0.5")
     return key.strip(), parse_literal(value)

@@ -2,12 +2,13 @@
 
 Every value is typed and validated when this file is imported; an experiment's
 ``[set]`` table or ``gps run --set`` overrides them by dotted key, e.g.
-``task.samples_per_condition`` or ``algorithm.step_size.base_kl_step``.
+``task.samples_per_condition`` or ``algorithm.local.step_size.base_kl_step``.
 """
 
 from agents.panda.conditions import default_reach_conditions
 from agents.panda.reach import PandaReachConfig, ReachTaskConfig
 from gps.algorithms.initial import InitialControllerConfig
+from gps.algorithms.local_controllers import LocalControllerConfig
 from gps.algorithms.traj_opt import TrajOptConfig
 from gps.costs import EndEffectorCostConfig
 from gps.dynamics.prior import DynamicsPriorConfig
@@ -35,13 +36,15 @@ task = ReachTaskConfig(
 
 algorithms = {
     "traj_opt": TrajOptConfig(
-        dynamics=DynamicsPriorConfig(max_trajectories=20, max_clusters=20, min_points_per_cluster=40, strength=1.0,
-                                     regularization=1e-6, mixture_warm_max_iterations=2),
-        lqr=KLConstrainedLQR(kl_tolerance=0.1),
-        step_size=StepSizeConfig(base_kl_step=1.0, min_step_mult=0.01, max_step_mult=10.0),
-        initial_controller=InitialControllerConfig(kind="lqr", noise_fraction=0.02, stiffness=1.0,
-                                                   stiffness_vel=0.5, final_weight=1.0),
-        initial_eta=1.0,
-        initial_step_mult=1.0,
+        local=LocalControllerConfig(
+            dynamics=DynamicsPriorConfig(max_trajectories=20, max_clusters=20, min_points_per_cluster=40,
+                                         strength=1.0, regularization=1e-6, mixture_warm_max_iterations=2),
+            lqr=KLConstrainedLQR(kl_tolerance=0.1),
+            step_size=StepSizeConfig(base_kl_step=1.0, min_step_mult=0.01, max_step_mult=10.0),
+            initial_controller=InitialControllerConfig(kind="lqr", noise_fraction=0.02, stiffness=1.0,
+                                                       stiffness_vel=0.5, final_weight=1.0),
+            initial_eta=1.0,
+            initial_step_mult=1.0,
+        ),
     ),
 }

@@ -1,4 +1,4 @@
-"""Hyperparameters of arm_reach_mdgps: MDGPS distils the Panda reach into a state MLP policy.
+"""Hyperparameters of arm_reach_mdgps: MDGPS or BADMM distils the Panda reach into a state MLP policy.
 
 The arm and costs are arm_reach's; one policy must reach any target in the workspace, so it trains
 on 16 conditions whose targets cover that workspace (farthest-point selection from 400 random
@@ -7,17 +7,38 @@ test``). With 12 or 20 purely random training targets, held-out targets in the w
 (13–32 cm from the nearest training target) were missed on some seeds (62–75 % held-out success);
 covering the corners gave 100 % on seeds 0 and 1. The policy observes the full state — joint angles and
 velocities and the end-effector points relative to the target — and never the target itself.
+
+``algorithms`` holds ``mdgps`` (experiments/arm_reach_mdgps), ``badmm`` (experiments/arm_reach_badmm)
+and arm_reach's ``traj_opt``; MDGPS and BADMM share the local controllers, the policy network and its
+linearisation.
+
+BADMM adds its inner loop, the dual step and the ν schedule. The first 3 of the 4 inner iterations
+run an S-step of 500 gradient steps (warm-started); the last, whose policy the iteration hands on and
+is evaluated, runs FINAL_SSTEP = 1500 steps (as MDGPS per iteration; 3000 was measured no better).
+Row weights ν are clipped at twice their median, as in Berkeley GPS's policy_opt, so that conditions
+with a large ν do not crowd the others out of the regression. The policy's covariance is per step
+(Σ_π,t from the controllers' precisions at t), so the policy–controller KL has no covariance floor
+(~0.03 nat per step of ~0.15–0.2, against 4–5 nats with one stationary Σ_π) and ν (one per
+condition) follows it: KL_POLICY_TARGET = 0.25 nat per step with a dead band of 1.5 keeps ν between
+~0.001 and ~0.6, growing only for the conditions whose controllers stray from the policy. Measured
+(bench_mdgps.py, 3 episodes per condition): 100 % training and 100 % held-out success on seeds 0 and
+1. With a target of 1.0 the KL (~0.6) sat below the band, ν shrank to ~3e-4 everywhere and seed 1's
+controllers drifted from the policy (90 % training, 79 % held-out).
 """
 
 import dataclasses
 
 from agents.panda.conditions import default_test_conditions, spread_reach_conditions
+from gps.algorithms.badmm import BADMMConfig
 from gps.algorithms.global_policy import FULL_STATE, GlobalPolicyConfig
 from gps.algorithms.mdgps import MDGPSConfig
 from gps.policy_opt.linearization import PolicyLinearizationConfig
 from gps.policy_opt.networks import NetworkConfig
 from gps.policy_opt.trainer import SStepConfig
 from hyperparams import arm_reach
+
+FINAL_SSTEP = 1500
+KL_POLICY_TARGET = 0.25
 
 task = dataclasses.replace(
     arm_reach.task,
@@ -26,20 +47,39 @@ task = dataclasses.replace(
 )
 
 _traj_opt = arm_reach.algorithms["traj_opt"]
+_local = dataclasses.replace(
+    _traj_opt.local,
+    step_size=dataclasses.replace(_traj_opt.local.step_size, base_kl_step=1.0, max_step_mult=10.0),
+)
+_policy = GlobalPolicyConfig(
+    network=NetworkConfig(kind="mlp", hidden=(128, 128)),
+    observed_state=FULL_STATE,
+    sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=1500, num_threads=1),
+)
+_policy_linearization = PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0)
 
 algorithms = {
     "mdgps": MDGPSConfig(
-        dynamics=_traj_opt.dynamics,
-        lqr=_traj_opt.lqr,
-        step_size=dataclasses.replace(_traj_opt.step_size, base_kl_step=1.0, max_step_mult=10.0),
-        initial_controller=_traj_opt.initial_controller,
-        policy=GlobalPolicyConfig(
-            network=NetworkConfig(kind="mlp", hidden=(128, 128)),
-            observed_state=FULL_STATE,
-            sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=1500, num_threads=1),
-        ),
-        policy_linearization=PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0),
+        local=_local,
+        policy=_policy,
+        policy_linearization=_policy_linearization,
         sample_on_policy=False,
+    ),
+    "badmm": BADMMConfig(
+        local=_local,
+        policy=dataclasses.replace(_policy, sstep=dataclasses.replace(_policy.sstep, iterations=500)),
+        policy_linearization=_policy_linearization,
+        sample_on_policy=False,
+        inner_iterations=4,
+        initial_policy_weight=0.01,
+        policy_weight_growth=2.0,
+        min_policy_weight=1e-4,
+        max_policy_weight=1e3,
+        kl_policy_target=KL_POLICY_TARGET,
+        kl_policy_band=1.5,
+        dual_step=0.1,
+        final_sstep_iterations=FINAL_SSTEP,
+        max_weight_ratio=2.0,
     ),
     "traj_opt": _traj_opt,
 }

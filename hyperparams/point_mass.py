@@ -4,6 +4,7 @@ from agents.linear_system import PointMassConfig, PointMassTaskConfig
 from gps.algorithms.badmm import BADMMConfig
 from gps.algorithms.global_policy import GlobalPolicyConfig
 from gps.algorithms.initial import InitialControllerConfig
+from gps.algorithms.local_controllers import LocalControllerConfig
 from gps.algorithms.mdgps import MDGPSConfig
 from gps.algorithms.traj_opt import TrajOptConfig
 from gps.dynamics.prior import DynamicsPriorConfig
@@ -16,21 +17,19 @@ task = PointMassTaskConfig(
     samples_per_condition=5,
 )
 
-_dynamics = DynamicsPriorConfig(max_trajectories=20, max_clusters=4, min_points_per_cluster=40)
-_initial_controller = InitialControllerConfig(kind="lqr", noise_fraction=0.1)
+# The same local controllers for every algorithm.
+_local = LocalControllerConfig(
+    dynamics=DynamicsPriorConfig(max_trajectories=20, max_clusters=4, min_points_per_cluster=40),
+    step_size=StepSizeConfig(base_kl_step=2.0),
+    initial_controller=InitialControllerConfig(kind="lqr", noise_fraction=0.1),
+)
 # A small state MLP with short S-steps: the point-mass runs are smoke tests that take seconds.
 _policy = GlobalPolicyConfig(network=NetworkConfig(kind="mlp", hidden=(32, 32)),
                              observed_state=("joint_pos", "joint_vel"),
                              sstep=SStepConfig(learning_rate=3e-3, batch_size=64, iterations=200, num_threads=1))
 
 algorithms = {
-    "traj_opt": TrajOptConfig(
-        dynamics=_dynamics,
-        step_size=StepSizeConfig(base_kl_step=2.0),
-        initial_controller=_initial_controller,
-    ),
-    "mdgps": MDGPSConfig(dynamics=_dynamics, step_size=StepSizeConfig(base_kl_step=2.0),
-                         initial_controller=_initial_controller, policy=_policy),
-    "badmm": BADMMConfig(dynamics=_dynamics, step_size=StepSizeConfig(base_kl_step=2.0),
-                         initial_controller=_initial_controller, policy=_policy, inner_iterations=2),
+    "traj_opt": TrajOptConfig(local=_local),
+    "mdgps": MDGPSConfig(local=_local, policy=_policy),
+    "badmm": BADMMConfig(local=_local, policy=_policy, inner_iterations=2),
 }

@@ -231,7 +231,7 @@ def test_checkpoint_from_another_algorithm_is_refused(learning_run):
         TrajOpt(point_mass.algorithms["traj_opt"], task).load_checkpoint(learning_run / "checkpoints" / "iteration_0005")
 
 
-def test_checkpoint_with_one_policy_weight_per_step_is_refused_clearly(tmp_path, learning_run):
+def test_checkpoint_with_a_misshapen_or_non_positive_policy_weight_is_refused(tmp_path, learning_run):
     import shutil
 
     from gps.errors import UserError
@@ -241,8 +241,9 @@ def test_checkpoint_with_one_policy_weight_per_step_is_refused_clearly(tmp_path,
     shutil.copytree(learning_run / "checkpoints" / "iteration_0005", folder)
     with np.load(folder / "state.npz", allow_pickle=False) as stored:
         arrays = dict(stored)
-    arrays["policy_weight"] = np.broadcast_to(arrays["policy_weight"][:, None], (2, 40)).copy()
-    np.savez(folder / "state.npz", **arrays)
     algorithm = BADMM(point_mass.algorithms["badmm"], point_mass.task.build())
-    with pytest.raises(UserError, match="one ν per step"):
-        algorithm.load_checkpoint(folder)
+    for bad, message in ((np.broadcast_to(arrays["policy_weight"][:, None], (2, 40)).copy(), r"shape \(2, 40\)"),
+                         (np.array([0.1, 0.0]), "entries ≤ 0")):
+        np.savez(folder / "state.npz", **{**arrays, "policy_weight": bad})
+        with pytest.raises(UserError, match=message):
+            algorithm.load_checkpoint(folder)

@@ -70,7 +70,7 @@ def test_run_writes_metrics_checkpoints_and_plots(finished_run):
         assert (finished_run / "plots" / name).stat().st_size > 1000
     checkpoint = finished_run / "checkpoints" / "iteration_0002"
     with np.load(checkpoint / "state.npz", allow_pickle=False) as arrays:
-        assert "controller/0/K" in arrays.files
+        assert "local/controller/0/K" in arrays.files
     assert json.loads((checkpoint / "iteration.json").read_text())["iteration"] == 2
 
 
@@ -113,8 +113,8 @@ def test_bad_experiment_is_one_line_exit_2(tmp_path, capsys, make, expected):
 
 
 @pytest.mark.parametrize("assignment, expected", [
-    ("algorithm.step_size.base_kl_stp=1", "unknown key 'base_kl_stp'"),
-    ("algorithm.step_size.base_kl_step=-1", "base_kl_step"),
+    ("algorithm.local.step_size.base_kl_stp=1", "unknown key 'base_kl_stp'"),
+    ("algorithm.local.step_size.base_kl_step=-1", "base_kl_step"),
     ("task.samples_per_condition=abc", "expected an integer"),
     ("noequals", "KEY=VALUE"),
 ])

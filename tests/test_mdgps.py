@@ -21,6 +21,7 @@ HYPERPARAMS = textwrap.dedent("""
     from agents.linear_system import PointMassConfig, PointMassTaskConfig
     from gps.algorithms.global_policy import GlobalPolicyConfig
     from gps.algorithms.initial import InitialControllerConfig
+    from gps.algorithms.local_controllers import LocalControllerConfig
     from gps.algorithms.mdgps import MDGPSConfig
     from gps.algorithms.traj_opt import TrajOptConfig
     from gps.dynamics.prior import DynamicsPriorConfig
@@ -32,14 +33,14 @@ HYPERPARAMS = textwrap.dedent("""
     _dynamics = DynamicsPriorConfig(max_clusters=4)
     algorithms = {
         "mdgps": MDGPSConfig(
-            dynamics=_dynamics, step_size=StepSizeConfig(base_kl_step=2.0),
-            initial_controller=InitialControllerConfig(noise_fraction=0.1),
+            local=LocalControllerConfig(dynamics=_dynamics, step_size=StepSizeConfig(base_kl_step=2.0),
+                                        initial_controller=InitialControllerConfig(noise_fraction=0.1)),
             policy=GlobalPolicyConfig(network=NetworkConfig(kind="mlp", hidden=(32, 32)),
                                       observed_state=("joint_pos", "joint_vel"),
                                       sstep=SStepConfig(iterations=300, batch_size=64, learning_rate=3e-3,
                                                         num_threads=1)),
         ),
-        "traj_opt": TrajOptConfig(dynamics=_dynamics),
+        "traj_opt": TrajOptConfig(local=LocalControllerConfig(dynamics=_dynamics)),
     }
 """)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gps.algorithms.traj_opt import DynamicsFitter
+from gps.algorithms.local_controllers import DynamicsFitter
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.dynamics.fit import fit_joint
 from gps.dynamics.niw import NormalInverseWishart

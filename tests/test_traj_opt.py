@@ -415,18 +415,20 @@ def test_traj_opt_rejects_a_step_whose_samples_got_worse_and_restarts_from_its_r
     state2, report2 = algorithm.iterate(state1, sample(state1, 1, 1.0), 1, seed=0)
     assert report2.metrics["step_rejected"] == [False, False]
     worse = sample(state2, 2, 1.0)
-    worse[1] = agent.sample(state2.controllers[1], 1, 30.0 * make_noise(np.random.default_rng(9), 5, agent.T, agent.dU, 1.0))
+    worse[1] = agent.sample(state2.local.controllers[1], 1,
+                            30.0 * make_noise(np.random.default_rng(9), 5, agent.T, agent.dU, 1.0))
     state3, report3 = algorithm.iterate(state2, worse, 2, seed=0)
     assert report3.metrics["step_rejected"] == [False, True]
-    assert report3.sample_cost[1] > 2 * state2.last.sample_cost[1]
-    assert state3.last.controllers[1] is state2.last.controllers[1]  # the C-step restarted from p₁
-    assert state3.last.dynamics[1] is state2.last.dynamics[1] and state3.last.sample_cost[1] == state2.last.sample_cost[1]
-    assert state3.last.controllers[0] is state2.controllers[0]  # condition 0 went on as usual
-    assert state3.step_mult[1] == pytest.approx(max(state2.step_mult[1] * 0.1, 0.01))
+    assert report3.sample_cost[1] > 2 * state2.reference_samples.cost[1]
+    assert state3.local.last.reference[1] is state2.local.last.reference[1]  # the C-step restarted from p₁
+    assert state3.local.last.dynamics[1] is state2.local.last.dynamics[1]
+    assert state3.reference_samples.cost[1] == state2.reference_samples.cost[1]
+    assert state3.local.last.reference[0] is state2.local.controllers[0]  # condition 0 went on as usual
+    assert state3.local.step_mult[1] == pytest.approx(max(state2.local.step_mult[1] * 0.1, 0.01))
     # The rejection survives a checkpoint round trip.
     restored = algorithm.state_from_arrays(*algorithm.state_to_arrays(state3))
-    np.testing.assert_array_equal(restored.last.sample_cost, state3.last.sample_cost)
-    np.testing.assert_array_equal(restored.last.sample_cost_se, state3.last.sample_cost_se)
+    np.testing.assert_array_equal(restored.reference_samples.cost, state3.reference_samples.cost)
+    np.testing.assert_array_equal(restored.reference_samples.cost_se, state3.reference_samples.cost_se)
 
 
 def test_a_condition_whose_step_collapsed_restarts_exploration_once():
@@ -452,18 +454,21 @@ def test_a_condition_whose_step_collapsed_restarts_exploration_once():
 
     state, _ = algorithm.iterate(algorithm.initial_state(), sample(algorithm.initial_state(), 0), 0, seed=0)
     state, _ = algorithm.iterate(state, sample(state, 1), 1, seed=0)
-    collapsed = dataclasses.replace(state, step_mult=np.array([1.0, config.step_size.min_step_mult]))
+    local = config.local
+    collapsed = dataclasses.replace(state, local=dataclasses.replace(
+        state.local, step_mult=np.array([1.0, local.step_size.min_step_mult])))
     restarted, report = algorithm.iterate(collapsed, sample(collapsed, 2), 2, seed=0)
     assert report.metrics["exploration_restarted"] == [False, True]
-    exploration = initial_controllers(config.initial_controller, task)[1].cov
-    reference = restarted.last.controllers[1]
-    assert reference is collapsed.controllers[1]
-    np.testing.assert_array_equal(restarted.controllers[1].K, reference.K)
-    np.testing.assert_allclose(restarted.controllers[1].cov, reference.cov + exploration)
-    assert restarted.step_mult[1] == config.initial_step_mult and restarted.last.restarted.tolist() == [False, True]
+    exploration = initial_controllers(local.initial_controller, task)[1].cov
+    reference = restarted.local.last.reference[1]
+    assert reference is collapsed.local.controllers[1]
+    np.testing.assert_array_equal(restarted.local.controllers[1].K, reference.K)
+    np.testing.assert_allclose(restarted.local.controllers[1].cov, reference.cov + exploration)
+    assert restarted.local.step_mult[1] == local.initial_step_mult
+    assert restarted.reference_samples.restarted.tolist() == [False, True]
     reloaded = algorithm.state_from_arrays(*algorithm.state_to_arrays(restarted))
-    assert reloaded.last.restarted.tolist() == [False, True]
+    assert reloaded.reference_samples.restarted.tolist() == [False, True]
     after, report = algorithm.iterate(reloaded, sample(reloaded, 3), 3, seed=0)
     assert report.metrics["exploration_restarted"] == [False, False] and report.metrics["step_rejected"][1] is False
-    assert report.metrics["step_mult"][1] == config.initial_step_mult  # not adapted after the restart
-    assert after.last.restarted is None
+    assert report.metrics["step_mult"][1] == local.initial_step_mult  # not adapted after the restart
+    assert after.reference_samples.restarted.tolist() == [False, False]

@@ -57,28 +57,23 @@ from typing import Sequence
 import numpy as np
 
 from gps.algorithms.base import IterationReport
-from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_arrays, dynamics_from_arrays,
-                                       dynamics_to_arrays, quadratic_costs_from_arrays, quadratic_costs_to_arrays,
-                                       require)
+from gps.algorithms.checkpoint import require
 from gps.algorithms.global_policy import (GlobalPolicyAlgorithm, GlobalPolicyConfig, controller_targets,
                                           linearize_global_policy, policy_inputs, row_time_steps, stream_seed)
-from gps.algorithms.initial import InitialControllerConfig, initial_controllers
-from gps.algorithms.traj_opt import LastIteration, controller_step_mult, model_and_cstep_metrics, sample_costs
+from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig, LocalControllerState,
+                                              model_and_cstep_metrics)
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.mixture_prior import NormalisedMixture
-from gps.dynamics.prior import DynamicsPrior, DynamicsPriorConfig
 from gps.errors import UserError
 from gps.policy_opt.linearization import PolicyLinearizationConfig
 from gps.policy_opt.policy import GlobalPolicy
 from gps.policy_opt.trainer import PolicyTrainer
 from gps.samples import SampleBatch
 from gps.traj_opt.batch import ControllerBatch
-from gps.traj_opt.dual import KLConstrainedLQR
 from gps.traj_opt.forward import Marginals
 from gps.traj_opt.kl import trajectory_kl
 from gps.traj_opt.lqr import kl_cost
-from gps.traj_opt.step_size import StepSizeConfig, kl_target
 
 
 @dataclass(frozen=True)
@@ -86,16 +81,12 @@ class BADMMConfig:
     """Settings of BADMM.
 
     Args:
-        dynamics: the GMM dynamics prior (one per condition).
-        lqr: the KL-constrained LQR and its dual search on η (the trust region to the previous controller).
-        step_size: KL step per time step and its adaptation bounds.
-        initial_controller: the first local controllers.
+        local: the local controllers: dynamics prior, LQR (the trust region to the previous controller),
+            step size, initial controllers, η and step multiplier at the first C-step.
         policy: the global policy network and its S-step (``sstep.iterations`` per inner iteration).
         policy_linearization: the GMM prior and regression that linearise the policy.
         sample_on_policy: after the first iteration, sample from the global policy instead of the
             local controllers.
-        initial_eta: η warm start at the first C-step.
-        initial_step_mult: the step multiplier at the first C-step.
         inner_iterations: C-step / S-step / dual-step alternations per iteration.
         initial_policy_weight: ν at the start, for every condition.
         policy_weight_growth: factor (> 1) ν is multiplied or divided by once per iteration.
@@ -110,15 +101,10 @@ class BADMMConfig:
             GPS ``policy_opt``: at most twice the robust median); None: no clipping.
     """
 
-    dynamics: DynamicsPriorConfig = field(default_factory=DynamicsPriorConfig)
-    lqr: KLConstrainedLQR = field(default_factory=KLConstrainedLQR)
-    step_size: StepSizeConfig = field(default_factory=StepSizeConfig)
-    initial_controller: InitialControllerConfig = field(default_factory=InitialControllerConfig)
+    local: LocalControllerConfig = field(default_factory=LocalControllerConfig)
     policy: GlobalPolicyConfig = field(default_factory=GlobalPolicyConfig)
     policy_linearization: PolicyLinearizationConfig = field(default_factory=PolicyLinearizationConfig)
     sample_on_policy: bool = False
-    initial_eta: float = 1.0
-    initial_step_mult: float = 1.0
     inner_iterations: int = 4
     initial_policy_weight: float = 0.01
     policy_weight_growth: float = 2.0
@@ -131,18 +117,20 @@ class BADMMConfig:
     max_weight_ratio: float | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.local, LocalControllerConfig):
+            raise TypeError(f"local must be a LocalControllerConfig, got {self.local!r}")
         if isinstance(self.inner_iterations, bool) or not isinstance(self.inner_iterations, int):
             raise TypeError(f"inner_iterations must be an int, got {self.inner_iterations!r}")
         if self.inner_iterations < 1:
             raise ValueError(f"inner_iterations must be at least 1, got {self.inner_iterations}")
         if not isinstance(self.sample_on_policy, bool):
             raise TypeError(f"sample_on_policy must be a bool, got {self.sample_on_policy!r}")
-        for name in ("initial_eta", "initial_step_mult", "initial_policy_weight", "policy_weight_growth",
-                     "min_policy_weight", "max_policy_weight", "kl_policy_target", "dual_step"):
+        for name in ("initial_policy_weight", "policy_weight_growth", "min_policy_weight", "max_policy_weight",
+                     "kl_policy_target", "dual_step"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
                 raise TypeError(f"{name} must be a finite float, got {value!r}")
-        for name in ("initial_eta", "initial_step_mult", "min_policy_weight", "kl_policy_target"):
+        for name in ("min_policy_weight", "kl_policy_target"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if isinstance(self.kl_policy_band, bool) or not isinstance(self.kl_policy_band, (int, float)) \
@@ -170,26 +158,20 @@ class BADMMState:
     """The algorithm's state between iterations.
 
     Args:
-        controllers: the local controllers from the last C-step (sampled unless on-policy).
-        eta: (M,) last C-step multipliers.
-        step_mult: (M,) step multipliers, one per condition.
-        priors: dynamics priors, one per condition.
+        local: the local controllers from the last C-step (sampled unless on-policy), one step
+            multiplier per condition; ``local.last.reference`` holds the controllers that C-step's
+            trust region was measured from (those sampled the iteration before).
         policy: the global policy (its weights are updated in place by each S-step).
         dual: λ, (M, T, dU), the multipliers on E_π[u_t] − E_p[u_t].
         policy_weight: ν, (M,), the BADMM penalty weight of each condition.
         policy_prior: the mixture over [x; μ_θ] from the last linearisation; None before it.
-        last: the previous iteration's sampled controllers, dynamics and costs; None before iteration 1.
     """
 
-    controllers: tuple[LinearGaussianController, ...]
-    eta: np.ndarray
-    step_mult: np.ndarray
-    priors: tuple[DynamicsPrior, ...]
+    local: LocalControllerState
     policy: GlobalPolicy
     dual: np.ndarray
     policy_weight: np.ndarray
     policy_prior: NormalisedMixture | None = None
-    last: LastIteration | None = None
 
 
 # -- the pieces, as functions ------------------------------------------------------------------------------
@@ -314,28 +296,21 @@ class BADMM(GlobalPolicyAlgorithm):
     """BADMM guided policy search with the shared iteration interface of ``TrajOpt`` and ``MDGPS``."""
 
     name = "badmm"
+    config_class = BADMMConfig
 
     def initial_state(self) -> BADMMState:
         M, agent = self.n_conditions, self.task.agent
         policy = self.new_policy()
-        return BADMMState(controllers=initial_controllers(self.config.initial_controller, self.task),
-                          eta=np.full(M, self.config.initial_eta), step_mult=np.full(M, self.config.initial_step_mult),
-                          priors=self.fitter.empty_priors(M), policy=policy, dual=np.zeros((M, agent.T, agent.dU)),
+        return BADMMState(local=self.local.initial_state(), policy=policy, dual=np.zeros((M, agent.T, agent.dU)),
                           policy_weight=np.full(M, self.config.initial_policy_weight))
 
     def iterate(self, state: BADMMState, samples: list[SampleBatch], iteration: int,
                 seed: int) -> tuple[BADMMState, IterationReport]:
-        config = self.config
+        config, local = self.config, state.local
         seconds = {"dynamics": 0.0, "cost": 0.0, "policy_fit": 0.0, "cstep": 0.0, "sstep": 0.0}
-        clock = time.perf_counter()
-        fit = self.fitter.fit(state.priors, samples, seed, iteration, controllers=self.sampled_controllers(state))
-        priors, dynamics = fit.priors, fit.dynamics
-        seconds["dynamics"] = time.perf_counter() - clock
+        models = self.local.fit(local, samples, seed, iteration, seconds, sampled=self.sampled_controllers(state))
+        dynamics, costs, sample_cost = models.fit.dynamics, models.costs, models.sample_cost
         kept_reference: dict[int, str] = {}
-
-        clock = time.perf_counter()
-        costs, sample_cost = sample_costs(self.task, samples)
-        seconds["cost"] = time.perf_counter() - clock
 
         policy, trainer = state.policy, PolicyTrainer(config.policy.sstep)
         inputs = policy_inputs(samples, self.observed, policy.uses_images)
@@ -344,7 +319,7 @@ class BADMM(GlobalPolicyAlgorithm):
         if not policy.normalization_fitted:
             # The first iteration catches the untrained policy up with the initial controllers (λ = 0).
             clock = time.perf_counter()
-            mean, precision = controller_targets(samples, state.controllers)
+            mean, precision = controller_targets(samples, local.controllers)
             trainer.train(policy, inputs, mean, precision, time_steps, iteration=sstep_streams * iteration)
             seconds["sstep"] += time.perf_counter() - clock
 
@@ -353,18 +328,20 @@ class BADMM(GlobalPolicyAlgorithm):
                                                                stream_seed(seed, iteration, 2), config.policy_linearization)
         seconds["policy_fit"] += time.perf_counter() - clock
 
-        step_mult = state.step_mult
-        if state.last is not None:
-            step_mult = self.adapted_step_mult(state, dynamics, costs)
-        targets = kl_target(step_mult, self.task.agent.T, config.step_size)
+        # Per condition, as TrajOpt: the task cost's predicted versus actual improvement of the
+        # controllers sampled this iteration over those sampled the iteration before.
+        step_mult = local.step_mult
+        if local.last is not None:
+            step_mult = self.local.adapted_step_mult(local, dynamics, costs)
+        targets = self.local.kl_targets(step_mult)
 
-        dual, policy_weight, eta = state.dual, state.policy_weight, state.eta
+        dual, policy_weight, eta = state.dual, state.policy_weight, local.eta
         backward_passes = np.zeros(self.n_conditions, dtype=int)
         for inner in range(config.inner_iterations):
             clock = time.perf_counter()
             augmented = [augmented_cost(cost, linearization, weight, multiplier)
                          for cost, linearization, weight, multiplier in zip(costs, linearizations, policy_weight, dual)]
-            results = [self.cstep(dynamics[m], augmented[m], state.controllers[m], targets[m], eta[m],
+            results = [self.cstep(dynamics[m], augmented[m], local.controllers[m], targets[m], eta[m],
                                   policy_weight[m]) for m in range(self.n_conditions)]
             controllers = tuple(result.controllers[0] for result in results)
             kept_reference.update({m: reason for m, result in enumerate(results)
@@ -403,15 +380,15 @@ class BADMM(GlobalPolicyAlgorithm):
         kl_policy_mean = np.maximum(kl_policy - covariance_kl(controller_batch, linearization_batch), 0.0)
         new_policy_weight = scheduled_policy_weight(policy_weight, kl_policy.mean(axis=1), config)
 
-        new_state = BADMMState(controllers=controllers, eta=eta, step_mult=step_mult, priors=priors, policy=policy,
-                               dual=dual, policy_weight=new_policy_weight, policy_prior=policy_prior,
-                               last=LastIteration(controllers=state.controllers, dynamics=dynamics,
-                                                  costs=tuple(costs)))
+        new_state = BADMMState(
+            local=LocalControllerState(controllers=controllers, eta=eta, step_mult=step_mult, priors=models.fit.priors,
+                                       last=LastCStep(reference=local.controllers, dynamics=dynamics, costs=costs)),
+            policy=policy, dual=dual, policy_weight=new_policy_weight, policy_prior=policy_prior)
         metrics = {"kl": kl.tolist(), "kl_target": targets.tolist(), "eta": eta.tolist(),
                    "step_mult": np.asarray(step_mult).tolist(), "cstep_backward_passes": backward_passes.tolist(),
                    "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.sum(axis=1).tolist(),
                    "kl_policy_mean": kl_policy_mean.sum(axis=1).tolist(),
-                   "policy_weight": policy_weight.tolist(), **model_and_cstep_metrics(fit, kept_reference)}
+                   "policy_weight": policy_weight.tolist(), **model_and_cstep_metrics(models.fit, kept_reference)}
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
     def cstep(self, dynamics, cost: QuadraticCost, previous: LinearGaussianController, kl_target: float,
@@ -422,38 +399,18 @@ class BADMM(GlobalPolicyAlgorithm):
         E[l − λᵀu] + ν KL(p ‖ π̄) + η KL(p ‖ p_prev), BADMM's C-step (ω is one scalar per solve, hence
         one solve per condition).
         """
-        solver = dataclasses.replace(self.config.lqr, entropy_weight=float(policy_weight))
+        solver = dataclasses.replace(self.config.local.lqr, entropy_weight=float(policy_weight))
         return solver.solve([dynamics], [cost], [previous], np.array([kl_target]), np.array([eta]))
-
-    def adapted_step_mult(self, state: BADMMState, dynamics, costs) -> np.ndarray:
-        """Per condition, as TrajOpt: the task cost's predicted versus actual improvement of the
-        controllers sampled this iteration over those sampled the iteration before (Laplace estimates)."""
-        return controller_step_mult(state.last, state.controllers, dynamics, costs, state.step_mult,
-                                    self.config.step_size)
 
     # -- checkpoints -------------------------------------------------------------------------------------
 
     def save_checkpoint(self, state: BADMMState, folder: Path) -> None:
-        arrays: dict[str, np.ndarray] = {"dual": state.dual, "policy_weight": state.policy_weight}
-        if state.last is not None:
-            arrays.update(controllers_to_arrays(state.last.controllers, "last/controller"))
-            arrays.update(dynamics_to_arrays(state.last.dynamics, "last/dynamics"))
-            arrays.update(quadratic_costs_to_arrays(state.last.costs, "last/cost"))
-        self.save_common(state, folder, arrays, {"has_last": state.last is not None})
+        self.save_common(state, folder, {"dual": state.dual, "policy_weight": state.policy_weight}, {})
 
     def load_checkpoint(self, folder: Path) -> BADMMState:
-        arrays, meta, fields = self.load_common(folder)
+        arrays, _, fields = self.load_common(folder)
         M, agent = self.n_conditions, self.task.agent
-        last = None
-        if meta.get("has_last"):
-            last = LastIteration(controllers=controllers_from_arrays(arrays, "last/controller", M, self.controller_shape),
-                                 dynamics=dynamics_from_arrays(arrays, "last/dynamics", M),
-                                 costs=quadratic_costs_from_arrays(arrays, "last/cost", M))
-        if np.shape(arrays.get("policy_weight")) == (M, agent.T):
-            raise UserError("checkpoint array 'policy_weight' holds one ν per step (M, T), from before BADMM "
-                            "kept one ν per condition; start a new run")
         policy_weight = require(arrays, "policy_weight", (M,))
         if not (policy_weight > 0).all():
             raise UserError("checkpoint array 'policy_weight' has entries ≤ 0")
-        return BADMMState(**fields, dual=require(arrays, "dual", (M, agent.T, agent.dU)),
-                          policy_weight=policy_weight, last=last)
+        return BADMMState(**fields, dual=require(arrays, "dual", (M, agent.T, agent.dU)), policy_weight=policy_weight)

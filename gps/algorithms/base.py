@@ -28,7 +28,15 @@ class IterationReport:
 
 
 class Algorithm(Protocol):
-    """An algorithm keeps no hidden state: each iteration maps an explicit state to a new one."""
+    """An algorithm keeps no hidden state: each iteration maps an explicit state to a new one.
+
+    ``name`` is its registry name (also stamped in its checkpoints), ``config_class`` the frozen
+    dataclass it is built from (which nests a :class:`~gps.algorithms.local_controllers.LocalControllerConfig`
+    as ``local``).
+    """
+
+    name: str
+    config_class: type
 
     def initial_state(self) -> Any:
         """The state before iteration 0 (initial controllers, empty priors)."""

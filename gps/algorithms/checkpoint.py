@@ -10,27 +10,36 @@ import numpy as np
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
-from gps.dynamics.prior import DynamicsPrior, DynamicsPriorConfig
+from gps.dynamics.prior import DynamicsPrior
 from gps.errors import UserError
 from gps.io import atomic_save_npz, atomic_write_json, load_json, load_npz
 
 STATE_ARRAYS = "state.npz"
 STATE_META = "state.json"
+#: The layout of ``state.npz``/``state.json``; a checkpoint of another layout is refused, not guessed at.
+#: 2: the local controllers' arrays under ``local/`` (:mod:`gps.algorithms.local_controllers`).
+CHECKPOINT_FORMAT = 2
 
 
-def write_state(folder: Path, arrays: Mapping[str, np.ndarray], meta: dict) -> None:
-    """Write an algorithm state as ``state.npz`` (plain arrays) and ``state.json`` into ``folder``."""
+def write_state(folder: Path, algorithm: str, arrays: Mapping[str, np.ndarray], meta: dict) -> None:
+    """Write an algorithm state as ``state.npz`` (plain arrays) and ``state.json`` into ``folder``,
+    the metadata stamped with the checkpoint format and the algorithm's name."""
     atomic_save_npz(folder / STATE_ARRAYS, arrays)
-    atomic_write_json(folder / STATE_META, meta)
+    atomic_write_json(folder / STATE_META, {"format": CHECKPOINT_FORMAT, "algorithm": algorithm, **meta})
 
 
-def read_state(folder: Path) -> tuple[dict[str, np.ndarray], dict]:
-    """Read what :func:`write_state` wrote; a missing or corrupt file is a ``UserError``."""
-    arrays = load_npz(folder / STATE_ARRAYS)
+def read_state(folder: Path, algorithm: str) -> tuple[dict[str, np.ndarray], dict]:
+    """Read what :func:`write_state` wrote for ``algorithm``; a missing or corrupt file, another
+    format or another algorithm's checkpoint is a ``UserError``."""
     meta = load_json(folder / STATE_META, "checkpoint metadata")
     if not isinstance(meta, dict):
         raise UserError(f"checkpoint metadata {folder / STATE_META} is not a JSON object")
-    return arrays, meta
+    if meta.get("format") != CHECKPOINT_FORMAT:
+        raise UserError(f"checkpoint {folder} has format {meta.get('format', 1)!r}, this version of gps reads "
+                        f"format {CHECKPOINT_FORMAT} only; start a new run")
+    if meta.get("algorithm") != algorithm:
+        raise UserError(f"checkpoint is from algorithm {meta.get('algorithm')!r}, not {algorithm!r}")
+    return load_npz(folder / STATE_ARRAYS), meta
 
 
 def require(arrays: Mapping[str, np.ndarray], key: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
@@ -110,7 +119,7 @@ def priors_to_arrays(priors: Sequence[DynamicsPrior], prefix: str) -> dict[str, 
     return out
 
 
-def priors_from_arrays(arrays, prefix: str, count: int, config: DynamicsPriorConfig) -> tuple[DynamicsPrior, ...]:
+def priors_from_arrays(arrays, prefix: str, count: int) -> tuple[DynamicsPrior, ...]:
     priors = []
     for m in range(count):
         p = f"{prefix}/{m}/"
@@ -119,5 +128,4 @@ def priors_from_arrays(arrays, prefix: str, count: int, config: DynamicsPriorCon
         except (KeyError, ValueError, TypeError) as error:
             raise UserError(f"checkpoint dynamics prior {m} is malformed ({error})") from None
         priors.append(prior)
-    del config
     return tuple(priors)

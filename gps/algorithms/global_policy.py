@@ -8,9 +8,8 @@ from typing import Sequence
 
 import numpy as np
 
-from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_arrays, priors_from_arrays,
-                                       priors_to_arrays, read_state, require, write_state)
-from gps.algorithms.traj_opt import DynamicsFitter
+from gps.algorithms.checkpoint import read_state, write_state
+from gps.algorithms.local_controllers import LocalControllers
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.dynamics.mixture_prior import NormalisedMixture
 from gps.errors import UserError
@@ -155,10 +154,11 @@ def load_policy_into(policy: GlobalPolicy, path: Path) -> GlobalPolicy:
 
 
 class GlobalPolicyAlgorithm:
-    """What MDGPS and BADMM share: local models per condition, a global policy, their checkpoints.
+    """What MDGPS and BADMM share: the local-controller layer, a global policy, their checkpoints.
 
-    Subclasses set ``name`` and implement ``initial_state`` and ``iterate``; their states carry the
-    fields ``controllers``, ``eta``, ``step_mult``, ``priors``, ``policy`` and ``policy_prior``.
+    Subclasses set ``name`` and ``config_class`` and implement ``initial_state`` and ``iterate``; their
+    configs carry ``local``, ``policy`` and ``sample_on_policy``, their states the fields ``local``
+    (a :class:`~gps.algorithms.local_controllers.LocalControllerState`), ``policy`` and ``policy_prior``.
     """
 
     name = "global_policy"
@@ -167,7 +167,7 @@ class GlobalPolicyAlgorithm:
         self.config = config
         self.task = task
         self.n_conditions = task.agent.n_conditions
-        self.fitter = DynamicsFitter(config.dynamics, per_condition=True)
+        self.local = LocalControllers(config.local, task)
         try:
             self.observed = observed_indices(task.agent.layout, config.policy.observed_state)
         except ValueError as error:
@@ -187,7 +187,7 @@ class GlobalPolicyAlgorithm:
         policy = self.global_policy(state)
         if self.config.sample_on_policy and policy is not None:
             return [policy] * self.n_conditions
-        return list(state.controllers)
+        return list(state.local.controllers)
 
     def sampled_controllers(self, state) -> list[LinearGaussianController] | None:
         """The local controllers this iteration's samples came from, or None when they came from the
@@ -196,40 +196,25 @@ class GlobalPolicyAlgorithm:
         return sampled if all(isinstance(p, LinearGaussianController) for p in sampled) else None
 
     def save_common(self, state, folder: Path, arrays: dict[str, np.ndarray], meta: dict) -> None:
-        """Write the shared fields plus ``arrays``/``meta`` (the subclass's own) and the policy."""
-        arrays = {"eta": state.eta, "step_mult": np.asarray(state.step_mult), **arrays}
-        arrays.update(controllers_to_arrays(state.controllers, "controller"))
-        arrays.update(priors_to_arrays(state.priors, "prior"))
+        """Write the local controllers, the policy prior, ``arrays``/``meta`` (the subclass's own)
+        and the policy."""
+        local_arrays, local_meta = self.local.to_arrays(state.local)
+        arrays = {**local_arrays, **arrays}
         if state.policy_prior is not None:
             arrays.update(state.policy_prior.to_arrays("policy_prior/"))
-        meta = {"algorithm": self.name, "n_conditions": self.n_conditions,
-                "has_policy_prior": state.policy_prior is not None, **meta}
-        write_state(folder, arrays, meta)
+        write_state(folder, self.name, arrays,
+                    {"local": local_meta, "has_policy_prior": state.policy_prior is not None, **meta})
         state.policy.save(folder / POLICY_FILE)
 
     def load_common(self, folder: Path) -> tuple[dict[str, np.ndarray], dict, dict]:
         """Read a checkpoint: (arrays, meta, the shared state fields as keyword arguments)."""
-        arrays, meta = read_state(folder)
-        if meta.get("algorithm") != self.name:
-            raise UserError(f"checkpoint is from algorithm {meta.get('algorithm')!r}, not {self.name!r}")
-        M = self.n_conditions
-        if meta.get("n_conditions") != M:
-            raise UserError(f"checkpoint has {meta.get('n_conditions')} conditions, the task has {M}")
+        arrays, meta = read_state(folder, self.name)
         policy_prior = None
         if meta.get("has_policy_prior"):
             try:
                 policy_prior = NormalisedMixture.from_arrays(arrays, "policy_prior/")
             except (KeyError, ValueError) as error:
                 raise UserError(f"checkpoint policy prior is malformed ({error})") from None
-        fields = {
-            "controllers": controllers_from_arrays(arrays, "controller", M, self.controller_shape),
-            "eta": require(arrays, "eta", (M,)), "step_mult": require(arrays, "step_mult", (M,)),
-            "priors": priors_from_arrays(arrays, "prior", M, self.config.dynamics),
-            "policy": load_policy_into(self.new_policy(), folder / POLICY_FILE), "policy_prior": policy_prior,
-        }
+        fields = {"local": self.local.from_arrays(arrays, meta.get("local")),
+                  "policy": load_policy_into(self.new_policy(), folder / POLICY_FILE), "policy_prior": policy_prior}
         return arrays, meta, fields
-
-    @property
-    def controller_shape(self) -> tuple[int, int, int]:
-        agent = self.task.agent
-        return agent.T, agent.dU, agent.layout.dim
