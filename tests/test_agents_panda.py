@@ -194,6 +194,18 @@ def test_default_conditions(agent):
     assert info == {"initial_qpos": list(train[0].initial_qpos), "target": list(train[0].target)}
 
 
+def test_condition_sets_are_built_once_per_process():
+    """The FK/IK behind a condition set runs once: a second request returns the very same tuple."""
+    from agents.panda.conditions import planar_reach_conditions, random_reach_conditions
+
+    assert default_reach_conditions() is default_reach_conditions()
+    assert default_test_conditions(8) is random_reach_conditions(8, 1234)
+    train = planar_reach_conditions(2, seed=3, x_range=(0.35, 0.55), y_range=(-0.2, 0.2))
+    assert planar_reach_conditions(2, 3, 0.25, [0.35, 0.55], [-0.2, 0.2]) is train  # lists are fine too
+    test = planar_reach_conditions(2, seed=4, min_separation=0.03, exclude=list(train))
+    assert planar_reach_conditions(2, seed=4, min_separation=0.03, exclude=train) is test
+
+
 def test_raw_step_throughput_is_positive(agent):
     assert agent.raw_step_throughput(500) > 1000.0
 

@@ -1,7 +1,14 @@
-"""Reach conditions of the Panda task: initial arm configurations and reachable targets."""
+"""Reach conditions of the Panda task: initial arm configurations and reachable targets.
+
+The generators below are deterministic in their arguments and return tuples of frozen conditions,
+so each is memoised (``functools.cache``): the forward and inverse kinematics behind a set of
+conditions run once per process, however often hyperparameter files, config defaults, ``gps
+resume`` and ``gps eval`` ask for it.
+"""
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -46,6 +53,7 @@ def _condition_from_configurations(kinematics, initial_qpos: np.ndarray, goal_qp
     return ReachCondition(tuple(initial_qpos.tolist()), tuple(target.tolist()))
 
 
+@functools.cache
 def default_reach_conditions() -> tuple[ReachCondition, ...]:
     """The 4 training conditions: distinct initial configurations, targets 0.38–0.43 m away."""
     from agents.panda.kinematics import PandaKinematics
@@ -63,6 +71,7 @@ def default_test_conditions(n: int = 8, seed: int = 1234) -> tuple[ReachConditio
     return random_reach_conditions(n, seed)
 
 
+@functools.cache
 def random_reach_conditions(n: int, seed: int) -> tuple[ReachCondition, ...]:
     """``n`` conditions: the training initial configurations in turn, each with a random target.
 
@@ -135,6 +144,15 @@ def planar_reach_conditions(n: int, seed: int, height: float = 0.25, x_range: tu
     ``min_separation`` (metres) to an earlier one or to one of ``exclude`` is redrawn.
     Deterministic given ``seed``.
     """
+    return _planar_reach_conditions(int(n), int(seed), float(height), tuple(x_range), tuple(y_range),
+                                    float(min_separation), tuple(exclude))
+
+
+@functools.cache
+def _planar_reach_conditions(n: int, seed: int, height: float, x_range: tuple[float, float],
+                             y_range: tuple[float, float], min_separation: float,
+                             exclude: tuple[ReachCondition, ...]) -> tuple[ReachCondition, ...]:
+    """:func:`planar_reach_conditions`, memoised on its arguments made hashable."""
     from agents.panda.kinematics import PandaKinematics
 
     if n <= 0:
@@ -164,6 +182,7 @@ def planar_reach_conditions(n: int, seed: int, height: float = 0.25, x_range: tu
     return tuple(conditions)
 
 
+@functools.cache
 def spread_reach_conditions(n: int, seed: int, pool: int = 400) -> tuple[ReachCondition, ...]:
     """``n`` conditions whose targets cover the workspace of :func:`random_reach_conditions`.
 
