@@ -23,9 +23,9 @@ EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # argparse's own errors: one line, exit 2
-        self.print_usage(sys.stderr)
-        raise UserError(message)
+    def error(self, message: str):  # argparse's own errors: one line naming the command, exit 2
+        command = self.prog.removeprefix("gps").strip()
+        raise UserError(f"{command + ': ' if command else ''}{message} (see '{self.prog} --help')")
 
 
 def _positive_int(text: str) -> int:

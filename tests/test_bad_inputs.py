@@ -250,6 +250,12 @@ CASES = [
     Case("metrics.jsonl out of order", ("resume", "ROOT/run", "--iterations", "3"), "expected iterations 0 to 0",
          lambda root, mp: (root / "run" / "metrics.jsonl").write_text(
              (root / "run" / "metrics.jsonl").read_text().splitlines()[1] + "\n")),
+    # The command line itself (argparse): one line naming the command, no usage block.
+    Case("no experiment", ("run",), "run: the following arguments are required: experiment"),
+    Case("an unknown command", ("frob",), "invalid choice: 'frob'"),
+    Case("an unknown flag", ("run", "ROOT/exp", "--bogus"), "unrecognized arguments: --bogus"),
+    Case("a seed that is not a number", ("run", "ROOT/exp", "--seed", "a"), "expected a non-negative integer"),
+    Case("episodes of zero", ("eval", "ROOT/run", "--episodes", "0"), "eval: argument --episodes"),
 ]
 
 
