@@ -111,3 +111,43 @@ def test_a_short_peg_run_records_its_metrics_and_success(tmp_path):
     assert records[0]["success_rate"] == [0.0] * 4  # the initial controllers hold the peg above the holes
     for name in ("tip_distance.png", "insertion_depth.png", "success_rate.png", "paths.png"):
         assert (run_dir / "plots" / name).stat().st_size > 1000
+
+
+def test_the_joint_centring_term_is_the_panda_one_shared_with_the_reach(task):
+    """Off by default; when on, the cost gains a term 0.5 w Σ((q − mid)/half-range)², built by the same
+    function as the reach task's term."""
+    from agents.panda.agent import joint_centring_cost
+    from agents.panda.model import urdf_joint_limits
+    from agents.panda.reach import PandaReachConfig, ReachTaskConfig
+
+    assert len(task.cost.terms) == 3
+    centred = PegTaskConfig(agent=PandaPegConfig(T=10), joint_centring_weight=2.0).build()
+    lower, upper = urdf_joint_limits()
+    X = np.zeros((1, 10, task.agent.dX))
+    X[0, :, :7] = np.array(task.agent.config.conditions[0].initial_qpos)
+    batch = SampleBatch(X=X, U=np.zeros((1, 10, 7)), noise=np.zeros((1, 10, 7)), layout=task.layout)
+    expected = 0.5 * 2.0 * np.sum(((X[0, 0, :7] - (lower + upper) / 2) / ((upper - lower) / 2)) ** 2)
+    assert len(centred.cost.terms) == 4
+    np.testing.assert_allclose(centred.cost.terms[-1][0].evaluate(batch).l, expected, rtol=1e-10)
+    assert expected > 0.01
+    reach = ReachTaskConfig(agent=PandaReachConfig(T=10), joint_centring_weight=2.0).build()
+    reach_term, peg_term = reach.cost.terms[-1][0], centred.cost.terms[-1][0]
+    assert reach_term.config == peg_term.config == joint_centring_cost(2.0).config
+    with pytest.raises(ValueError, match="joint_centring_weight"):
+        PegTaskConfig(joint_centring_weight=-1.0)
+
+
+def test_the_joint_velocity_term_penalises_every_joint_at_every_step(task):
+    damped = PegTaskConfig(agent=PandaPegConfig(T=10), joint_velocity_weight=3.0).build()
+    assert len(damped.cost.terms) == 4
+    X = np.zeros((2, 10, task.agent.dX))
+    X[1, :, 7:14] = np.linspace(-1.0, 1.0, 7)  # rad/s; joint angles play no part
+    X[1, :, :7] = 0.3
+    batch = SampleBatch(X=X, U=np.zeros((2, 10, 7)), noise=np.zeros((2, 10, 7)), layout=task.layout)
+    expansion = damped.cost.terms[-1][0].evaluate(batch)
+    np.testing.assert_allclose(expansion.l, [[0.0] * 10, [0.5 * 3.0 * np.sum(np.linspace(-1.0, 1.0, 7) ** 2)] * 10])
+    np.testing.assert_allclose(expansion.lx[1, 0, 7:14], 3.0 * np.linspace(-1.0, 1.0, 7))
+    assert not expansion.lx[..., :7].any() and not expansion.lx[..., 14:].any()
+    with pytest.raises(ValueError, match="joint_velocity_weight"):
+        PegTaskConfig(joint_velocity_weight=float("nan"))
+

@@ -1,4 +1,5 @@
-"""What every Panda task's agent shares: its typed configuration and the model-based action gains."""
+"""What every Panda task's agent shares: its typed configuration, the model-based action gains and the
+costs on the arm's own posture (joint limits, joint centring)."""
 
 from __future__ import annotations
 
@@ -9,8 +10,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.camera import CameraConfig
-from agents.panda.model import PandaSceneConfig
+from agents.panda.model import PandaSceneConfig, urdf_joint_limits
 from agents.rollout import RolloutConfig
+from gps.costs import StateBoundsCost, StateBoundsCostConfig, StateCost, StateCostConfig
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,31 @@ class JointSpaceGains:
             self._kinematics = PandaKinematics()
         inertia = np.diag(self._kinematics.mass_matrix(np.asarray(qpos, dtype=np.float64))) + self.armature
         return 1.0 / inertia
+
+
+def joint_limit_cost(weight: float, margin: float) -> StateBoundsCost:
+    """0.5 · weight · (rad beyond ``margin`` inside the URDF's position limits)² per joint and step.
+
+    Args:
+        weight: w of the hinge, 1/rad².
+        margin: the hinge starts this far inside each limit, rad.
+    """
+    lower, upper = urdf_joint_limits()
+    return StateBoundsCost(StateBoundsCostConfig(slice_name="joint_pos", lower=tuple(lower.tolist()),
+                                                 upper=tuple(upper.tolist()), margin=margin, weight=weight))
+
+
+def joint_centring_cost(weight: float) -> StateCost:
+    """0.5 · weight · Σ_i ((q_i − mid_i) / half-range_i)² per step, on the URDF's position limits.
+
+    The classic joint-limit avoidance objective of redundancy resolution: a task that fixes fewer
+    than 7 degrees of freedom of the hand (a point, or a peg's axis) leaves the arm a null space to
+    drift in, and this term has a gradient everywhere in it, so the C-step sees it before a step
+    carries a joint far from where the task's other samples and models have been.
+    """
+    lower, upper = urdf_joint_limits()
+    return StateCost(StateCostConfig(slice_name="joint_pos", target=tuple(((lower + upper) / 2).tolist()),
+                                     weights=tuple((4.0 / (upper - lower) ** 2).tolist()), l1=0.0, l2=weight))
 
 
 def choose_conditions(train: tuple, test: tuple, conditions: str, episodes: int, seed: int,

@@ -21,12 +21,13 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from agents.panda.agent import JointSpaceGains, PandaAgentConfig, choose_conditions
+from agents.panda.agent import JointSpaceGains, PandaAgentConfig, choose_conditions, joint_centring_cost
 from agents.panda.conditions import READY_QPOS
 from agents.panda.model import TOOL_FRAME, build_panda_spec, urdf_torque_limits
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import JointState, SitePoints
-from gps.costs import ActionCost, ActionCostConfig, EndEffectorCost, EndEffectorCostConfig, WeightedSumCost
+from gps.costs import (ActionCost, ActionCostConfig, EndEffectorCost, EndEffectorCostConfig, StateCost, StateCostConfig,
+                       WeightedSumCost)
 from gps.samples import SampleBatch
 from gps.task import Metric
 
@@ -187,6 +188,15 @@ class PegTaskConfig:
         action_weight: joint i's torque weight is ``action_weight / torque_limit_i²`` (1/(N·m)²).
         ee_running, ee_final: the cost on the peg points' distance from their inserted positions,
             along the trajectory and at the last step.
+        joint_centring_weight: w of 0.5 w Σ_i ((q_i − mid_i) / half-range_i)² per step
+            (:func:`agents.panda.agent.joint_centring_cost`); 0 turns it off. The two peg points fix
+            5 of the arm's 7 degrees of freedom, and without it the arm's posture drifts in the other
+            two (rotation about the peg's axis, the elbow) while the peg is in the hole.
+        joint_velocity_weight: w of 0.5 w Σ_i q̇_i² per step ((rad/s)⁻²); 0 turns it off. The peg
+            points' cost sees no motion in that null space, and the fitted models, which do not know
+            that the points follow from the joints, can promise that a fast swing of the arm there moves
+            the points; at the end of the horizon nothing later pays for such a swing, and without this
+            term the C-step learns one that lifts the peg out of the hole in the last few steps.
         test_conditions: held-out hole positions for ``gps eval``.
         success_distance: a sample succeeds when the tip ends closer than this to the hole's bottom, m.
     """
@@ -198,14 +208,18 @@ class PegTaskConfig:
         l1=1.0, l2=10.0, alpha=1e-5, ramp="linear"))
     ee_final: EndEffectorCostConfig = field(default_factory=lambda: EndEffectorCostConfig(
         l1=1.0, l2=10.0, alpha=1e-5, ramp="final_only", final_weight=10.0, velocity_weight=1.0))
+    joint_centring_weight: float = 0.0
+    joint_velocity_weight: float = 0.0
     test_conditions: tuple[PegCondition, ...] = field(default_factory=default_peg_test_conditions)
     success_distance: float = 0.01
 
     def __post_init__(self) -> None:
         if self.samples_per_condition < 1:
             raise ValueError(f"samples_per_condition must be at least 1, got {self.samples_per_condition}")
-        if not 0 <= self.action_weight < float("inf"):
-            raise ValueError(f"action_weight must be a finite number >= 0, got {self.action_weight!r}")
+        for name in ("action_weight", "joint_centring_weight", "joint_velocity_weight"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < float("inf"):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if isinstance(self.success_distance, bool) or not 0 < self.success_distance < float("inf"):
             raise ValueError(f"success_distance must be a positive number of metres, got {self.success_distance!r}")
 
@@ -240,9 +254,14 @@ class PegTask:
         self.image_shape = None if camera is None else camera.image_shape
         self._gains = JointSpaceGains(config.agent.joint_armature)
         weights = tuple(float(w) for w in config.action_weight / self.agent.torque_limits**2)
-        self.cost = WeightedSumCost(terms=((ActionCost(ActionCostConfig(weights=weights)), 1.0),
-                                           (EndEffectorCost(config.ee_running), 1.0),
-                                           (EndEffectorCost(config.ee_final), 1.0)))
+        terms = [(ActionCost(ActionCostConfig(weights=weights)), 1.0), (EndEffectorCost(config.ee_running), 1.0),
+                 (EndEffectorCost(config.ee_final), 1.0)]
+        if config.joint_centring_weight > 0:
+            terms.append((joint_centring_cost(config.joint_centring_weight), 1.0))
+        if config.joint_velocity_weight > 0:
+            terms.append((StateCost(StateCostConfig(slice_name="joint_vel", target=(0.0,) * 7, l1=0.0,
+                                                    l2=config.joint_velocity_weight)), 1.0))
+        self.cost = WeightedSumCost(terms=tuple(terms))
 
     def initial_state(self, condition: int) -> np.ndarray:
         return self.agent.initial_state(condition)

@@ -20,13 +20,13 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from agents.panda.agent import JointSpaceGains, PandaAgentConfig, choose_conditions
+from agents.panda.agent import (JointSpaceGains, PandaAgentConfig, choose_conditions, joint_centring_cost,
+                                joint_limit_cost)
 from agents.panda.conditions import ReachCondition, default_reach_conditions, default_test_conditions
-from agents.panda.model import CAMERA, EE_SITES, build_panda_spec, urdf_joint_limits, urdf_torque_limits
+from agents.panda.model import CAMERA, EE_SITES, build_panda_spec, urdf_torque_limits
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import JointState, SitePoints
-from gps.costs import (ActionCost, ActionCostConfig, EndEffectorCost, EndEffectorCostConfig, StateBoundsCost,
-                       StateBoundsCostConfig, StateCost, StateCostConfig, WeightedSumCost)
+from gps.costs import ActionCost, ActionCostConfig, EndEffectorCost, EndEffectorCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
 
@@ -190,16 +190,9 @@ class ReachTask:
                  (EndEffectorCost(config.ee_running), 1.0),
                  (EndEffectorCost(config.ee_final), 1.0)]
         if config.joint_limit_weight > 0:
-            lower, upper = urdf_joint_limits()
-            terms.append((StateBoundsCost(StateBoundsCostConfig(
-                slice_name="joint_pos", lower=tuple(lower.tolist()), upper=tuple(upper.tolist()),
-                margin=config.joint_limit_margin, weight=config.joint_limit_weight)), 1.0))
+            terms.append((joint_limit_cost(config.joint_limit_weight, config.joint_limit_margin), 1.0))
         if config.joint_centring_weight > 0:
-            lower, upper = urdf_joint_limits()
-            terms.append((StateCost(StateCostConfig(
-                slice_name="joint_pos", target=tuple(((lower + upper) / 2).tolist()),
-                weights=tuple((4.0 / (upper - lower) ** 2).tolist()), l1=0.0, l2=config.joint_centring_weight)),
-                1.0))
+            terms.append((joint_centring_cost(config.joint_centring_weight), 1.0))
         self.cost = WeightedSumCost(terms=tuple(terms))
 
     def initial_state(self, condition: int) -> np.ndarray:
