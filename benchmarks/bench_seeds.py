@@ -82,7 +82,7 @@ def run_seed(seed: int, args: argparse.Namespace, out: Path) -> SeedResult:
                           *(["--iterations", str(args.iterations)] if args.iterations else []),
                           *[item for override in args.set for item in ("--set", override)])
     started = time.perf_counter()
-    process = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, env=_environment())
+    process = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, env=run_environment())
     result = SeedResult(seed=seed, exit_status=process.returncode, seconds=time.perf_counter() - started,
                         error=process.stderr.strip().splitlines()[-1] if process.returncode else "")
     metrics = run_dir / "metrics.jsonl"
@@ -105,7 +105,7 @@ def run_seed(seed: int, args: argparse.Namespace, out: Path) -> SeedResult:
 def evaluate(run_dir: Path, conditions: str) -> float | None:
     process = subprocess.run(gps_command("--quiet", "eval", str(run_dir), "--conditions", conditions,
                                          "--episodes", "3"), capture_output=True, text=True, cwd=ROOT,
-                             env=_environment())
+                             env=run_environment())
     if process.returncode != 0:
         return None
     return float(json.loads((run_dir / "eval.json").read_text())["overall"]["success_rate"])
@@ -115,7 +115,8 @@ def _nan_low(value: float) -> float:
     return float("-inf") if value != value else value
 
 
-def _environment() -> dict[str, str]:
+def run_environment() -> dict[str, str]:
+    """A run's environment: headless EGL unless MUJOCO_GL is set, the repository on PYTHONPATH."""
     return {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
             "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
 

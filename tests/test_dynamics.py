@@ -133,6 +133,41 @@ def test_prior_round_trip_reproduces_evaluate():
         empty.evaluate(X, U)
 
 
+def test_prior_none_is_plain_regression_and_survives_a_checkpoint():
+    rng = np.random.default_rng(5)
+    system = make_system(rng, 10, 3, 2)
+    none = DynamicsPrior(DynamicsPriorConfig(prior="none"))
+    for iteration in range(2):
+        none = none.update(*rollout(rng, system, 6, 0.05), seed=iteration)
+    assert not none.is_fitted and none.X is None  # no buffer, no mixture
+    X, U = rollout(rng, system, 6, 0.05)
+    assert none.evaluate(X, U) is None
+    plain = fit_dynamics(X, U, None)
+    through_config = fit_dynamics(X, U, none)
+    for name in ("F", "f", "cov"):
+        assert np.array_equal(getattr(plain, name), getattr(through_config, name))
+    gmm = DynamicsPrior(DynamicsPriorConfig()).update(*rollout(rng, system, 6, 0.05), seed=0)
+    assert not np.array_equal(fit_dynamics(X, U, gmm).F, plain.F)  # the GMM prior does change the fit
+    buffer = io.BytesIO()
+    np.savez(buffer, **none.to_arrays())
+    buffer.seek(0)
+    with np.load(buffer, allow_pickle=False) as arrays:
+        assert DynamicsPrior.from_arrays(arrays).config.prior == "none"
+    with pytest.raises(ValueError, match="prior must be one of 'gmm', 'none', got 'linear'"):
+        DynamicsPriorConfig(prior="linear")
+
+
+def test_a_single_cluster_prior_is_the_same_gaussian_at_every_step():
+    rng = np.random.default_rng(6)
+    system = make_system(rng, 12, 3, 2)
+    prior = DynamicsPrior(DynamicsPriorConfig(max_clusters=1, min_points_per_cluster=1))
+    prior = prior.update(*rollout(rng, system, 8, 0.05), seed=0)
+    assert prior.mixture.n_clusters == 1
+    mean, scatter, _, _ = prior.evaluate(*rollout(rng, system, 4, 0.05))
+    np.testing.assert_allclose(mean, np.broadcast_to(mean[0], mean.shape), rtol=1e-12)
+    np.testing.assert_allclose(scatter, np.broadcast_to(scatter[0], scatter.shape), rtol=1e-12)
+
+
 def test_warm_started_refit_is_deterministic():
     rng = np.random.default_rng(4)
     system = make_system(rng, 15, 3, 2)

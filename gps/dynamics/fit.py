@@ -70,8 +70,8 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None, regu
     Args:
         X: states, (N, T, dX).
         U: actions, (N, T, dU).
-        prior: a fitted DynamicsPrior (evaluated on these samples), or None for plain regression
-            (which needs N > dX + dU to be well posed).
+        prior: a fitted DynamicsPrior (evaluated on these samples), or None (or a prior configured
+            with ``prior="none"``) for plain regression, which needs N > dX + dU to be well posed.
         regularization: added to the (x, u) block of each step's joint covariance.
         initial_state_var: diagonal floor added to the initial-state sample covariance.
 

@@ -12,11 +12,17 @@ about ``strength`` pseudo-observations whose covariance is Σ_mix: with N sample
 ≈ (N S + strength Σ_mix) / (N + strength), which fills the directions the few samples do not span.
 (Berkeley's n0 is the inverse-Wishart degrees of freedom of P points, P − D − 2, normalised by P; we clip
 it at zero so that a small buffer cannot make N + n0 non-positive.)
+
+Two reductions are configurable, to measure what the mixture is worth: ``max_clusters = 1`` makes the
+prior a single Gaussian over all buffered tuples (a global linear model), and ``prior = "none"`` drops
+it, leaving plain per-step maximum-likelihood regression on the current samples (with N ≤ dX + dU
+samples it is held up by the ridge alone).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from typing import ClassVar
 
 import numpy as np
 
@@ -32,6 +38,8 @@ class DynamicsPriorConfig(MixturePriorConfig):
     :class:`MixturePriorConfig`; ``regularization`` acts on the (x, u) block) plus the buffer.
 
     Args:
+        prior: ``"gmm"``, the mixture prior; ``"none"``, plain per-step regression on the current
+            samples (no buffer, no mixture: ``update`` keeps the prior empty, ``evaluate`` gives None).
         max_trajectories: trajectories kept in the buffer (the most recent).
         max_model_spread: a fitted model is refitted with a ten times stronger ridge while it predicts
             more than this multiple of the state spread its own samples show under the controller
@@ -40,11 +48,17 @@ class DynamicsPriorConfig(MixturePriorConfig):
             check there, the best-explaining fit is used and a warning is logged.
     """
 
+    prior: str = "gmm"
     max_trajectories: int = 20
     max_model_spread: float = 5.0
     max_regularization: float = 1e-2
 
+    PRIORS: ClassVar[tuple[str, ...]] = ("gmm", "none")
+
     def __post_init__(self) -> None:
+        if self.prior not in self.PRIORS:
+            raise ValueError(f"DynamicsPriorConfig.prior must be one of {', '.join(map(repr, self.PRIORS))}, "
+                             f"got {self.prior!r}")
         self._check_counts(("max_trajectories",))
         super().__post_init__()
         for name in ("max_model_spread", "max_regularization"):
@@ -142,9 +156,11 @@ class DynamicsPrior:
             seed: seeds the mixture fit.
 
         Returns:
-            The updated prior.
+            The updated prior (``self``, still empty, when ``config.prior`` is ``"none"``).
         """
         X, U = check_trajectories(X, U)
+        if self.config.prior == "none":
+            return self
         if self.X is not None:
             if X.shape[1:] != self.X.shape[1:] or U.shape[1:] != self.U.shape[1:]:
                 raise ValueError(f"new trajectories have shapes {X.shape[1:]}, {U.shape[1:]}; the buffer holds "
@@ -161,7 +177,7 @@ class DynamicsPrior:
         return DynamicsPrior(config=self.config, X=X, U=U, mixture=fitted.mixture, tuple_mean=fitted.mean,
                              tuple_std=fitted.std)
 
-    def evaluate(self, X: np.ndarray, U: np.ndarray) -> NormalInverseWishart:
+    def evaluate(self, X: np.ndarray, U: np.ndarray) -> NormalInverseWishart | None:
         """The NIW prior for each of the T-1 transitions of the given (current) samples.
 
         Args:
@@ -169,8 +185,11 @@ class DynamicsPrior:
             U: (N, T, dU).
 
         Returns:
-            (μ0 (T-1, D), Φ (T-1, D, D), m (T-1,), n0 (T-1,)) in data units, D = 2 dX + dU.
+            (μ0 (T-1, D), Φ (T-1, D, D), m (T-1,), n0 (T-1,)) in data units, D = 2 dX + dU; None when
+            ``config.prior`` is ``"none"`` (plain regression).
         """
+        if self.config.prior == "none":
+            return None
         if self.mixture is None:
             raise ValueError("the dynamics prior is empty; call update() before evaluate()")
         X, U = check_trajectories(X, U)
