@@ -151,3 +151,35 @@ def test_the_joint_velocity_term_penalises_every_joint_at_every_step(task):
     with pytest.raises(ValueError, match="joint_velocity_weight"):
         PegTaskConfig(joint_velocity_weight=float("nan"))
 
+
+def _peg_conditions_literal(conditions) -> str:
+    return json.dumps([{"initial_qpos": list(c.initial_qpos), "hole": list(c.hole)} for c in conditions])
+
+
+def test_the_mdgps_policy_trains_and_is_evaluated_on_held_out_holes(tmp_path):
+    """experiments/peg_insert_mdgps, shortened (2 of its 8 holes, 20 steps, 20 S-step gradient steps):
+    the policy's metrics are recorded and ``gps eval`` runs it on held-out holes, which stay at least
+    3 cm from every training hole."""
+    from pathlib import Path
+
+    import hyperparams.peg_insert_mdgps as mdgps
+
+    holes, held_out = np.array(mdgps.HOLES), np.array([c.hole for c in mdgps.task.test_conditions])
+    assert len(mdgps.task.agent.conditions) == len(holes) == 8
+    assert np.linalg.norm(held_out[:, None] - holes[None], axis=-1).min() >= 0.03
+    experiment = Path(__file__).resolve().parents[1] / "experiments" / "peg_insert_mdgps"
+    run_dir = tmp_path / "run"
+    overrides = [f"task.agent.conditions={_peg_conditions_literal(mdgps.task.agent.conditions[:2])}",
+                 f"task.test_conditions={_peg_conditions_literal(mdgps.task.test_conditions[:2])}",
+                 "task.agent.T=20", "task.samples_per_condition=2", "algorithm.policy.sstep.iterations=20",
+                 "algorithm.policy.sstep.batch_size=32"]
+    args = ["--quiet", "run", str(experiment), "--iterations", "1", "--out", str(run_dir)]
+    for override in overrides:
+        args += ["--set", override]
+    assert main(args) == 0
+    record = json.loads((run_dir / "metrics.jsonl").read_text().splitlines()[0])
+    for key in ("policy_tip_distance", "policy_insertion_depth", "policy_success_rate", "policy_cost"):
+        assert len(record[key]) == 2, key
+    assert main(["--quiet", "eval", str(run_dir), "--conditions", "test", "--episodes", "1"]) == 0
+    evaluation = json.loads((run_dir / "eval.json").read_text())
+    assert 0.0 <= evaluation["overall"]["success_rate"] <= 1.0
