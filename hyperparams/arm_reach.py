@@ -32,6 +32,12 @@ task = ReachTaskConfig(
     ee_running=EndEffectorCostConfig(point_weights=CENTRE_POINT_ONLY, l1=0.1, l2=10.0, alpha=1e-5, ramp="linear"),
     ee_final=EndEffectorCostConfig(point_weights=CENTRE_POINT_ONLY, l1=1.0, l2=10.0, alpha=1e-5, ramp="final_only",
                                    final_weight=10.0, velocity_weight=1.0),
+    # A point target fixes 3 of the arm's 7 degrees of freedom; without a posture term the arm can
+    # drift through its null space into a twisted configuration (joint 0 past 2 rad, joint 2 past
+    # -1.9 rad) from which the local models' steps no longer bring the tool to the target (arm_reach
+    # seed 16, condition 3 stalled at 12 cm). Weight 1.0 also fixes that but pulls a few conditions'
+    # optimum 6-7 cm off for several iterations.
+    joint_centring_weight=0.3,
 )
 
 algorithms = {

@@ -61,7 +61,7 @@ def build_global_policy(config: GlobalPolicyConfig, task: Task) -> GlobalPolicy:
     indices = observed_indices(task.agent.layout, config.observed_state)
     image_shape = None
     if config.network.kind == "visuomotor":
-        image_shape = getattr(task, "image_shape", None)
+        image_shape = task.image_shape
         if image_shape is None:
             raise ValueError("a visuomotor policy needs a task with a camera (set task.agent.camera)")
     return GlobalPolicy(config.network, obs_dim=len(indices), action_dim=task.agent.dU, horizon=task.agent.T,
