@@ -30,7 +30,7 @@ import dataclasses
 
 from agents.panda.conditions import default_test_conditions, spread_reach_conditions
 from gps.algorithms.badmm import BADMMConfig
-from gps.algorithms.global_policy import FULL_STATE, GlobalPolicyConfig
+from gps.algorithms.global_policy import GlobalPolicyConfig
 from gps.algorithms.mdgps import MDGPSConfig
 from gps.policy_opt.linearization import PolicyLinearizationConfig
 from gps.policy_opt.networks import NetworkConfig
@@ -53,7 +53,6 @@ _local = dataclasses.replace(
 )
 _policy = GlobalPolicyConfig(
     network=NetworkConfig(kind="mlp", hidden=(128, 128)),
-    observed_state=FULL_STATE,
     sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=1500, num_threads=1),
 )
 _policy_linearization = PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0)

@@ -11,7 +11,7 @@ to the hole), and their velocities, never the hole's position itself.
 import dataclasses
 
 from agents.panda.peg import TRAINING_HOLES, peg_conditions
-from gps.algorithms.global_policy import FULL_STATE, GlobalPolicyConfig
+from gps.algorithms.global_policy import GlobalPolicyConfig
 from gps.algorithms.mdgps import MDGPSConfig
 from gps.policy_opt.linearization import PolicyLinearizationConfig
 from gps.policy_opt.networks import NetworkConfig
@@ -35,7 +35,6 @@ algorithms = {
         local=_traj_opt.local,
         policy=GlobalPolicyConfig(
             network=NetworkConfig(kind="mlp", hidden=(128, 128)),
-            observed_state=FULL_STATE,
             sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=1500, num_threads=1),
         ),
         policy_linearization=PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0),

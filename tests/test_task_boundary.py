@@ -86,3 +86,17 @@ def test_policy_figures_and_eval_come_from_the_task(tmp_path):
             assert summary["success_rate"] == 1.0
         if summary["mean_final_distance"] >= 0.05 * 3:  # then at least one episode ended beyond 5 cm
             assert summary["success_rate"] < 1.0
+
+
+def test_policy_observes_the_whole_state_unless_told_which_slices():
+    from gps.algorithms.global_policy import GlobalPolicyConfig, observed_indices
+    from gps.samples import StateLayout
+
+    layout = StateLayout((("joint_pos", 2), ("joint_vel", 2), ("ee_points", 3)))
+    assert GlobalPolicyConfig().observed_state is None
+    assert observed_indices(layout, None).tolist() == list(range(7))
+    assert observed_indices(layout, ("ee_points", "joint_pos")).tolist() == [4, 5, 6, 0, 1]
+    with pytest.raises(ValueError, match="observed_state"):
+        observed_indices(layout, ("target",))
+    with pytest.raises(ValueError, match="at least one"):
+        GlobalPolicyConfig(observed_state=())

@@ -20,7 +20,6 @@ from gps.policy_opt.trainer import SStepConfig
 from gps.samples import SampleBatch, StateLayout
 from gps.task import Task
 
-FULL_STATE = ("joint_pos", "joint_vel", "ee_points", "ee_point_vel")
 POLICY_FILE = "policy.safetensors"
 
 
@@ -31,25 +30,30 @@ class GlobalPolicyConfig:
     Args:
         network: "mlp" on a state vector, or "visuomotor" on camera images plus a state vector.
         observed_state: the state slices the policy sees, in order (for a vision policy the
-            joint angles and velocities only: it must find the target in the image).
+            joint angles and velocities only: it must find the target in the image); None: the
+            task's whole state, in its layout's order.
         sstep: optimiser settings of each S-step.
         seed: seeds the weight initialisation.
     """
 
     network: NetworkConfig = field(default_factory=NetworkConfig)
-    observed_state: tuple[str, ...] = FULL_STATE
+    observed_state: tuple[str, ...] | None = None
     sstep: SStepConfig = field(default_factory=SStepConfig)
     seed: int = 0
 
     def __post_init__(self) -> None:
+        if self.observed_state is None:
+            return
         if not self.observed_state:
-            raise ValueError("observed_state must name at least one state slice")
+            raise ValueError("observed_state must name at least one state slice (or be None: the whole state)")
         if len(set(self.observed_state)) != len(self.observed_state):
             raise ValueError(f"observed_state names a slice twice: {self.observed_state}")
 
 
-def observed_indices(layout: StateLayout, names: tuple[str, ...]) -> np.ndarray:
-    """Indices into x of the observed slices, in order."""
+def observed_indices(layout: StateLayout, names: tuple[str, ...] | None) -> np.ndarray:
+    """Indices into x of the observed slices, in order; None: all of x."""
+    if names is None:
+        return np.arange(layout.dim)
     try:
         return np.concatenate([np.arange(layout.dim)[layout[name]] for name in names])
     except KeyError as error:
