@@ -1,4 +1,5 @@
-"""Evaluating and exporting a run's global policy: noiseless rollouts, success rates, TorchScript."""
+"""Evaluating and exporting a run: noiseless rollouts of its global policy (or, for an algorithm
+without one, of its local controllers on their own training conditions), success rates, TorchScript."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from gps.algorithms.global_policy import ObservingPolicy, build_global_policy, observed_indices
+from gps.algorithms import algorithm_class, build_algorithm
+from gps.algorithms.global_policy import GlobalPolicyAlgorithm, ObservingPolicy, build_global_policy, observed_indices
 from gps.algorithms.global_policy import POLICY_FILE, load_policy_into
 from gps.errors import UserError, describe_os_error
 from gps.experiment import ExperimentConfig
@@ -29,12 +31,44 @@ def load_run(run_dir: Path) -> tuple[ExperimentConfig, int]:
     return config, last["iteration"]
 
 
+def trains_global_policy(config: ExperimentConfig) -> bool:
+    """Whether the run's algorithm trains a global policy (mdgps, badmm) besides its local controllers."""
+    return issubclass(algorithm_class(config.algorithm_name), GlobalPolicyAlgorithm)
+
+
 def policy_config(config: ExperimentConfig):
-    policy = getattr(config.algorithm, "policy", None)
-    if policy is None:
+    if not trains_global_policy(config):
         raise UserError(f"run uses algorithm {config.algorithm_name!r}, which trains no global policy; "
                         "evaluate a run of mdgps or badmm")
-    return policy
+    return config.algorithm.policy
+
+
+def local_controllers(run_dir: Path, config: ExperimentConfig, iteration: int) -> tuple:
+    """The local controllers (one per training condition) saved at ``iteration``."""
+    try:
+        algorithm = build_algorithm(config.algorithm_name, config.algorithm, config.task.build())
+    except (ValueError, TypeError) as error:
+        raise UserError(f"cannot build the task: {error}") from None
+    return algorithm.load_checkpoint(checkpoint_path(Path(run_dir), iteration)).local.controllers
+
+
+def rollout_policies(run_dir: Path, config: ExperimentConfig, iteration: int, task: Any, conditions: str,
+                     episodes: int) -> list:
+    """The policy to roll out from each condition of ``task`` (built with ``episodes`` repeats).
+
+    A global policy serves every condition; local controllers only their own training condition
+    (condition c of the built task is training condition c // episodes).
+    """
+    if trains_global_policy(config):
+        policy = load_trained_policy(run_dir, config, iteration, task)
+        observing = ObservingPolicy(policy, observed_indices(task.agent.layout, config.algorithm.policy.observed_state))
+        return [observing] * task.agent.n_conditions
+    if conditions != "train":
+        raise UserError(f"run uses algorithm {config.algorithm_name!r}, which trains no global policy, only one "
+                        f"controller per training condition: evaluate it with --conditions train, or train "
+                        f"mdgps or badmm for --conditions {conditions}")
+    controllers = local_controllers(run_dir, config, iteration)
+    return [controllers[c // episodes] for c in range(task.agent.n_conditions)]
 
 
 def load_trained_policy(run_dir: Path, config: ExperimentConfig, iteration: int, task: Any):
@@ -65,6 +99,9 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
                  camera: str | None = None) -> dict:
     """Roll out the run's global policy without exploration noise and write ``RUN_DIR/eval.json``.
 
+    A run of an algorithm without a global policy (``traj_opt``) is evaluated through its local
+    controllers' means, each on its own training condition (``conditions="train"`` only).
+
     Args:
         conditions: ``train``, ``test`` (held-out targets) or ``all``.
         episodes: episodes per condition; the first starts exactly at the condition's initial
@@ -73,13 +110,15 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
         video: if given, an ``.mp4`` or ``.gif`` of every episode rendered offscreen.
         camera: the camera of the video (default: the task's).
     Returns:
-        The evaluation record: per condition and overall the task's success rate, the mean and max
+        The evaluation record: what was rolled out (``evaluated``: ``global_policy`` or
+        ``local_controllers``), per condition and overall the task's success rate, the mean and max
         of each of its metrics (``mean_<metric>``, ``max_<metric>``) and the mean cost; ``metrics``
         describes the metrics, and the task's success parameters are recorded alongside.
     """
     run_dir = Path(run_dir)
     config, iteration = load_run(run_dir)
-    policy_config(config)
+    if not trains_global_policy(config) and conditions != "train":
+        rollout_policies(run_dir, config, iteration, None, conditions, episodes)  # refuses, before any work
     if video is not None and video.suffix.lower() not in (".mp4", ".gif"):
         raise UserError(f"--video {video}: the file must end in .mp4 or .gif")
     # Before the rollouts: a file that cannot be written is bad input, not a lost evaluation.
@@ -91,13 +130,12 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
                                  initial_joint_noise=initial_joint_noise)
     except (ValueError, TypeError) as error:
         raise UserError(f"cannot build the task's {conditions} conditions: {error}") from None
-    policy = load_trained_policy(run_dir, config, iteration, task)
-    rollout_policy = ObservingPolicy(policy, observed_indices(task.agent.layout, config.algorithm.policy.observed_state))
+    policies = rollout_policies(run_dir, config, iteration, task, conditions, episodes)
     agent = task.agent
     batches = []
     with single_threaded():
-        for condition in range(agent.n_conditions):
-            batches.append(agent.sample(rollout_policy, condition, np.zeros((1, agent.T, agent.dU))))
+        for condition, policy in enumerate(policies):
+            batches.append(agent.sample(policy, condition, np.zeros((1, agent.T, agent.dU))))
     figures = [task_figures(task, batch) for batch in batches]
     # Condition c of the built task is base condition c // episodes, repeat c % episodes.
     metrics = {metric.name: np.concatenate([f[metric.name] for f, _ in figures]).reshape(-1, episodes)
@@ -105,7 +143,9 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
     success = np.concatenate([s for _, s in figures]).reshape(-1, episodes)
     costs = np.array([float(task.cost.evaluate(batch).l.sum()) for batch in batches]).reshape(-1, episodes)
     record = {
-        "run": str(run_dir), "iteration": iteration, "conditions": conditions, "episodes_per_condition": episodes,
+        "run": str(run_dir), "iteration": iteration,
+        "evaluated": "global_policy" if trains_global_policy(config) else "local_controllers",
+        "conditions": conditions, "episodes_per_condition": episodes,
         "seed": seed, "initial_joint_noise": initial_joint_noise, **task.success_parameters,
         "metrics": [dataclasses.asdict(metric) for metric in task.metric_specs],
         "per_condition": [_summary(task, {name: values[m] for name, values in metrics.items()}, success[m], costs[m])

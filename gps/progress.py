@@ -75,7 +75,8 @@ class ProgressDisplay:
         of each of the task's metrics (named in ``record["metrics"]``) and the mean cost."""
         if self.quiet:
             return
-        table = Table(title=f"global policy at iteration {record['iteration']}, {record['conditions']} conditions, "
+        evaluated = record.get("evaluated", "global_policy").replace("_", " ")
+        table = Table(title=f"{evaluated} at iteration {record['iteration']}, {record['conditions']} conditions, "
                             f"{record['episodes_per_condition']} episode(s) each", title_justify="left",
                       show_edge=False, pad_edge=False)
         metrics = [Metric(**spec) for spec in record["metrics"]]

@@ -134,6 +134,33 @@ def test_export_runs_with_torch_alone(finished_run, tmp_path):
     assert action.shape == (1, 2) and torch.isfinite(action).all()
 
 
+def test_eval_of_a_traj_opt_run_rolls_out_its_local_controllers(experiment, tmp_path, capsys):
+    from gps.evaluation import local_controllers, load_run
+
+    root, exp = experiment
+    traj_exp = tmp_path / "traj"
+    traj_exp.mkdir()
+    (traj_exp / "experiment.toml").write_text('task = "point_mass_mdgps_test"\nalgorithm = "traj_opt"\niterations = 3\n')
+    run_dir = tmp_path / "traj_run"
+    assert main(["--quiet", "run", str(traj_exp), "--out", str(run_dir)]) == 0
+    assert main(["--quiet", "eval", str(run_dir), "--conditions", "train"]) == 0
+    record = json.loads((run_dir / "eval.json").read_text())
+    assert record["evaluated"] == "local_controllers" and record["overall"]["episodes"] == 3
+    # Each condition's episode is its own controller's mean, rolled out from the condition's start.
+    config, iteration = load_run(run_dir)
+    task = config.task.build()
+    for m, controller in enumerate(local_controllers(run_dir, config, iteration)):
+        batch = task.agent.sample(controller, m, np.zeros((1, task.agent.T, task.agent.dU)))
+        assert record["per_condition"][m]["mean_final_distance"] == pytest.approx(
+            float(task.metrics(batch)["final_distance"][0]), rel=1e-12)
+    assert main(["--quiet", "eval", str(run_dir), "--conditions", "train", "--episodes", "2"]) == 0
+    assert json.loads((run_dir / "eval.json").read_text())["overall"]["episodes"] == 6
+    capsys.readouterr()
+    assert main(["eval", str(run_dir), "--conditions", "test"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--conditions train" in err and len(err.splitlines()) == 1
+
+
 def test_eval_of_a_run_without_policy_is_one_line_exit_2(experiment, tmp_path, capsys):
     root, exp = experiment
     traj_exp = tmp_path / "traj"
