@@ -183,3 +183,24 @@ def test_the_mdgps_policy_trains_and_is_evaluated_on_held_out_holes(tmp_path):
     assert main(["--quiet", "eval", str(run_dir), "--conditions", "test", "--episodes", "1"]) == 0
     evaluation = json.loads((run_dir / "eval.json").read_text())
     assert 0.0 <= evaluation["overall"]["success_rate"] <= 1.0
+
+
+def test_an_interrupted_peg_run_resumes_bit_identically(tmp_path):
+    exp = tmp_path / "exp"
+    exp.mkdir()
+    (exp / "experiment.toml").write_text('task = "peg_insert"\nalgorithm = "traj_opt"\niterations = 3\n'
+                                         '[set]\n"task.samples_per_condition" = 2\n"task.agent.T" = 30\n')
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    assert main(["--quiet", "run", str(exp), "--out", str(straight)]) == 0
+    assert main(["--quiet", "run", str(exp), "--out", str(resumed), "--iterations", "1"]) == 0
+    assert main(["--quiet", "resume", str(resumed), "--iterations", "3"]) == 0
+
+    def records(run_dir):
+        return [{k: v for k, v in json.loads(line).items() if k != "seconds"}
+                for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+    assert records(resumed) == records(straight)
+    final = "checkpoints/iteration_0002/state.npz"
+    with np.load(straight / final) as a, np.load(resumed / final) as b:
+        assert sorted(a.files) == sorted(b.files)
+        assert all(np.array_equal(a[key], b[key]) for key in a.files)
