@@ -14,20 +14,19 @@ relative to the hole's bottom (6, metres, world frame), and their velocities (6,
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from agents.panda.agent import JointSpaceGains, PandaAgentConfig, choose_conditions, joint_centring_cost
+from agents.panda.agent import PandaAgentConfig, joint_centring_cost
 from agents.panda.conditions import READY_QPOS
 from agents.panda.model import TOOL_FRAME, build_panda_spec, urdf_torque_limits
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import JointState, SitePoints
-from gps.costs import (ActionCost, ActionCostConfig, EndEffectorCost, EndEffectorCostConfig, StateCost, StateCostConfig,
-                       WeightedSumCost)
+from agents.panda.task import PandaTask, build_task
+from gps.costs import EndEffectorCostConfig, StateCost, StateCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
 
@@ -225,54 +224,29 @@ class PegTaskConfig:
 
     def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
               initial_joint_noise: float = 0.0) -> "PegTask":
-        """The task on its training, held-out (``"test"``) or ``"all"`` conditions (see ``choose_conditions``)."""
-        chosen = choose_conditions(self.agent.conditions, self.test_conditions, conditions, episodes, seed,
-                                   initial_joint_noise)
-        if chosen == self.agent.conditions:
-            return PegTask(self)
-        return PegTask(dataclasses.replace(self, agent=dataclasses.replace(self.agent, conditions=chosen)))
+        """The task on its training, held-out (``"test"``) or ``"all"`` conditions (see ``build_task``)."""
+        return build_task(self, PegTask, conditions, episodes, seed, initial_joint_noise)
 
 
-class PegTask:
+class PegTask(PandaTask):
     """The task protocol (``gps.task.Task``) for peg insertion; it plots the tip's paths and renders videos."""
 
     path_label = "peg tip"
 
     def __init__(self, config: PegTaskConfig) -> None:
-        self.config = config
-        self.agent = PandaPegAgent(config.agent)
-        self.layout = self.agent.layout
-        self.samples_per_condition = config.samples_per_condition
-        self.noise_smoothing = config.agent.noise_smoothing
+        super().__init__(config, PandaPegAgent(config.agent))
         self.metric_specs = (
             Metric("tip_distance", "final distance of the peg tip to the hole's bottom", "m", "tip",
                    threshold=config.success_distance, log_scale=True),
             Metric("insertion_depth", "final insertion depth", "m", "depth"),
         )
-        self.success_parameters = {"success_distance": config.success_distance}
-        camera = config.agent.camera
-        self.image_shape = None if camera is None else camera.image_shape
-        self._gains = JointSpaceGains(config.agent.joint_armature)
-        weights = tuple(float(w) for w in config.action_weight / self.agent.torque_limits**2)
-        terms = [(ActionCost(ActionCostConfig(weights=weights)), 1.0), (EndEffectorCost(config.ee_running), 1.0),
-                 (EndEffectorCost(config.ee_final), 1.0)]
+        terms = self.arm_cost_terms()
         if config.joint_centring_weight > 0:
             terms.append((joint_centring_cost(config.joint_centring_weight), 1.0))
         if config.joint_velocity_weight > 0:
             terms.append((StateCost(StateCostConfig(slice_name="joint_vel", target=(0.0,) * 7, l1=0.0,
                                                     l2=config.joint_velocity_weight)), 1.0))
         self.cost = WeightedSumCost(terms=tuple(terms))
-
-    def initial_state(self, condition: int) -> np.ndarray:
-        return self.agent.initial_state(condition)
-
-    def action_scale(self) -> np.ndarray:
-        """Torque limits, N·m, (7,)."""
-        return np.asarray(self.agent.torque_limits, dtype=np.float64)
-
-    def action_gains(self, condition: int) -> np.ndarray:
-        """Joint acceleration per unit torque at the condition's start, (7,) (``JointSpaceGains``)."""
-        return self._gains(self.agent.config.conditions[condition].initial_qpos)
 
     def metrics(self, samples: SampleBatch) -> dict[str, np.ndarray]:
         """At the last step: ``tip_distance`` from the peg tip to the hole's bottom, and
@@ -285,15 +259,6 @@ class PegTask:
     def success(self, samples: SampleBatch) -> np.ndarray:
         """The peg tip ends within ``success_distance`` of the hole's bottom (so inside the hole), bool (N,)."""
         return np.linalg.norm(tip_position(samples), axis=1) < self.config.success_distance
-
-    def write_video(self, batches: list[SampleBatch], conditions: list[int], path, camera: str | None = None,
-                    height: int = 240, width: int = 320):
-        """Render every rollout of ``batches`` offscreen (camera default ``workspace``) into one video."""
-        from agents.panda.model import CAMERA
-        from agents.panda.video import write_rollout_video
-
-        return write_rollout_video(self.agent, batches, conditions, path, CAMERA if camera is None else camera,
-                                   height, width)
 
     def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
         """World positions of the peg tip, (N, T, 3), metres."""

@@ -13,20 +13,18 @@ joint state instead of the privileged x: the target is only in the image.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import mujoco
 import numpy as np
 
-from agents.panda.agent import (JointSpaceGains, PandaAgentConfig, choose_conditions, joint_centring_cost,
-                                joint_limit_cost)
+from agents.panda.agent import PandaAgentConfig, joint_centring_cost, joint_limit_cost
 from agents.panda.conditions import ReachCondition, default_reach_conditions, default_test_conditions
-from agents.panda.model import CAMERA, EE_SITES, build_panda_spec, urdf_torque_limits
+from agents.panda.model import EE_SITES, build_panda_spec, urdf_torque_limits
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import JointState, SitePoints
-from gps.costs import ActionCost, ActionCostConfig, EndEffectorCost, EndEffectorCostConfig, WeightedSumCost
+from agents.panda.task import PandaTask, build_task
+from gps.costs import EndEffectorCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
 
@@ -159,52 +157,25 @@ class ReachTaskConfig:
     def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
               initial_joint_noise: float = 0.0) -> "ReachTask":
         """The task on its training conditions, its held-out ``"test"`` conditions, or ``"all"``
-        (see :func:`agents.panda.agent.choose_conditions`)."""
-        chosen = choose_conditions(self.agent.conditions, self.test_conditions, conditions, episodes, seed,
-                                   initial_joint_noise)
-        if chosen == self.agent.conditions:
-            return ReachTask(self)
-        return ReachTask(dataclasses.replace(self, agent=dataclasses.replace(self.agent, conditions=chosen)))
+        (see :func:`agents.panda.task.build_task`)."""
+        return build_task(self, ReachTask, conditions, episodes, seed, initial_joint_noise)
 
 
-class ReachTask:
+class ReachTask(PandaTask):
     """The task protocol (``gps.task.Task``) for the Panda reach; it renders videos and plots paths."""
 
     path_label = "end-effector"
 
     def __init__(self, config: ReachTaskConfig) -> None:
-        self.config = config
-        self.agent = PandaReachAgent(config.agent)
-        self.layout = self.agent.layout
-        self.samples_per_condition = config.samples_per_condition
-        self.noise_smoothing = config.agent.noise_smoothing
+        super().__init__(config, PandaReachAgent(config.agent))
         self.metric_specs = (Metric("final_distance", "final distance", "m", "dist",
                                     threshold=config.success_distance, log_scale=True),)
-        self.success_parameters = {"success_distance": config.success_distance}
-        camera = config.agent.camera
-        self.image_shape = None if camera is None else camera.image_shape
-        self._gains = JointSpaceGains(config.agent.joint_armature)
-        limits = self.agent.torque_limits
-        action_weights = tuple(float(w) for w in config.action_weight / limits**2)
-        terms = [(ActionCost(ActionCostConfig(weights=action_weights)), 1.0),
-                 (EndEffectorCost(config.ee_running), 1.0),
-                 (EndEffectorCost(config.ee_final), 1.0)]
+        terms = self.arm_cost_terms()
         if config.joint_limit_weight > 0:
             terms.append((joint_limit_cost(config.joint_limit_weight, config.joint_limit_margin), 1.0))
         if config.joint_centring_weight > 0:
             terms.append((joint_centring_cost(config.joint_centring_weight), 1.0))
         self.cost = WeightedSumCost(terms=tuple(terms))
-
-    def initial_state(self, condition: int) -> np.ndarray:
-        return self.agent.initial_state(condition)
-
-    def action_scale(self) -> np.ndarray:
-        """Torque limits, N·m, (7,)."""
-        return np.asarray(self.agent.torque_limits, dtype=np.float64)
-
-    def action_gains(self, condition: int) -> np.ndarray:
-        """Joint acceleration per unit torque at the condition's start, (7,) (``JointSpaceGains``)."""
-        return self._gains(self.agent.config.conditions[condition].initial_qpos)
 
     def metrics(self, samples: SampleBatch) -> dict[str, np.ndarray]:
         """``final_distance``: from the tool centre point to the target at the last step, metres, (N,)."""
@@ -217,14 +188,6 @@ class ReachTask:
     def target(self, condition: int) -> np.ndarray:
         """The condition's target position in the world, (3,), metres."""
         return np.asarray(self.agent.config.conditions[condition].target, dtype=np.float64)
-
-    def write_video(self, batches: list[SampleBatch], conditions: list[int], path: Path,
-                    camera: str | None = None, height: int = 240, width: int = 320) -> Path:
-        """Render every rollout of ``batches`` offscreen (camera default ``workspace``) into one video."""
-        from agents.panda.video import write_rollout_video
-
-        return write_rollout_video(self.agent, batches, conditions, path, CAMERA if camera is None else camera,
-                                   height, width)
 
     def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
         """World positions of the centre end-effector point, (N, T, 3), metres."""

@@ -1,0 +1,72 @@
+"""What every Panda task object shares: the protocol fields, the arm's cost terms, the initial
+controller's guesses and video; a task module adds its metrics, success test and paths.
+
+A task's config has ``agent`` (a :class:`agents.panda.agent.PandaAgentConfig` with ``conditions``),
+``test_conditions``, ``samples_per_condition``, ``success_distance`` and the arm cost's fields
+``action_weight``, ``ee_running`` and ``ee_final``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from agents.panda.agent import JointSpaceGains, choose_conditions
+from agents.panda.model import CAMERA
+from agents.rollout import MujocoAgent
+from gps.costs import ActionCost, ActionCostConfig, EndEffectorCost
+from gps.samples import SampleBatch
+
+
+def build_task(config, task_class: type, conditions: str, episodes: int, seed: int, initial_joint_noise: float):
+    """``task_class`` on the config's training, held-out (``"test"``) or ``"all"`` conditions, each
+    repeated ``episodes`` times (see :func:`agents.panda.agent.choose_conditions`)."""
+    chosen = choose_conditions(config.agent.conditions, config.test_conditions, conditions, episodes, seed,
+                               initial_joint_noise)
+    if chosen == config.agent.conditions:
+        return task_class(config)
+    return task_class(dataclasses.replace(config, agent=dataclasses.replace(config.agent, conditions=chosen)))
+
+
+class PandaTask:
+    """The fields of the task protocol (``gps.task.Task``) every Panda task fills the same way."""
+
+    def __init__(self, config, agent: MujocoAgent) -> None:
+        self.config = config
+        self.agent = agent
+        self.layout = agent.layout
+        self.samples_per_condition = config.samples_per_condition
+        self.noise_smoothing = config.agent.noise_smoothing
+        self.success_parameters = {"success_distance": config.success_distance}
+        camera = config.agent.camera
+        self.image_shape = None if camera is None else camera.image_shape
+        self._gains = JointSpaceGains(config.agent.joint_armature)
+
+    def arm_cost_terms(self) -> list:
+        """(cost, weight) pairs of the torque cost (``action_weight`` / torque limit² per joint) and the
+        running and final end-effector costs; a task appends its own terms after them."""
+        config = self.config
+        weights = tuple(float(w) for w in config.action_weight / self.agent.torque_limits**2)
+        return [(ActionCost(ActionCostConfig(weights=weights)), 1.0), (EndEffectorCost(config.ee_running), 1.0),
+                (EndEffectorCost(config.ee_final), 1.0)]
+
+    def initial_state(self, condition: int) -> np.ndarray:
+        return self.agent.initial_state(condition)
+
+    def action_scale(self) -> np.ndarray:
+        """Torque limits, N·m, (7,)."""
+        return np.asarray(self.agent.torque_limits, dtype=np.float64)
+
+    def action_gains(self, condition: int) -> np.ndarray:
+        """Joint acceleration per unit torque at the condition's start, (7,) (``JointSpaceGains``)."""
+        return self._gains(self.agent.config.conditions[condition].initial_qpos)
+
+    def write_video(self, batches: list[SampleBatch], conditions: list[int], path: Path,
+                    camera: str | None = None, height: int = 240, width: int = 320) -> Path:
+        """Render every rollout of ``batches`` offscreen (camera default ``workspace``) into one video."""
+        from agents.panda.video import write_rollout_video
+
+        return write_rollout_video(self.agent, batches, conditions, path, CAMERA if camera is None else camera,
+                                   height, width)
