@@ -204,3 +204,11 @@ def test_an_interrupted_peg_run_resumes_bit_identically(tmp_path):
     with np.load(straight / final) as a, np.load(resumed / final) as b:
         assert sorted(a.files) == sorted(b.files)
         assert all(np.array_equal(a[key], b[key]) for key in a.files)
+
+
+def test_peg_conditions_are_solved_once_per_process():
+    from agents.panda.peg import TRAINING_HOLES, default_peg_conditions, peg_conditions
+
+    first = default_peg_conditions()
+    assert default_peg_conditions() is first
+    assert peg_conditions([list(hole) for hole in TRAINING_HOLES], [(0.0, 0.0, 0.14)] * 4) is first

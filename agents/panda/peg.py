@@ -14,6 +14,7 @@ relative to the hole's bottom (6, metres, world frame), and their velocities (6,
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -72,8 +73,14 @@ def peg_conditions(holes, starts) -> tuple[PegCondition, ...]:
         holes: (x, y) of each hole on the table, metres.
         starts: per hole, the tip's start relative to the hole's bottom, metres.
     The joint angles come from damped least squares on the peg's two points from Franka's ready
-    pose (pinocchio).
+    pose (pinocchio), solved once per process for each set of holes and starts.
     """
+    return _peg_conditions(tuple(tuple(float(v) for v in hole) for hole in holes),
+                           tuple(tuple(float(v) for v in start) for start in starts))
+
+
+@functools.cache
+def _peg_conditions(holes: tuple, starts: tuple) -> tuple[PegCondition, ...]:
     from agents.panda.kinematics import PandaKinematics
 
     kinematics = PandaKinematics(PEG_POINTS)
