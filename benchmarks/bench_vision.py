@@ -1,15 +1,17 @@
-"""arm_reach_vision end to end: wall time, seconds per phase, and the image policy's success rates.
+"""A vision experiment end to end: wall time, seconds per phase, and the image policy's success rates.
 
-Runs ``gps run experiments/arm_reach_vision`` (through the same runner; or reads a finished run
-folder given as RUN_DIR) and prints:
+Runs ``gps run EXPERIMENT`` (default experiments/arm_reach_vision; also experiments/peg_insert_vision)
+through the same runner, or reads a finished run folder given as RUN_DIR, and prints:
 * per phase (sampling incl. rendering, dynamics, cost, policy_fit, cstep, sstep, policy_eval,
   total) the median and the summed seconds over the iterations, and the first iteration's S-step
   (which runs twice: catch-up and regular);
 * the total training time (sum of the iterations' ``seconds.total``; and the wall time when it ran
   the experiment here);
-* the success rate (final distance < 0.05 m) of ``gps eval`` on the training conditions
-  (``--episodes 2``: the second episode starts from perturbed joint angles) and on the held-out test
-  conditions;
+* the last iteration's noiseless policy success per training condition, as the runner records it;
+* the success rate (the task's own test: reach, final distance < 0.05 m; peg, tip within 1 cm of the
+  hole's bottom) and the first task metric of ``gps eval`` on the training conditions
+  (``--train-episodes``, default 2: later episodes start from perturbed joint angles) and on the
+  held-out test conditions (``--test-episodes``, default 1);
 * the machine load (``os.getloadavg``) before and after, since another job on a 2-core machine
   changes every figure.
 
@@ -17,7 +19,8 @@ The runner already keeps torch on one thread outside the S-step (``gps.threads``
 per-step policy rollouts of ``policy_eval`` and ``gps eval`` fight the software renderer's threads
 and were ~9x slower on 2 cores.
 
-Usage: python benchmarks/bench_vision.py [RUN_DIR] [--seed 0] [--iterations N] [--out DIR]
+Usage: python benchmarks/bench_vision.py [RUN_DIR] [--experiment DIR] [--seed 0] [--iterations N] [--out DIR]
+                                        [--train-episodes 2] [--test-episodes 1]
 """
 
 from __future__ import annotations
@@ -45,7 +48,6 @@ from gps.runner import start_run  # noqa: E402
 PHASES = ("sampling", "dynamics", "cost", "policy_fit", "cstep", "sstep", "policy_eval", "total")
 
 
-
 def evaluate(run_dir: Path, conditions: str, episodes: int) -> dict:
     started = time.perf_counter()
     if gps_main(["--quiet", "eval", str(run_dir), "--conditions", conditions, "--episodes", str(episodes)]) != 0:
@@ -58,15 +60,19 @@ def evaluate(run_dir: Path, conditions: str, episodes: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", type=Path, nargs="?", help="a finished run to read instead of training one")
+    parser.add_argument("--experiment", type=Path, default=ROOT / "experiments" / "arm_reach_vision",
+                        help="experiment folder to train (default: experiments/arm_reach_vision)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--iterations", type=int, default=None, help="default: the experiment's")
     parser.add_argument("--out", type=Path, default=None, help="run folder (default: a temporary one)")
+    parser.add_argument("--train-episodes", type=int, default=2, help="gps eval episodes per training condition")
+    parser.add_argument("--test-episodes", type=int, default=1, help="gps eval episodes per held-out condition")
     args = parser.parse_args()
 
     load_before = os.getloadavg()
     wall = None
     if args.run_dir is None:
-        experiment = ROOT / "experiments" / "arm_reach_vision"
+        experiment = args.experiment
         config, applied = load_experiment(experiment, iterations=args.iterations, seed=args.seed)
         run_dir = args.out or Path(tempfile.mkdtemp(prefix="bench_vision_")) / f"seed{args.seed}"
         started = time.perf_counter()
@@ -87,18 +93,18 @@ def main() -> None:
     print(f"training time (sum of seconds.total): {total:.1f} s = {total / 60:.1f} min"
           + (f"; wall {wall:.1f} s" if wall is not None else ""))
     last = records[-1]
-    if "policy_final_distance" in last:
-        distances = last["policy_final_distance"]
+    if "policy_success_rate" in last:
+        rates = last["policy_success_rate"]
         print(f"last iteration: policy success on training conditions (noiseless, runner) "
-              f"{sum(d < 0.05 for d in distances)}/{len(distances)}, mean distance {statistics.mean(distances):.4f} m, "
-              f"policy_loss {last.get('policy_loss', float('nan')):.3f}")
+              f"{sum(r == 1.0 for r in rates)}/{len(rates)}, policy_loss {last.get('policy_loss', float('nan')):.3f}")
 
-    for conditions, episodes in (("train", 2), ("test", 1)):
+    for conditions, episodes in (("train", args.train_episodes), ("test", args.test_episodes)):
         record = evaluate(run_dir, conditions, episodes)
-        overall = record["overall"]
+        overall, metric = record["overall"], record["metrics"][0]
+        name, unit = metric["name"], metric.get("unit", "")
         print(f"gps eval --conditions {conditions} --episodes {episodes}: success {overall['success_rate']:.1%} "
-              f"of {overall['episodes']} episodes, mean final distance {overall['mean_final_distance']:.4f} m, "
-              f"max {overall['max_final_distance']:.4f} m ({record['eval_seconds']:.1f} s)")
+              f"of {overall['episodes']} episodes, mean {name} {overall[f'mean_{name}']:.4f} {unit}, "
+              f"max {overall[f'max_{name}']:.4f} {unit} ({record['eval_seconds']:.1f} s)")
     load_after = os.getloadavg()
     print(f"load average (1, 5, 15 min) before {tuple(round(v, 2) for v in load_before)}, "
           f"after {tuple(round(v, 2) for v in load_after)} on {os.cpu_count()} cores")

@@ -1,0 +1,108 @@
+"""experiments/peg_insert_vision: the hole is visible in the policy's camera image, the policy never
+sees the peg points, and a shortened run trains the image policy and evaluates it on held-out holes."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from agents.camera import project_to_pixels
+from agents.panda.model import CAMERA
+from agents.panda.peg import HOLE_DEPTH, PandaPegAgent
+from agents.rendering import RenderingUnavailableError
+from gps.cli import main
+
+EXPERIMENT = Path(__file__).resolve().parents[1] / "experiments" / "peg_insert_vision"
+
+
+def green_mask(image_hwc: np.ndarray) -> np.ndarray:
+    """Pixels of the hole's green blocks: green well above red and blue, (H, W) bool."""
+    image = image_hwc.astype(int)
+    return (image[..., 1] > image[..., 0] + 40) & (image[..., 1] > image[..., 2] + 40)
+
+
+def _peg_conditions_literal(conditions) -> str:
+    return json.dumps([{"initial_qpos": list(c.initial_qpos), "hole": list(c.hole)} for c in conditions])
+
+
+@pytest.fixture(scope="module")
+def vision():
+    import hyperparams.peg_insert_vision as vision
+
+    return vision
+
+
+def test_the_policy_sees_the_image_and_the_joints_only(vision):
+    policy = vision.algorithms["mdgps"].policy
+    assert policy.network.kind == "visuomotor"
+    assert policy.observed_state == ("joint_pos", "joint_vel")
+    assert vision.task.agent.camera is not None and vision.task.agent.camera.image_shape == (3, 48, 48)
+    train = np.array([c.hole for c in vision.task.agent.conditions])
+    test = np.array([c.hole for c in vision.task.test_conditions])
+    assert len(train) == 8 and len(test) == 8
+    assert np.linalg.norm(test[:, None] - train[None], axis=-1).min() >= 0.03
+
+
+def test_every_hole_is_visible_where_it_projects_and_nothing_else_is_green(vision):
+    """At the policy's 48×48, each training and held-out hole is a patch of green pixels centred on
+    the projection of the bore's rim, uncovered by the arm at the start; hiding the blocks leaves no
+    green pixel, so the patch is the only thing that shows where the hole is."""
+    camera = vision.task.agent.camera
+    conditions = vision.task.agent.conditions + vision.task.test_conditions
+    try:
+        agent = PandaPegAgent(dataclasses.replace(vision.task.agent, conditions=conditions))
+    except RenderingUnavailableError as error:
+        pytest.skip(f"no OpenGL backend: {error}")
+    model = agent.physics.model.ptr
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    for c, condition in enumerate(conditions):
+        image = agent.render_frames(agent.initial_state(c)[None], c, height=camera.height, width=camera.width)[0]
+        mask = green_mask(image)
+        assert mask.sum() >= 8, f"condition {c}: only {mask.sum()} green pixels"
+        rows, columns = np.nonzero(mask)
+        centroid = np.array([columns.mean(), rows.mean()]) + 0.5
+        rim = project_to_pixels(model, data, CAMERA, condition.hole_bottom + [0.0, 0.0, HOLE_DEPTH],
+                                camera.height, camera.width)
+        assert np.linalg.norm(centroid - rim) < 1.5, f"condition {c}: centroid {centroid}, rim at {rim}"
+    blocks = [i for i in range(model.ngeom) if (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i) or "")
+              .startswith("hole_block")]
+    assert len(blocks) == 4
+    saved = model.geom_rgba[blocks].copy()
+    try:
+        model.geom_rgba[blocks, 3] = 0.0
+        image = agent.render_frames(agent.initial_state(0)[None], 0, height=camera.height, width=camera.width)[0]
+        assert green_mask(image).sum() == 0
+    finally:
+        model.geom_rgba[blocks] = saved
+
+
+def test_a_short_vision_run_trains_and_is_evaluated_on_held_out_holes(vision, tmp_path):
+    """experiments/peg_insert_vision, shortened (2 of its 8 holes, 20 steps, 32×32 images, 20 S-step
+    gradient steps): it checks that the image policy trains, is evaluated and records the peg's
+    metrics, not that it succeeds."""
+    run_dir = tmp_path / "run"
+    overrides = [f"task.agent.conditions={_peg_conditions_literal(vision.task.agent.conditions[:2])}",
+                 f"task.test_conditions={_peg_conditions_literal(vision.task.test_conditions[:2])}",
+                 "task.agent.T=20", "task.agent.camera.height=32", "task.agent.camera.width=32",
+                 "task.samples_per_condition=2", "algorithm.policy.sstep.iterations=20",
+                 "algorithm.policy.sstep.batch_size=32"]
+    args = ["--quiet", "run", str(EXPERIMENT), "--iterations", "1", "--out", str(run_dir)]
+    for override in overrides:
+        args += ["--set", override]
+    assert main(args) == 0
+    config = json.loads((run_dir / "config.json").read_text())
+    assert "visuomotor" in json.dumps(config)
+    record = json.loads((run_dir / "metrics.jsonl").read_text().splitlines()[0])
+    for key in ("policy_tip_distance", "policy_insertion_depth", "policy_success_rate", "policy_cost"):
+        assert len(record[key]) == 2, key
+    assert np.isfinite(record["policy_loss"]) and np.all(np.isfinite(record["kl_policy"]))
+    assert main(["--quiet", "eval", str(run_dir), "--conditions", "test", "--episodes", "1"]) == 0
+    evaluation = json.loads((run_dir / "eval.json").read_text())
+    assert evaluation["conditions"] == "test" and len(evaluation["per_condition"]) == 2
+    assert 0.0 <= evaluation["overall"]["success_rate"] <= 1.0
