@@ -134,15 +134,21 @@ def test_export_runs_with_torch_alone(finished_run, tmp_path):
     assert action.shape == (1, 2) and torch.isfinite(action).all()
 
 
+def traj_opt_run(tmp_path: Path, iterations: int) -> Path:
+    """A finished traj_opt run of the point-mass test task (the ``experiment`` fixture registers it)."""
+    traj_exp = tmp_path / "traj"
+    traj_exp.mkdir()
+    (traj_exp / "experiment.toml").write_text(
+        f'task = "point_mass_mdgps_test"\nalgorithm = "traj_opt"\niterations = {iterations}\n')
+    run_dir = tmp_path / "traj_run"
+    assert main(["--quiet", "run", str(traj_exp), "--out", str(run_dir)]) == 0
+    return run_dir
+
+
 def test_eval_of_a_traj_opt_run_rolls_out_its_local_controllers(experiment, tmp_path, capsys):
     from gps.evaluation import local_controllers, load_run
 
-    root, exp = experiment
-    traj_exp = tmp_path / "traj"
-    traj_exp.mkdir()
-    (traj_exp / "experiment.toml").write_text('task = "point_mass_mdgps_test"\nalgorithm = "traj_opt"\niterations = 3\n')
-    run_dir = tmp_path / "traj_run"
-    assert main(["--quiet", "run", str(traj_exp), "--out", str(run_dir)]) == 0
+    run_dir = traj_opt_run(tmp_path, iterations=3)
     assert main(["--quiet", "eval", str(run_dir), "--conditions", "train"]) == 0
     record = json.loads((run_dir / "eval.json").read_text())
     assert record["evaluated"] == "local_controllers" and record["overall"]["episodes"] == 3
@@ -162,12 +168,7 @@ def test_eval_of_a_traj_opt_run_rolls_out_its_local_controllers(experiment, tmp_
 
 
 def test_eval_of_a_run_without_policy_is_one_line_exit_2(experiment, tmp_path, capsys):
-    root, exp = experiment
-    traj_exp = tmp_path / "traj"
-    traj_exp.mkdir()
-    (traj_exp / "experiment.toml").write_text('task = "point_mass_mdgps_test"\nalgorithm = "traj_opt"\niterations = 1\n')
-    run_dir = tmp_path / "traj_run"
-    assert main(["--quiet", "run", str(traj_exp), "--out", str(run_dir)]) == 0
+    run_dir = traj_opt_run(tmp_path, iterations=1)
     capsys.readouterr()
     assert main(["eval", str(run_dir)]) == 2
     err = capsys.readouterr().err.strip()

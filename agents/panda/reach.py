@@ -23,7 +23,7 @@ from agents.panda.conditions import ReachCondition, default_reach_conditions, de
 from agents.panda.model import EE_SITES, build_panda_spec, urdf_torque_limits
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import JointState, SitePoints
-from agents.panda.task import PandaTask, build_task
+from agents.panda.task import PandaTask, build_task, check_task_config
 from gps.costs import EndEffectorCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
@@ -143,16 +143,9 @@ class ReachTaskConfig:
     success_distance: float = 0.05
 
     def __post_init__(self) -> None:
-        if self.samples_per_condition < 1:
-            raise ValueError(f"samples_per_condition must be at least 1, got {self.samples_per_condition}")
+        check_task_config(self, ("joint_limit_margin", "joint_limit_weight", "joint_centring_weight"))
         if not self.action_weight >= 0:
             raise ValueError(f"action_weight must be non-negative, got {self.action_weight}")
-        for name in ("joint_limit_margin", "joint_limit_weight", "joint_centring_weight"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < float("inf"):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        if isinstance(self.success_distance, bool) or not 0 < self.success_distance < float("inf"):
-            raise ValueError(f"success_distance must be a positive number of metres, got {self.success_distance!r}")
 
     def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
               initial_joint_noise: float = 0.0) -> "ReachTask":

@@ -20,6 +20,20 @@ from gps.costs import ActionCost, ActionCostConfig, EndEffectorCost
 from gps.samples import SampleBatch
 
 
+def check_task_config(config, non_negative: tuple[str, ...]) -> None:
+    """The checks every Panda task config shares: at least one sample per condition, the named
+    fields finite numbers ≥ 0, and a positive, finite ``success_distance`` (metres)."""
+    if config.samples_per_condition < 1:
+        raise ValueError(f"samples_per_condition must be at least 1, got {config.samples_per_condition}")
+    for name in non_negative:
+        value = getattr(config, name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < float("inf"):
+            raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    distance = config.success_distance
+    if isinstance(distance, bool) or not 0 < distance < float("inf"):
+        raise ValueError(f"success_distance must be a positive number of metres, got {distance!r}")
+
+
 def build_task(config, task_class: type, conditions: str, episodes: int, seed: int, initial_joint_noise: float):
     """``task_class`` on the config's training, held-out (``"test"``) or ``"all"`` conditions, each
     repeated ``episodes`` times (see :func:`agents.panda.agent.choose_conditions`)."""
