@@ -131,6 +131,8 @@ class MujocoAgent:
         self.action_limits = np.asarray(action_limits, dtype=np.float64)
         if self.action_limits.shape != (self.dU,):
             raise ValueError(f"action_limits must be ({self.dU},), got {self.action_limits.shape}")
+        self._action_low = -self.action_limits
+        self._blowup_warnings = [physics.data.ptr.warning[w] for w in _BLOWUP_WARNINGS]
         if starts.qpos.shape[1] != model.nq or starts.mocap_pos.shape[1] != model.nmocap:
             raise ValueError(f"EpisodeStarts are for nq={starts.qpos.shape[1]}, nmocap={starts.mocap_pos.shape[1]}; "
                              f"the model has nq={model.nq}, nmocap={model.nmocap}")
@@ -200,12 +202,9 @@ class MujocoAgent:
     def _rollout(self, policy: Policy, condition: int, n: int, noise: np.ndarray,
                  X: np.ndarray, U: np.ndarray, jacobians: np.ndarray, images: np.ndarray | None) -> None:
         """One episode, writing into X (T, dX), U (T, dU), jacobians (T, rows, nv) and images (T, 3, H, W)."""
-        model, data = self.physics.model.ptr, self.physics.data.ptr
+        data = self.physics.data.ptr
         self._reset(condition)
-        ctrl, qacc, qpos, qvel = data.ctrl, data.qacc, data.qpos, data.qvel
-        warnings = [data.warning[w] for w in _BLOWUP_WARNINGS]
-        low, high = -self.action_limits, self.action_limits
-        max_qacc, substeps, step, observe = self.rollout.max_qacc, self.rollout.substeps, mujoco.mj_step, self._observe
+        observe, apply = self._observe, self.apply_action
         render = None if images is None else self.camera_renderer.render
         camera_state = self._camera_state
         for t in range(self.T):  # the control loop is inherently sequential in t
@@ -218,21 +217,53 @@ class MujocoAgent:
                 image = render(data, out=images[t])  # the kinematics are current after observe
                 self.rendering_seconds += perf_counter() - clock
                 u = policy.act(t, x, noise[t], observation={"image": image, "state": x[camera_state]})
-            u_applied = U[t]
-            np.clip(u, low, high, out=u_applied)
-            if not np.isfinite(u_applied).all():
-                raise SimulationError(f"condition {condition}, sample {n}, step {t}: the policy returned a non-finite action {u}")
-            ctrl[:] = u_applied
-            step(model, data, substeps)
-            # MuJoCo resets the data itself on NaN/huge values and only counts a
-            # warning, so the counters are checked as well as the state; the
-            # negated comparison also catches a NaN qacc.
-            if (any(w.number for w in warnings) or not np.isfinite(qpos).all() or not np.isfinite(qvel).all()
-                    or not np.abs(qacc).max() <= max_qacc):
-                raise SimulationError(
-                    f"condition {condition}, sample {n}, step {t}: simulation blew up "
-                    f"(max |qacc| = {np.abs(qacc).max():.3g} rad/s² > {max_qacc:.3g}, or NaN / MuJoCo instability warning)"
-                )
+            apply(u, U[t], condition, n, t)
+
+    def apply_action(self, u: np.ndarray, out: np.ndarray, condition: int, n: int, t: int) -> None:
+        """One control step: clip u (dU,) to the actuator limits into ``out`` (dU,), apply it for
+        ``substeps`` physics steps and check the result; ``condition``, ``n``, ``t`` name the step in errors.
+
+        With ``start_episode`` and ``observe`` this is the control loop of ``sample``, one step at a
+        time (``agents.gym_env`` drives the simulator through them).
+
+        Raises:
+            SimulationError: a non-finite action, NaN or runaway accelerations.
+        """
+        model, data = self.physics.model.ptr, self.physics.data.ptr
+        np.clip(u, self._action_low, self.action_limits, out=out)
+        if not np.isfinite(out).all():
+            raise SimulationError(f"condition {condition}, sample {n}, step {t}: the policy returned a non-finite action {u}")
+        data.ctrl[:] = out
+        mujoco.mj_step(model, data, self.rollout.substeps)
+        # MuJoCo resets the data itself on NaN/huge values and only counts a
+        # warning, so the counters are checked as well as the state; the
+        # negated comparison also catches a NaN qacc.
+        qacc, max_qacc = data.qacc, self.rollout.max_qacc
+        if (any(w.number for w in self._blowup_warnings) or not np.isfinite(data.qpos).all()
+                or not np.isfinite(data.qvel).all() or not np.abs(qacc).max() <= max_qacc):
+            raise SimulationError(
+                f"condition {condition}, sample {n}, step {t}: simulation blew up "
+                f"(max |qacc| = {np.abs(qacc).max():.3g} rad/s² > {max_qacc:.3g}, or NaN / MuJoCo instability warning)"
+            )
+
+    def start_episode(self, condition: int) -> None:
+        """Put the simulator at rest at the condition's start (joint angles, mocap bodies)."""
+        self._check_condition(condition)
+        self._reset(condition)
+
+    def observe(self, x: np.ndarray, jacobian: np.ndarray) -> None:
+        """Write the current state into x (dX,) and the point Jacobians into jacobian (rows, nv)."""
+        self._observe(x, jacobian)
+
+    @property
+    def jacobian_rows(self) -> int:
+        """Rows of the sensors' point Jacobians (0 when no sensor has points)."""
+        return self._jacobian_rows
+
+    @property
+    def camera_state(self) -> slice:
+        """The slice of x passed with a camera image as ``observation["state"]``."""
+        return self._camera_state
 
     def _reset(self, condition: int) -> None:
         """At rest in the condition's joint angles, with its mocap bodies in place."""
