@@ -260,11 +260,6 @@ class MujocoAgent:
         """Rows of the sensors' point Jacobians (0 when no sensor has points)."""
         return self._jacobian_rows
 
-    @property
-    def camera_state(self) -> slice:
-        """The slice of x passed with a camera image as ``observation["state"]``."""
-        return self._camera_state
-
     def _reset(self, condition: int) -> None:
         """At rest in the condition's joint angles, with its mocap bodies in place."""
         model, data = self.physics.model.ptr, self.physics.data.ptr
