@@ -7,6 +7,10 @@ clip u to the actuator limits and advance ``substeps`` physics steps. Gravity co
 model's (``body_gravcomp``, a passive force), so u acts on top of it. A rollout that blows up (NaN,
 MuJoCo's instability warnings, or |qacc| above ``max_qacc``) raises ``SimulationError`` naming
 where.
+
+``MujocoAgent.sample_many`` rolls out several conditions' policies at once: linear-Gaussian
+controllers on an agent without a camera step all their simulations together on MuJoCo's batch
+stepping (``agents.batch_rollout``), bit-identical to this loop, which stays the reference.
 """
 
 from __future__ import annotations
@@ -20,10 +24,13 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
+from agents.batch_rollout import batch_rollouts
 from agents.camera import DEFAULT_CAMERA, CameraConfig, CameraRenderer, camera_id
 from agents.errors import SimulationError
 from agents.rendering import select_gl_backend
 from agents.sensors import Sensor
+from gps.controllers import LinearGaussianController
+from gps.controllers.stacked import StackedControllers
 from gps.noise import make_noise
 from gps.policy import Policy
 from gps.samples import SampleBatch, StateLayout
@@ -136,6 +143,7 @@ class MujocoAgent:
         if starts.qpos.shape[1] != model.nq or starts.mocap_pos.shape[1] != model.nmocap:
             raise ValueError(f"EpisodeStarts are for nq={starts.qpos.shape[1]}, nmocap={starts.mocap_pos.shape[1]}; "
                              f"the model has nq={model.nq}, nmocap={model.nmocap}")
+        self._sensors = tuple(sensors)
         # Each sensor's contiguous part of x and of the Jacobian rows.
         self._readers, start, row = [], 0, 0
         for sensor in sensors:
@@ -198,6 +206,68 @@ class MujocoAgent:
             self._rollout(policy, condition, n, noise[n], X[n], U[n], jacobians[n], None if images is None else images[n])
         return SampleBatch(X=X, U=U, noise=noise, layout=self.layout,
                            ee_jacobians=jacobians if self._jacobian_rows else None, images=images)
+
+    def sample_many(self, policies: Sequence[Policy], conditions: Sequence[int], noises: Sequence[np.ndarray],
+                    threads: int = 1) -> list[SampleBatch]:
+        """``[self.sample(p, c, e) for p, c, e in zip(policies, conditions, noises)]``, the same samples,
+        with every rollout of every entry stepped together where it can.
+
+        Linear-Gaussian controllers on an agent without a camera go through MuJoCo's batch stepping
+        on ``threads`` threads (``agents.batch_rollout``): bit-identical states, actions and
+        Jacobians, and the ``SimulationError`` that the loop would raise first. Other policies (a
+        torch global policy, whose batched forward pass would not round as its one-row pass does)
+        and camera agents roll out one after another through ``sample``.
+
+        Args:
+            policies: one per entry.
+            conditions: the condition of each entry.
+            noises: standard-normal, time-smoothed noise of each entry, (N_i, T, dU).
+            threads: threads of the batch stepping, including the caller's (≥ 1).
+        Returns:
+            one SampleBatch per entry, as ``sample`` returns it.
+        Raises:
+            SimulationError: as the sequence of ``sample`` calls would raise first.
+        """
+        if len(policies) != len(conditions) or len(noises) != len(conditions):
+            raise ValueError(f"sample_many needs one policy and one noise array per condition, got "
+                             f"{len(policies)} policies, {len(conditions)} conditions and {len(noises)} noises")
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"threads must be a positive int, got {threads!r}")
+        noises = [np.asarray(noise, dtype=np.float64) for noise in noises]
+        for condition, noise in zip(conditions, noises):
+            self._check_condition(condition)
+            if noise.ndim != 3 or noise.shape[1:] != (self.T, self.dU):
+                raise ValueError(f"noise must be (N, {self.T}, {self.dU}), got {noise.shape}")
+        counts = [noise.shape[0] for noise in noises]
+        batched = (self.rollout.camera is None and sum(counts) > 0
+                   and all(isinstance(p, LinearGaussianController) and p.K.shape == (self.T, self.dU, self.dX)
+                           for p in policies))
+        if not batched:
+            return [self.sample(p, c, e) for p, c, e in zip(policies, conditions, noises)]
+        which = np.repeat(np.arange(len(policies)), counts)
+        condition_of = np.asarray(conditions, dtype=np.int64)[which]
+        labels = [(int(c), n) for c, count in zip(conditions, counts) for n in range(count)]
+        noise = np.concatenate(noises)
+        X, U, jacobians, failures = batch_rollouts(
+            self.physics.model.ptr, self._sensors, StackedControllers.from_controllers(policies), which,
+            self.starts.qpos[condition_of], self.starts.mocap_pos[condition_of], noise,
+            self.action_limits, self.rollout.substeps, self.rollout.max_qacc, threads, labels)
+        if failures:
+            # The reference fails on exactly the simulations the batch does, but the batch can see a
+            # bad state one step sooner (see agents.batch_rollout): the first failing rollout is
+            # replayed through the reference loop, which raises the loop's own error.
+            first = min(failures)
+            condition, n = labels[first]
+            self._rollout(policies[which[first]], condition, n, noise[first], X[first], U[first], jacobians[first], None)
+            raise SimulationError(failures[first])  # not reached unless the reference did not fail
+        batches, start = [], 0
+        for noise, count in zip(noises, counts):
+            rows = slice(start, start + count)
+            start += count
+            batches.append(SampleBatch(X=X[rows].copy(), U=U[rows].copy(), noise=noise, layout=self.layout,
+                                       ee_jacobians=jacobians[rows].copy() if self._jacobian_rows else None,
+                                       images=None))
+        return batches
 
     def _rollout(self, policy: Policy, condition: int, n: int, noise: np.ndarray,
                  X: np.ndarray, U: np.ndarray, jacobians: np.ndarray, images: np.ndarray | None) -> None:

@@ -5,6 +5,12 @@ x) and how many rows of the point Jacobian it fills (``jacobian_rows``: the rows
 ``SampleBatch.ee_jacobians``, d(points)/d(joint angles), that costs on points expand through).
 The rollout loop refreshes the kinematics (``mj_kinematics``, ``mj_comPos``) before it calls
 ``read``, so sensors read current poses and may compute Jacobians.
+
+``read_batch`` is the same reading for many simulations of a ``mujoco.batch.Batch`` at once, from
+its live (nsim, ...) arrays: the batched rollout (``agents.batch_rollout``) binds the derived
+fields a sensor names in ``batch_fields`` before the first call and computes the position stage
+after every step, so they hold the current poses. Each sensor's batched reading is the same
+arithmetic on the same values as its ``read``, so both give bit-identical states.
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ from __future__ import annotations
 from typing import Protocol, Sequence
 
 import mujoco
+import mujoco.batch
 import numpy as np
 
 
@@ -20,10 +27,18 @@ class Sensor(Protocol):
 
     fields: tuple[tuple[str, int], ...]
     jacobian_rows: int
+    batch_fields: tuple[str, ...]
 
     def read(self, model: mujoco.MjModel, data: mujoco.MjData, out: np.ndarray, jacobian: np.ndarray) -> None:
         """Write this sensor's part of x into ``out`` (sum of its field sizes,) and its Jacobian rows
         into ``jacobian`` (jacobian_rows, nv); both are views into the rollout's buffers."""
+        ...
+
+    def read_batch(self, batch: mujoco.batch.Batch, ids: np.ndarray | None, out: np.ndarray,
+                   jacobian: np.ndarray) -> None:
+        """``read`` for the simulations ``ids`` of ``batch`` (sorted ints (n,), None: all n = nsim):
+        write their parts of x into ``out`` (n, sum of field sizes) and their Jacobian rows into
+        ``jacobian`` (n, jacobian_rows, nv), each row bit-identical to what ``read`` writes."""
         ...
 
 
@@ -37,6 +52,7 @@ class JointState:
     """
 
     jacobian_rows = 0
+    batch_fields = ()
 
     def __init__(self, model: mujoco.MjModel, position: str = "joint_pos", velocity: str = "joint_vel") -> None:
         if model.nq != model.nv:
@@ -48,6 +64,12 @@ class JointState:
     def read(self, model: mujoco.MjModel, data: mujoco.MjData, out: np.ndarray, jacobian: np.ndarray) -> None:
         out[:self._nq] = data.qpos
         out[self._nq:] = data.qvel
+
+    def read_batch(self, batch: mujoco.batch.Batch, ids: np.ndarray | None, out: np.ndarray,
+                   jacobian: np.ndarray) -> None:
+        qpos, qvel = batch.bind("qpos"), batch.bind("qvel")
+        out[:, :self._nq] = qpos if ids is None else qpos[ids]
+        out[:, self._nq:] = qvel if ids is None else qvel[ids]
 
 
 class SitePoints:
@@ -75,7 +97,9 @@ class SitePoints:
             raise ValueError(f"SitePoints: origin {origin!r} must be a mocap body of the model")
         self.fields = ((points, 3 * len(ids)), (velocities, 3 * len(ids)))
         self.jacobian_rows = 3 * len(ids)
+        self.batch_fields = ("site_xpos",)
         self._site_ids = tuple(ids)
+        self._site_bodies = tuple(int(model.site_bodyid[site]) for site in ids)
         self._rows = slice(ids[0], ids[0] + len(ids))
         self._mocap = int(model.body_mocapid[body])
         self._offsets = None if offsets is None else np.array(offsets, dtype=np.float64).reshape(len(ids), 3)
@@ -89,3 +113,20 @@ class SitePoints:
         for row, site in enumerate(self._site_ids):  # one MuJoCo call per site: it fills 3 rows
             mujoco.mj_jacSite(model, data, jacobian[3 * row:3 * row + 3], None, site)
         np.matmul(jacobian, data.qvel, out=out[n:])
+
+    def read_batch(self, batch: mujoco.batch.Batch, ids: np.ndarray | None, out: np.ndarray,
+                   jacobian: np.ndarray) -> None:
+        n = self.jacobian_rows
+        site_xpos, mocap_pos, qvel = batch.bind("site_xpos"), batch.bind("mocap_pos"), batch.bind("qvel")
+        if ids is not None:
+            site_xpos, mocap_pos, qvel = site_xpos[ids], mocap_pos[ids], qvel[ids]
+        relative = site_xpos[:, self._rows] - mocap_pos[:, self._mocap, None]  # (n, P, 3)
+        if self._offsets is not None:
+            relative -= self._offsets
+        out[:, :n] = relative.reshape(-1, n)
+        for row, (site, body) in enumerate(zip(self._site_ids, self._site_bodies)):
+            # mj_jacSite is mj_jac at the site's position on its body; Batch.jac runs the same
+            # kinematics from each simulation's state. One call per site: it fills 3 rows of all.
+            jacobian[:, 3 * row:3 * row + 3] = batch.jac(body, site_xpos[:, site], ids)[0]
+        # A stack of (rows, nv) @ (nv, 1): per simulation the matrix-vector product of ``read``.
+        out[:, n:] = np.matmul(jacobian, qvel[:, :, None])[:, :, 0]

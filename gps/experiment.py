@@ -10,6 +10,9 @@ An experiment folder holds ``experiment.toml``::
     [set]                       # optional dotted overrides
     "task.samples_per_condition" = 5
 
+    [sampling]                  # optional: how rollouts run (gps.sampling.SamplingConfig)
+    threads = 2
+
 The hyperparameter file ``hyperparams/<task>.py`` defines ``task`` (a frozen
 dataclass with a ``build()`` method returning the task: agent, cost, conditions)
 and ``algorithms`` (a dict from algorithm name to its frozen config dataclass).
@@ -20,19 +23,20 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from gps.config import apply_override, check_dataclass, check_value, from_mapping, parse_assignment, split_key
 from gps.config import to_mapping
 from gps.errors import UserError, deferred_interrupts
+from gps.sampling import SamplingConfig
 
 EXPERIMENT_FILE = "experiment.toml"
-_EXPERIMENT_KEYS = {"task", "algorithm", "iterations", "seed", "set", "description"}
+_EXPERIMENT_KEYS = {"task", "algorithm", "iterations", "seed", "set", "description", "sampling"}
 # What config.json holds besides the config itself: the overrides applied and the experiment folder.
 _RUN_CONFIG_KEYS = ("task_name", "algorithm_name", "iterations", "seed", "task", "algorithm", "overrides",
-                    "experiment")
+                    "experiment", "sampling")
 # They pick the hyperparameter file and its algorithm entry: an override cannot change them.
 _FIXED_KEYS = {"task_name": "task", "algorithm_name": "algorithm"}
 
@@ -48,6 +52,7 @@ class ExperimentConfig:
         algorithm: the algorithm's config dataclass.
         iterations: number of iterations to run.
         seed: the run's seed; every iteration's random draws derive from it.
+        sampling: how the rollouts run (batched or one by one, threads); changes no number.
     """
 
     task_name: str
@@ -56,6 +61,7 @@ class ExperimentConfig:
     algorithm: Any
     iterations: int = 10
     seed: int = 0
+    sampling: SamplingConfig = field(default_factory=SamplingConfig)
 
     def __post_init__(self) -> None:
         if self.iterations < 1:
@@ -66,7 +72,8 @@ class ExperimentConfig:
     def to_json(self) -> dict:
         return {"task_name": self.task_name, "algorithm_name": self.algorithm_name,
                 "iterations": self.iterations, "seed": self.seed,
-                "task": to_mapping(self.task), "algorithm": to_mapping(self.algorithm)}
+                "task": to_mapping(self.task), "algorithm": to_mapping(self.algorithm),
+                "sampling": to_mapping(self.sampling)}
 
 
 def _import_hyperparams(task_name: str):
@@ -127,6 +134,8 @@ def read_experiment_file(exp_dir: Path) -> dict:
         raise UserError(f"{path}: 'description' must be a string, got {data['description']!r}")
     if "set" in data and not isinstance(data["set"], dict):
         raise UserError(f"{path}: [set] must be a table of dotted keys")
+    if "sampling" in data and not isinstance(data["sampling"], dict):
+        raise UserError(f"{path}: [sampling] must be a table (backend, batch, threads)")
     return data
 
 
@@ -145,7 +154,7 @@ def load_experiment(exp_dir: Path, set_args: Sequence[str] = (), iterations: int
                     seed: int | None = None) -> tuple[ExperimentConfig, list[str]]:
     """Resolve an experiment folder into a config.
 
-    Order: hyperparameter defaults, then the experiment's ``[set]`` table, then the
+    Order: hyperparameter defaults, then the experiment's ``[sampling]`` and ``[set]`` tables, then the
     command line's ``--set`` assignments, then ``--iterations`` and ``--seed``.
 
     Returns:
@@ -158,7 +167,7 @@ def load_experiment(exp_dir: Path, set_args: Sequence[str] = (), iterations: int
                                   algorithm=algorithm)
     except ValueError as error:
         raise UserError(f"{exp_dir}/{EXPERIMENT_FILE}: {error}") from None
-    file_overrides = [(key, data[key]) for key in ("iterations", "seed") if key in data]
+    file_overrides = [(key, data[key]) for key in ("iterations", "seed", "sampling") if key in data]
     file_overrides += list(data.get("set", {}).items())
     config = apply_overrides(config, file_overrides, f"{exp_dir}/{EXPERIMENT_FILE}")
     cli_overrides = [parse_assignment(text) for text in set_args]
@@ -187,6 +196,9 @@ def config_from_json(data: Mapping[str, Any], where: str = "config.json") -> Exp
     algorithm_name = check_value(data["algorithm_name"], str, f"{where} algorithm_name")
     check_value(data.get("overrides", []), tuple[str, ...], f"{where} overrides")
     check_value(data.get("experiment", ""), str, f"{where} experiment")
+    # Runs recorded before the [sampling] section have none: the defaults.
+    sampling = from_mapping(SamplingConfig, check_value(data.get("sampling", {}), dict, f"{where} sampling"),
+                            f"{where} sampling")
     task_default, algorithm_default = hyperparameter_defaults(task_name, algorithm_name)
     task = from_mapping(type(task_default), check_value(data["task"], dict, f"{where} task"), f"{where} task")
     algorithm = from_mapping(type(algorithm_default), check_value(data["algorithm"], dict, f"{where} algorithm"),
@@ -194,6 +206,6 @@ def config_from_json(data: Mapping[str, Any], where: str = "config.json") -> Exp
     try:
         return ExperimentConfig(task_name=task_name, algorithm_name=algorithm_name, task=task, algorithm=algorithm,
                                 iterations=check_value(data["iterations"], int, f"{where} iterations"),
-                                seed=check_value(data["seed"], int, f"{where} seed"))
+                                seed=check_value(data["seed"], int, f"{where} seed"), sampling=sampling)
     except ValueError as error:
         raise UserError(f"{where}: {error}") from None

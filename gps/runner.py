@@ -30,6 +30,7 @@ from gps.noise import make_noise
 from gps.plots import plot_curves, plot_task_paths
 from gps.progress import ProgressDisplay
 from gps.samples import SampleBatch
+from gps.sampling import sample_conditions
 from gps.task import PlotsPaths, Task, TimesRendering, condition_means
 from gps.threads import single_threaded
 
@@ -64,12 +65,9 @@ class Run:
         """Roll out the algorithm's sampling policies, N per condition."""
         agent = self.task.agent
         policies = self.algorithm.sampling_policies(state)
-        batches = []
-        for condition, policy in enumerate(policies):
-            rng = iteration_rng(self.config.seed, iteration, 0, condition)
-            noise = make_noise(rng, self.task.samples_per_condition, agent.T, agent.dU, self.task.noise_smoothing)
-            batches.append(agent.sample(policy, condition, noise))
-        return batches
+        noises = [make_noise(iteration_rng(self.config.seed, iteration, 0, condition), self.task.samples_per_condition,
+                             agent.T, agent.dU, self.task.noise_smoothing) for condition in range(len(policies))]
+        return sample_conditions(agent, policies, list(range(len(policies))), noises, self.config.sampling)
 
     def save_checkpoint(self, state: Any, iteration: int) -> None:
         """Write ``checkpoints/iteration_NNNN/`` atomically (build in a temporary folder, rename)."""
@@ -158,8 +156,8 @@ class Run:
         """Noiseless rollouts of the global policy, one per training condition: per condition
         ``policy_<metric>`` for each of the task's metrics, ``policy_cost`` and ``policy_success_rate``."""
         agent = self.task.agent
-        batches = [agent.sample(policy, condition, np.zeros((1, agent.T, agent.dU)))
-                   for condition in range(agent.n_conditions)]
+        batches = sample_conditions(agent, [policy] * agent.n_conditions, list(range(agent.n_conditions)),
+                                    [np.zeros((1, agent.T, agent.dU))] * agent.n_conditions, self.config.sampling)
         figures = condition_means(self.task, batches, prefix="policy_")
         success_rate = figures.pop("policy_success_rate")
         costs = [float(self.task.cost.evaluate(batch).l.sum()) for batch in batches]
