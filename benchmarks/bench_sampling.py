@@ -1,42 +1,55 @@
-"""Sampling overhead of the Panda reach agent versus bare MuJoCo stepping.
+"""Sampling speed on arm_reach's first iteration: the per-rollout loop against batched stepping.
 
-Prints raw ``mj_step`` throughput, the time to sample 4 conditions × 5 rollouts
-× T=100 with a zero-mean linear-Gaussian controller, the time MuJoCo alone
-takes to replay the same torques over the same substeps (``mujoco.rollout``,
-one thread, open loop), and their ratio (goal ≤ 2.0). Medians over repeats.
+Samples iteration 0 of ``experiments/arm_reach`` (its initial controllers, 4 conditions × 5
+rollouts × T=100, the run's own noise) with the per-rollout loop (``MujocoAgent.sample`` per
+condition, the reference) and with ``mujoco.batch`` on 1 and 2 threads (``sample_many``), checks
+that all give the same samples, and times MuJoCo alone replaying the same torques over the same
+substeps (``mujoco.rollout``, one thread, open loop: the raw ``mj_step`` time of the same steps).
+Every repeat runs every mode once, interleaved, so that the load of a shared machine falls on all
+of them alike; medians over the repeats. Prints rollouts per second, the speed-ups over the loop
+(goal: 2 threads ≥ 1.7×) and sampling time / raw step time (goal ≤ 1.2), with the core count and
+the load average.
 
-Run:  .venv/bin/python benchmarks/bench_sampling.py [--repeats 5]
+Run:  .venv/bin/python benchmarks/bench_sampling.py [--repeats 9]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 import numpy as np  # noqa: E402
 
-from agents.panda import PandaReachAgent, PandaReachConfig  # noqa: E402  (selects MUJOCO_GL first)
 import mujoco  # noqa: E402
 from mujoco import rollout  # noqa: E402
 
-from gps.controllers import LinearGaussianController  # noqa: E402
+from gps.algorithms import build_algorithm  # noqa: E402
+from gps.experiment import load_experiment  # noqa: E402
+from gps.noise import make_noise  # noqa: E402
+from gps.runner import iteration_rng  # noqa: E402
+from gps.threads import single_threaded  # noqa: E402
 
 
-def replay_seconds(agent: PandaReachAgent, condition: int, U: np.ndarray) -> float:
-    """Seconds MuJoCo alone needs to replay torques U (N, T, dU) over the same substeps."""
+def replay_seconds(agent, conditions: list[int], batches) -> float:
+    """Seconds MuJoCo alone needs to replay every batch's torques U (N, T, dU) over the same substeps."""
     model = agent.physics.model.ptr
     data = mujoco.MjData(model)
-    agent._reset(condition)  # the agent's own data, at the condition's initial state
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    state0 = np.empty(mujoco.mj_stateSize(model, spec))
-    mujoco.mj_getState(model, agent.physics.data.ptr, state0, spec)
-    controls = np.repeat(U, agent.config.substeps, axis=1)  # (N, T*substeps, dU)
-    initial = np.tile(state0, (U.shape[0], 1))
+    initial, controls = [], []
+    for condition, batch in zip(conditions, batches):
+        agent._reset(condition)  # the agent's own data, at the condition's initial state
+        state0 = np.empty(mujoco.mj_stateSize(model, spec))
+        mujoco.mj_getState(model, agent.physics.data.ptr, state0, spec)
+        initial.append(np.tile(state0, (batch.N, 1)))
+        controls.append(np.repeat(batch.U, agent.rollout.substeps, axis=1))  # (N, T*substeps, dU)
+    initial, controls = np.concatenate(initial), np.concatenate(controls)
     start = time.perf_counter()
     rollout.rollout(model, data, initial, controls)
     return time.perf_counter() - start
@@ -44,38 +57,58 @@ def replay_seconds(agent: PandaReachAgent, condition: int, U: np.ndarray) -> flo
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--rollouts", type=int, default=5)
-    parser.add_argument("--sigma", type=float, default=1.0, help="controller action std, N·m")
+    parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument("--experiment", type=Path, default=ROOT / "experiments" / "arm_reach")
     args = parser.parse_args()
 
-    agent = PandaReachAgent(PandaReachConfig(T=100))
-    T, dU, dX = agent.T, agent.dU, agent.dX
-    controller = LinearGaussianController.from_covariance(
-        K=np.zeros((T, dU, dX)), k=np.zeros((T, dU)), cov=np.tile(np.eye(dU) * args.sigma**2, (T, 1, 1))
-    )
-    rng = np.random.default_rng(0)
-    noises = [agent.make_noise(rng, args.rollouts) for _ in range(agent.n_conditions)]
-    agent.raw_step_throughput(2000)  # warm up
+    config, _ = load_experiment(args.experiment)
+    task = config.task.build()
+    agent = task.agent
+    algorithm = build_algorithm(config.algorithm_name, config.algorithm, task)
+    policies = algorithm.sampling_policies(algorithm.initial_state())
+    conditions = list(range(len(policies)))
+    noises = [make_noise(iteration_rng(config.seed, 0, 0, m), task.samples_per_condition, agent.T, agent.dU,
+                         task.noise_smoothing) for m in conditions]
+    n_rollouts = sum(noise.shape[0] for noise in noises)
+    n_steps = n_rollouts * agent.T * agent.rollout.substeps
 
-    raw, sampling, replay = [], [], []
-    for _ in range(args.repeats):
-        raw.append(agent.raw_step_throughput(20000))
-        start = time.perf_counter()
-        batches = [agent.sample(controller, c, noises[c]) for c in range(agent.n_conditions)]
-        sampling.append(time.perf_counter() - start)
-        replay.append(sum(replay_seconds(agent, c, b.U) for c, b in enumerate(batches)))
+    modes = {
+        "per-rollout loop": lambda: [agent.sample(p, m, e) for p, m, e in zip(policies, conditions, noises)],
+        "mujoco.batch, 1 thread": lambda: agent.sample_many(policies, conditions, noises, threads=1),
+        "mujoco.batch, 2 threads": lambda: agent.sample_many(policies, conditions, noises, threads=2),
+    }
+    times: dict[str, list[float]] = {name: [] for name in modes}
+    replay: list[float] = []
+    loads = [os.getloadavg()[0]]
+    with single_threaded():  # as the runner samples
+        reference = modes["per-rollout loop"]()  # warm-up, and the reference samples
+        for name, run in modes.items():
+            same = all(np.array_equal(a.X, b.X) and np.array_equal(a.U, b.U) for a, b in zip(reference, run()))
+            if not same:
+                raise SystemExit(f"{name}: the samples differ from the per-rollout loop's")
+        for _ in range(args.repeats):
+            for name, run in modes.items():
+                start = time.perf_counter()
+                run()
+                times[name].append(time.perf_counter() - start)
+            replay.append(replay_seconds(agent, conditions, reference))
+            loads.append(os.getloadavg()[0])
 
-    n_steps = agent.n_conditions * args.rollouts * T * agent.config.substeps
-    raw_med, sample_med, replay_med = (statistics.median(v) for v in (raw, sampling, replay))
-    print(f"physics steps per rollout set: {n_steps} ({agent.n_conditions} conditions × {args.rollouts} rollouts × "
-          f"T={T} × {agent.config.substeps} substeps)")
-    print(f"raw mj_step throughput:          {raw_med:,.0f} steps/s  (median of {args.repeats})")
-    print(f"sampling time:                   {sample_med * 1e3:.1f} ms  ({n_steps / sample_med:,.0f} steps/s)")
-    print(f"MuJoCo-only replay, same steps:  {replay_med * 1e3:.1f} ms")
-    print(f"raw throughput time, same steps: {n_steps / raw_med * 1e3:.1f} ms")
-    print(f"ratio sampling / replay:         {sample_med / replay_med:.2f}  (goal <= 2.0)")
-    print(f"ratio sampling / raw-throughput: {sample_med * raw_med / n_steps:.2f}")
+    medians = {name: statistics.median(values) for name, values in times.items()}
+    raw = statistics.median(replay)
+    loop = medians["per-rollout loop"]
+    print(f"{args.experiment.name}, iteration 0: {len(conditions)} conditions × {task.samples_per_condition} rollouts × "
+          f"T={agent.T} × {agent.rollout.substeps} substeps = {n_steps} physics steps; the samples of every mode "
+          "are identical")
+    print(f"machine: {os.cpu_count()} cores; 1-minute load average {min(loads):.2f}–{max(loads):.2f} during the "
+          f"runs (other processes share the cores); medians of {args.repeats} interleaved repeats")
+    print(f"{'mode':<26}{'seconds':>9}{'rollouts/s':>12}{'vs loop':>9}{'/ raw mj_step':>15}")
+    for name, seconds in medians.items():
+        print(f"{name:<26}{seconds:>9.3f}{n_rollouts / seconds:>12.1f}{loop / seconds:>8.2f}×{seconds / raw:>15.2f}")
+    print(f"{'raw mj_step (replay)':<26}{raw:>9.3f}{n_rollouts / raw:>12.1f}{loop / raw:>8.2f}×{1.0:>15.2f}")
+    print(f"goals: 2 threads ≥ 1.7× the loop (got {loop / medians['mujoco.batch, 2 threads']:.2f}×); "
+          f"sampling ≤ 1.2× raw mj_step time (1 thread: {medians['mujoco.batch, 1 thread'] / raw:.2f}, "
+          f"2 threads: {medians['mujoco.batch, 2 threads'] / raw:.2f})")
 
 
 if __name__ == "__main__":
