@@ -87,9 +87,13 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--video", type=Path, help="write the rollouts as an .mp4 or .gif")
     evaluate.add_argument("--camera", help="camera of the video (default: the scene's workspace camera)")
 
-    export = command("export", help="write the run's global policy as TorchScript")
+    export = command("export", help="write the run's global policy as TorchScript, ONNX or a torch.export program")
     export.add_argument("run_dir", type=Path)
-    export.add_argument("--out", type=Path, help="output file (default: RUN_DIR/policy_torchscript.pt)")
+    # gps.policy_opt.export.EXPORT_FORMATS, spelt out: importing it here would load torch for every command.
+    export.add_argument("--format", choices=("torchscript", "onnx", "torch-export"), default="torchscript",
+                        help="torchscript (default), onnx (checked in onnxruntime) or torch-export (.pt2)")
+    export.add_argument("--out", type=Path, help="output file (default: RUN_DIR/policy_torchscript.pt, "
+                                                 "policy.onnx or policy.pt2)")
     return parser
 
 
@@ -131,9 +135,12 @@ def _command_export(args) -> None:
     with deferred_interrupts():
         from gps.evaluation import export_run
 
-    path = export_run(args.run_dir, args.out)
+    path = export_run(args.run_dir, args.out, args.format)
     if not args.quiet:
-        print(f"wrote {path} (TorchScript; load with torch.jit.load, normalisation included)")
+        how = {"torchscript": "TorchScript; load with torch.jit.load",
+               "onnx": "ONNX, checked in onnxruntime; run with onnxruntime.InferenceSession",
+               "torch-export": "torch.export; load with torch.export.load(path).module()"}[args.format]
+        print(f"wrote {path} ({how}, normalisation included)")
 
 
 COMMANDS = {"run": _command_run, "resume": _command_resume, "eval": _command_eval, "export": _command_export}

@@ -1,5 +1,6 @@
 """Evaluating and exporting a run: noiseless rollouts of its global policy (or, for an algorithm
-without one, of its local controllers on their own training conditions), success rates, TorchScript."""
+without one, of its local controllers on their own training conditions), success rates, and exporting
+its global policy (TorchScript, ONNX, torch.export)."""
 
 from __future__ import annotations
 
@@ -12,15 +13,15 @@ import numpy as np
 from gps.algorithms import algorithm_class, build_algorithm
 from gps.algorithms.global_policy import GlobalPolicyAlgorithm, ObservingPolicy, build_global_policy, observed_indices
 from gps.algorithms.global_policy import POLICY_FILE, load_policy_into
-from gps.errors import UserError, describe_os_error
+from gps.errors import RunError, UserError, describe_os_error
 from gps.experiment import ExperimentConfig
 from gps.io import atomic_write_json, check_can_create
+from gps.policy_opt.export import DEFAULT_FILES, EXPORT_FORMATS, ExportError, export_policy
 from gps.runner import checkpoint_path, read_run
 from gps.task import RendersVideo, Task, task_figures
 from gps.threads import single_threaded
 
 EVAL_FILE = "eval.json"
-EXPORT_FILE = "policy_torchscript.pt"
 
 
 def load_run(run_dir: Path) -> tuple[ExperimentConfig, int]:
@@ -170,12 +171,24 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
     return record
 
 
-def export_run(run_dir: Path, out: Path | None = None) -> Path:
-    """Write the run's global policy as TorchScript (normalisation included) for torch alone."""
+def export_run(run_dir: Path, out: Path | None = None, format: str = "torchscript") -> Path:
+    """Write the run's global policy (normalisation included) as a file that needs no gps package.
+
+    Args:
+        format: one of ``gps.policy_opt.export.EXPORT_FORMATS``: TorchScript (torch alone), ONNX
+            (checked in onnxruntime) or a ``torch.export`` program (``.pt2``).
+        out: the file; default ``RUN_DIR/`` + the format's ``DEFAULT_FILES`` name.
+    Raises:
+        UserError: an unknown format, a run without a trained policy, an unwritable path, or the
+            format's packages missing.
+        RunError: the exported file does not reproduce the policy (nothing is written).
+    """
+    if format not in EXPORT_FORMATS:
+        raise UserError(f"export format must be one of {', '.join(EXPORT_FORMATS)}; got {format!r}")
     run_dir = Path(run_dir)
     config, iteration = load_run(run_dir)
     policy_config(config)
-    path = Path(out) if out is not None else run_dir / EXPORT_FILE
+    path = Path(out) if out is not None else run_dir / DEFAULT_FILES[format]
     check_can_create(path, "export file")
     try:
         task = config.task.build()
@@ -183,7 +196,11 @@ def export_run(run_dir: Path, out: Path | None = None) -> Path:
         raise UserError(f"cannot build the task: {error}") from None
     policy = load_trained_policy(run_dir, config, iteration, task)
     try:
-        policy.export_torchscript(path)
+        export_policy(policy, path, format)
+    except ImportError as error:
+        raise UserError(str(error)) from None
+    except ExportError as error:
+        raise RunError(str(error)) from None
     except OSError as error:
         raise UserError(f"cannot write the export: {describe_os_error(error)}") from None
     return path

@@ -15,6 +15,7 @@ import io
 import os
 import shutil
 import stat
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -169,6 +170,16 @@ CASES = [
     Case("export --out an existing folder", ("export", "ROOT/policy_run", "--out", "ROOT/exp"), "is a folder"),
     Case("export --out under a file", ("export", "ROOT/policy_run", "--out", "ROOT/file/policy.pt"),
          "is not a folder"),
+    Case("export --format unknown", ("export", "ROOT/policy_run", "--format", "pickle"),
+         "export: argument --format: invalid choice: 'pickle'"),
+    Case("export a traj_opt run (no policy)", ("export", "ROOT/run"), "trains no global policy"),
+    Case("export --format onnx a traj_opt run", ("export", "ROOT/run", "--format", "onnx"), "trains no global policy"),
+    Case("export --format torch-export without the policy file", ("export", "ROOT/policy_run", "--format",
+                                                                  "torch-export"), "has no trained policy",
+         lambda root, mp: [path.unlink() for path in root.glob("policy_run/checkpoints/*/policy.safetensors")]),
+    Case("export --format onnx without onnxruntime installed", ("export", "ROOT/policy_run", "--format", "onnx"),
+         "ONNX export needs onnx, onnxruntime and onnxscript (pip install -e '.[export]'); onnxruntime is missing",
+         lambda root, mp: mp.setitem(sys.modules, "onnxruntime", None)),  # what a missing package looks like
     Case("eval --initial-joint-noise inf", ("eval", "ROOT/policy_run", "--initial-joint-noise", "inf"),
          "must be finite and non-negative"),
     Case("eval --initial-joint-noise nan", ("eval", "ROOT/policy_run", "--initial-joint-noise", "nan"),

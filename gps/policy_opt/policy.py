@@ -469,7 +469,11 @@ class GlobalPolicy:
             # Recent torch marks torch.jit.script deprecated; it still yields a torch-only artefact.
             warnings.simplefilter("ignore", DeprecationWarning)
             scripted = torch.jit.script(self.model)
-            extra = dict(self._metadata(), covariance=self._covariance.tolist())
             buffer = io.BytesIO()
-            torch.jit.save(scripted, buffer, _extra_files={"gps_policy.json": json.dumps(extra)})
+            torch.jit.save(scripted, buffer, _extra_files={"gps_policy.json": self.export_metadata()})
         atomic_write_bytes(Path(path), buffer.getvalue())
+
+    def export_metadata(self) -> str:
+        """What an exported file carries besides μ_θ, as JSON: the checkpoint metadata (network config,
+        shapes, horizon) and ``covariance``, Σ_t as nested lists (T, dU, dU)."""
+        return json.dumps(dict(self._metadata(), covariance=self._covariance.tolist()))
