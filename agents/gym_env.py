@@ -110,8 +110,7 @@ class GPSTaskEnv(gymnasium.Env):
             self.observation_space = state_space
         else:
             self.observation_space = spaces.Dict({
-                "image": spaces.Box(0, 255, shape=self._camera.image_shape, dtype=np.uint8),
-                "state": spaces.Box(-np.inf, np.inf, shape=(self._observed.size,), dtype=np.float32)})
+                "image": spaces.Box(0, 255, shape=self._camera.image_shape, dtype=np.uint8), "state": state_space})
         T, dX, dU = agent.T, agent.dX, agent.dU
         # The episode so far, as a one-sample batch: the cost and success test read it.
         self._X = np.zeros((1, T, dX))

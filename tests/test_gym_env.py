@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from agents.gym_env import ENVIRONMENTS, GPSTaskEnv
+from agents.gym_env import ENVIRONMENTS, GPSTaskEnv, task_observation
 from agents.panda.conditions import ReachCondition
+from gps.algorithms.global_policy import observed_indices
 
 
 @pytest.fixture(scope="module")
@@ -45,11 +46,13 @@ class FixedActions:
         return self.U[t]
 
 
-@pytest.mark.parametrize("env_id", ["gps/PandaReach-v0", "gps/PegInsert-v0"])
+@pytest.mark.parametrize("env_id", ["gps/PandaReach-v0", "gps/PegInsert-v0", "gps/PandaReachVision-v0"])
 def test_episode_equals_the_gps_rollout(envs, env_id):
-    """Driven by the same torques, the environment visits GPS's states and earns minus its cost."""
+    """Driven by the same torques, the environment visits GPS's states (and images), observes what the
+    global policy would, and earns minus GPS's cost."""
     env = envs[env_id].unwrapped
-    task = importlib.import_module(f"hyperparams.{ENVIRONMENTS[env_id]}").task.build()
+    module = importlib.import_module(f"hyperparams.{ENVIRONMENTS[env_id]}")
+    task = module.task.build()
     agent = task.agent
     condition = agent.n_conditions - 1
     actions = 0.3 * np.random.default_rng(0).uniform(-1.0, 1.0, (agent.T, agent.dU))
@@ -66,7 +69,12 @@ def test_episode_equals_the_gps_rollout(envs, env_id):
     episode = env.episode
     np.testing.assert_allclose(episode.X, batch.X, rtol=0, atol=1e-12)
     np.testing.assert_allclose(episode.U, batch.U, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(np.array(observations[:-1]), batch.X[0].astype(np.float32), rtol=0, atol=0)
+    observed = observed_indices(agent.layout, task_observation(module, None))
+    states = [o["state"] if isinstance(o, dict) else o for o in observations]
+    np.testing.assert_array_equal(np.array(states[:-1]), batch.X[0][:, observed].astype(np.float32))
+    if batch.images is not None:
+        np.testing.assert_array_equal(episode.images, batch.images)
+        np.testing.assert_array_equal(np.array([o["image"] for o in observations[:-1]]), batch.images[0])
     cost = task.cost.evaluate(batch)
     np.testing.assert_allclose(-np.array(rewards), cost.l[0], rtol=1e-12, atol=1e-12)
     assert abs(-sum(rewards) - cost.l.sum()) <= 1e-12 * abs(cost.l.sum())
@@ -120,7 +128,10 @@ def test_observation_is_what_the_global_policy_sees():
     layout = env.agent.layout
     assert set(obs) == {"image", "state"}
     assert obs["image"].shape == env.task.image_shape and obs["image"].dtype == np.uint8
-    np.testing.assert_array_equal(obs["state"], np.concatenate([env._x[layout["joint_pos"]],
-                                                                env._x[layout["joint_vel"]]]).astype(np.float32))
+    env.step(np.zeros(env.agent.dU))
+    x0 = env.episode.X[0, 0]
+    np.testing.assert_array_equal(obs["state"], np.concatenate([x0[layout["joint_pos"]],
+                                                                x0[layout["joint_vel"]]]).astype(np.float32))
+    np.testing.assert_array_equal(obs["image"], env.episode.images[0, 0])
     with pytest.raises(ValueError, match="render_mode"):
         GPSTaskEnv(render_mode="human")
