@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+from scipy.linalg.lapack import dtrtri
 from scipy.special import logsumexp
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
@@ -47,9 +48,7 @@ class GaussianMixtureModel:
     @cached_property
     def precision_cholesky(self) -> np.ndarray:
         """(K, d, d) upper-triangular P_k with P_k P_kᵀ = Σ_k⁻¹, so (x − μ_k) P_k is whitened."""
-        lower = np.linalg.cholesky(self.covariances)
-        identity = np.broadcast_to(np.eye(self.dim), lower.shape)
-        return np.swapaxes(np.linalg.solve(lower, identity), 1, 2)
+        return _precision_cholesky(self.covariances)
 
     def log_weighted_densities(self, points: np.ndarray) -> np.ndarray:
         """log(w_k N(x; μ_k, Σ_k)) for every point and cluster.
@@ -60,17 +59,8 @@ class GaussianMixtureModel:
         Returns:
             (P, K).
         """
-        points = np.asarray(points, dtype=np.float64)
-        precision_cholesky = self.precision_cholesky
-        K, d = self.means.shape
-        # (P, K, d) whitened residuals of every point under every cluster, as one (P, d) @ (d, K d) product.
-        whitened = (points @ np.swapaxes(precision_cholesky, 0, 1).reshape(d, K * d)).reshape(-1, K, d)
-        whitened -= np.einsum("kd,kde->ke", self.means, precision_cholesky)[None, :, :]
-        log_det_precision = np.log(np.diagonal(precision_cholesky, axis1=1, axis2=2)).sum(axis=1)  # (K,)
-        log_density = (-0.5 * np.einsum("pkd,pkd->pk", whitened, whitened)
-                       + log_det_precision[None, :] - 0.5 * self.dim * np.log(2.0 * np.pi))
-        with np.errstate(divide="ignore"):
-            return log_density + np.log(self.weights)[None, :]
+        return _log_weighted_densities(np.asarray(points, dtype=np.float64), self.weights, self.means,
+                                       self.precision_cholesky)
 
     def responsibilities(self, points: np.ndarray) -> np.ndarray:
         """Posterior cluster probabilities p(k | x).
@@ -131,11 +121,11 @@ class GaussianMixtureModel:
     def fit(cls, points: np.ndarray, n_clusters: int, seed: int, previous: "GaussianMixtureModel | None" = None,
             max_iterations: int = 100, tolerance: float = 1e-3, reg_covar: float = 1e-6
             ) -> "GaussianMixtureModel":
-        """Fit by EM (scikit-learn, full covariances, one initialisation), deterministic given the seed.
+        """Fit by EM (full covariances, one initialisation), deterministic given the seed.
 
         When ``previous`` has the same number of clusters and dimension, EM starts from its weights,
-        means and precisions (a warm start: consecutive iterations refit in a few EM steps); otherwise
-        from k-means.
+        means and precisions (a warm start: consecutive iterations refit in a few EM steps; scikit-learn's
+        iteration, vectorised over the clusters, :func:`_warm_em`); otherwise scikit-learn's EM from k-means.
 
         Args:
             points: (P, d), P ≥ n_clusters.
@@ -161,15 +151,12 @@ class GaussianMixtureModel:
             previous = _reseed_dead_clusters(previous, points, seed, reg_covar)
             precision_cholesky = previous.precision_cholesky
             precisions = precision_cholesky @ np.swapaxes(precision_cholesky, 1, 2)
-            estimator = _WarmStartedGaussianMixture(
-                n_components=n_clusters, covariance_type="full", tol=tolerance, reg_covar=reg_covar,
-                max_iter=max_iterations, n_init=1, random_state=seed,
-                weights_init=previous.weights / previous.weights.sum(), means_init=previous.means,
-                precisions_init=0.5 * (precisions + np.swapaxes(precisions, 1, 2)))
-        else:
-            estimator = GaussianMixture(n_components=n_clusters, covariance_type="full", tol=tolerance,
-                                        reg_covar=reg_covar, max_iter=max_iterations, n_init=1,
-                                        init_params="kmeans", random_state=seed)
+            return _warm_em(np.ascontiguousarray(points), previous.weights / previous.weights.sum(), previous.means,
+                            0.5 * (precisions + np.swapaxes(precisions, 1, 2)), max_iterations, tolerance,
+                            reg_covar)
+        estimator = GaussianMixture(n_components=n_clusters, covariance_type="full", tol=tolerance,
+                                    reg_covar=reg_covar, max_iter=max_iterations, n_init=1,
+                                    init_params="kmeans", random_state=seed)
         with warnings.catch_warnings():
             # Hitting the iteration cap is expected and harmless with warm starts.
             warnings.simplefilter("ignore", ConvergenceWarning)
@@ -195,9 +182,106 @@ def _reseed_dead_clusters(mixture: GaussianMixtureModel, points: np.ndarray, see
     return GaussianMixtureModel(weights=weights / weights.sum(), means=means, covariances=covariances)
 
 
-class _WarmStartedGaussianMixture(GaussianMixture):
-    """GaussianMixture that, given all three *_init arrays, skips computing the unused initial
-    responsibilities (scikit-learn otherwise runs its init_params step, a full M-step's cost, and discards it)."""
+_ILL_DEFINED = ("fitting the mixture failed because some clusters have an ill-defined empirical covariance "
+                "(for instance caused by singleton or collapsed points); decrease the number of clusters, "
+                "increase reg_covar, or scale the points")
 
-    def _initialize_parameters(self, X, random_state, xp=None):
-        self._initialize(X, None)
+
+_NEGLIGIBLE = 1e-100
+_WHITENING_BLOCKS = 3
+
+
+def _precision_cholesky(covariances: np.ndarray) -> np.ndarray:
+    """(K, d, d) upper-triangular P_k = L_k⁻ᵀ with L_k L_kᵀ = Σ_k (so P_k P_kᵀ = Σ_k⁻¹).
+
+    Raises:
+        np.linalg.LinAlgError: some Σ_k is not positive definite.
+    """
+    lower = np.linalg.cholesky(covariances)
+    upper = np.empty_like(lower)
+    for k in range(lower.shape[0]):  # LAPACK's triangular inverse, a quarter of a general solve's work
+        inverse, info = dtrtri(lower[k], lower=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"cluster {k}'s Cholesky factor is singular")
+        upper[k] = inverse.T
+    return upper
+
+
+def _log_weighted_densities(points: np.ndarray, weights: np.ndarray, means: np.ndarray,
+                            precision_cholesky: np.ndarray) -> np.ndarray:
+    """log(w_k N(x_p; μ_k, Σ_k)), (P, K), from points (P, d) and P_k (K, d, d) of :func:`_precision_cholesky`.
+
+    The whitened residuals (x_p − μ_k) P_k = [1, x_p] [−μ_k P_k; P_k] of every point under every cluster
+    are products of the points, with a leading 1, and one (d+1, K d) matrix. P_k is upper triangular, so
+    whitened coordinates j < hi need only the points' first hi coordinates: the product runs in
+    _WHITENING_BLOCKS column blocks, each on the rows it needs (about two thirds of the full product's work).
+    """
+    K, d = means.shape
+    P = points.shape[0]
+    augmented = np.empty((P, d + 1))
+    augmented[:, 0] = 1.0
+    augmented[:, 1:] = points
+    factors = np.empty((d + 1, K, d))  # [−μ_k P_k; P_k] side by side
+    factors[0] = -np.einsum("kd,kde->ke", means, precision_cholesky)
+    factors[1:] = np.swapaxes(precision_cholesky, 0, 1)
+    squared = np.zeros((P, K))
+    edges = np.linspace(0, d, min(_WHITENING_BLOCKS, d) + 1).round().astype(int)
+    for low, high in zip(edges[:-1], edges[1:]):
+        block = np.ascontiguousarray(factors[:high + 1, :, low:high]).reshape(high + 1, K * (high - low))
+        whitened = (augmented[:, :high + 1] @ block).reshape(P, K, high - low)
+        squared += np.einsum("pkd,pkd->pk", whitened, whitened)
+    log_det_precision = np.log(np.diagonal(precision_cholesky, axis1=1, axis2=2)).sum(axis=1)  # (K,)
+    log_density = -0.5 * squared + log_det_precision[None, :] - 0.5 * d * np.log(2.0 * np.pi)
+    with np.errstate(divide="ignore"):
+        return log_density + np.log(weights)[None, :]
+
+
+def _warm_em(points: np.ndarray, weights: np.ndarray, means: np.ndarray, precisions: np.ndarray,
+             max_iterations: int, tolerance: float, reg_covar: float) -> GaussianMixtureModel:
+    """EM for a full-covariance mixture from given weights (K,), means (K, d) and precisions (K, d, d).
+
+    The same iteration as scikit-learn's ``GaussianMixture.fit`` started from ``weights_init``,
+    ``means_init`` and ``precisions_init`` (its results to rounding): E-step, M-step (with the
+    responsibilities' ``10 eps`` and ``reg_covar``), stop when the mean log-likelihood per point of
+    the E-step changed by less than ``tolerance``; the parameters of the last M-step are returned.
+    What scikit-learn computes and this does not need is left out: its checks of the initial
+    precisions, its final E-step for labels, one cluster at a time in the E-step.
+    """
+    P, d = points.shape
+    # scikit-learn's factor of a given precision: the upper-triangular U with U Uᵀ = Λ, from the
+    # Cholesky factor of Λ with rows and columns reversed.
+    try:
+        precision_cholesky = np.linalg.cholesky(precisions[:, ::-1, ::-1])[:, ::-1, ::-1]
+    except np.linalg.LinAlgError:
+        raise ValueError(_ILL_DEFINED) from None
+    lower_bound = -np.inf
+    eps = 10.0 * np.finfo(np.float64).eps
+    covariances = np.empty((means.shape[0], d, d))
+    for _ in range(max_iterations):
+        log_joint = _log_weighted_densities(points, weights, means, precision_cholesky)
+        log_norm = logsumexp(log_joint, axis=1)
+        previous_bound, lower_bound = lower_bound, float(log_norm.mean())
+        with np.errstate(under="ignore"):
+            responsibilities = np.exp(log_joint - log_norm[:, None])
+        counts = responsibilities.sum(axis=0) + eps
+        means = (responsibilities.T @ points) / counts[:, None]
+        for k in range(means.shape[0]):
+            # A point whose responsibility is below 1e-100 of the cluster's largest adds nothing a float64
+            # sum could hold (the rest of the sum is at least that largest term's 1e100 times larger), and
+            # such points are most of them: each point belongs to one or two of the clusters.
+            weights_k = responsibilities[:, k]
+            kept = np.flatnonzero(weights_k > _NEGLIGIBLE * weights_k.max())
+            residuals = points[kept] - means[k]
+            covariances[k] = ((residuals * weights_k[kept, None]).T @ residuals) / counts[k]
+        covariances[:, np.arange(d), np.arange(d)] += reg_covar
+        weights = counts / counts.sum()
+        try:
+            precision_cholesky = _precision_cholesky(covariances)
+        except np.linalg.LinAlgError:
+            raise ValueError(_ILL_DEFINED) from None
+        if abs(lower_bound - previous_bound) < tolerance:
+            break
+    mixture = GaussianMixtureModel(weights=weights, means=means, covariances=covariances)
+    # The same function of the same covariances as the property would compute: the same bits.
+    mixture.__dict__["precision_cholesky"] = precision_cholesky
+    return mixture

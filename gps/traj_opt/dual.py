@@ -145,8 +145,10 @@ class KLConstrainedLQR:
         backward_passes = np.zeros(M, dtype=int)
         result_eta = np.full(M, np.nan)
         result_kl = np.full(M, np.nan)
-        result_controller = _empty_like_batch(reference_batch)
-        result_marginals = Marginals(mean=np.empty((M, T, dXU)), cov=np.empty((M, T, dXU, dXU)), dX=dX)
+        # Each condition's result is gathered once at the end from the pass that last stored it.
+        pass_outputs: list[tuple[ControllerBatch, Marginals] | None] = []
+        source_pass = np.full(M, -1)
+        source_row = np.zeros(M, dtype=int)
         batched_passes = 0
         kept: dict[int, str] = {}
 
@@ -194,7 +196,12 @@ class KLConstrainedLQR:
             done = within | inactive | saturated
             feasible = ok & (g <= log_tol_high)
             store = ok & (~have_result | feasible | ~result_feasible)
-            _scatter(result_controller, result_marginals, backward.controller, marginals, index, store[index])
+            source_pass[index[store[index]]] = len(pass_outputs)
+            source_row[index[store[index]]] = np.flatnonzero(store[index])
+            pass_outputs.append((backward.controller, marginals))
+            for p in range(len(pass_outputs)):  # release the passes no condition's result is in
+                if p not in source_pass:
+                    pass_outputs[p] = None
             result_eta = np.where(store, eta, result_eta)
             result_kl = np.where(store, kl, result_kl)
             result_feasible = np.where(store, feasible, result_feasible)
@@ -218,13 +225,18 @@ class KLConstrainedLQR:
         for i in np.flatnonzero(~have_result):
             kept.setdefault(int(i), f"no positive-definite Q_uu within {self.max_iterations} passes (last "
                                     f"η={np.exp(log_eta[i]):g}); raise max_iterations or eta_growth")
+        result_controller = _empty_like_batch(reference_batch)
+        result_marginals = Marginals(mean=np.empty((M, T, dXU)), cov=np.empty((M, T, dXU, dXU)), dX=dX)
+        for p in np.unique(source_pass[have_result]):
+            rows = np.flatnonzero(have_result & (source_pass == p))
+            _scatter(result_controller, result_marginals, *pass_outputs[p], rows, source_row[rows])
         if kept:
             # The reference itself: KL 0, so the bound holds whatever the models say.
             rows = np.array(sorted(kept))
             with np.errstate(over="ignore", invalid="ignore"):  # the models may be what failed
                 marginals = forward_pass(dynamics_batch.take(rows), reference_batch.take(rows))
             _scatter(result_controller, result_marginals, reference_batch.take(rows), marginals, rows,
-                     np.ones(rows.size, dtype=bool))
+                     np.arange(rows.size))
             result_eta[rows], result_kl[rows], converged[rows] = self.max_eta, 0.0, False
         return TrajOptResult(controllers=result_controller.to_controllers(), eta=result_eta, kl=result_kl,
                              backward_passes=backward_passes, converged=converged,
@@ -282,10 +294,9 @@ def _empty_like_batch(controller: ControllerBatch) -> ControllerBatch:
 
 
 def _scatter(controller_out: ControllerBatch, marginals_out: Marginals, controller: ControllerBatch,
-             marginals: Marginals, index: np.ndarray, mask: np.ndarray) -> None:
-    """Write pass entries ``mask`` (over the pass's batch) into rows ``index[mask]`` of the outputs."""
-    rows = index[mask]
+             marginals: Marginals, rows: np.ndarray, positions: np.ndarray) -> None:
+    """Write entries ``positions`` of a pass's outputs into rows ``rows`` of the results."""
     for name in ("K", "k", "cov", "inv_cov", "logdet_cov"):
-        getattr(controller_out, name)[rows] = getattr(controller, name)[mask]
-    marginals_out.mean[rows] = marginals.mean[mask]
-    marginals_out.cov[rows] = marginals.cov[mask]
+        getattr(controller_out, name)[rows] = getattr(controller, name)[positions]
+    marginals_out.mean[rows] = marginals.mean[positions]
+    marginals_out.cov[rows] = marginals.cov[positions]

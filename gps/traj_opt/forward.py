@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gps.traj_opt.batch import ControllerBatch, CostBatch, DynamicsBatch
+from gps.traj_opt.kernels import forward_recursion
 
 
 @dataclass(frozen=True)
@@ -36,35 +37,15 @@ def forward_pass(dynamics: DynamicsBatch, controller: ControllerBatch) -> Margin
     Returns:
         :class:`Marginals` with mean (B, T, dX+dU) and cov (B, T, dX+dU, dX+dU).
     """
-    K, k = controller.K, controller.k
-    B, T, dU, dX = K.shape
-    F = dynamics.F
-    F_T = np.swapaxes(F, -1, -2)
-    K_T = np.swapaxes(K, -1, -2)
-    mean = np.empty((B, T, dX + dU, 1))  # column vectors, so that matmul applies
+    B, T, dU, dX = controller.K.shape
+    mean = np.empty((B, T, dX + dU))
     cov = np.empty((B, T, dX + dU, dX + dU))
-    mean[:, 0, :dX, 0] = dynamics.x0_mean
-    cov[:, 0, :dX, :dX] = dynamics.x0_cov
-    F_times_cov = np.empty((B, dX, dX + dU))
-    for t in range(T):
-        state_cov = cov[:, t, :dX, :dX]
-        cross = cov[:, t, dX:, :dX]  # Σ_ux
-        np.matmul(K[:, t], state_cov, out=cross)
-        cov[:, t, :dX, dX:] = np.swapaxes(cross, -1, -2)
-        np.matmul(cross, K_T[:, t], out=cov[:, t, dX:, dX:])
-        cov[:, t, dX:, dX:] += controller.cov[:, t]
-        np.matmul(K[:, t], mean[:, t, :dX], out=mean[:, t, dX:])
-        mean[:, t, dX:, 0] += k[:, t]
-        if t < T - 1:
-            np.matmul(F[:, t], mean[:, t], out=mean[:, t + 1, :dX])
-            mean[:, t + 1, :dX, 0] += dynamics.f[:, t]
-            np.matmul(F[:, t], cov[:, t], out=F_times_cov)
-            next_cov = cov[:, t + 1, :dX, :dX]
-            np.matmul(F_times_cov, F_T[:, t], out=next_cov)
-            next_cov += dynamics.cov[:, t]
-            next_cov += np.swapaxes(next_cov, -1, -2)  # numpy buffers the overlapping operand
-            next_cov *= 0.5
-    return Marginals(mean=mean[..., 0], cov=cov, dX=dX)
+    c = np.ascontiguousarray
+    forward_recursion(c(dynamics.F, dtype=np.float64), c(dynamics.f, dtype=np.float64),
+                      c(dynamics.cov, dtype=np.float64), c(dynamics.x0_mean, dtype=np.float64),
+                      c(dynamics.x0_cov, dtype=np.float64), c(controller.K, dtype=np.float64),
+                      c(controller.k, dtype=np.float64), c(controller.cov, dtype=np.float64), mean, cov)
+    return Marginals(mean=mean, cov=cov, dX=dX)
 
 
 def expected_cost(marginals: Marginals, cost: CostBatch) -> np.ndarray:

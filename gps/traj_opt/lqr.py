@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gps.traj_opt.batch import ControllerBatch, CostBatch, DynamicsBatch
+from gps.traj_opt.kernels import backward_recursion, deviation_arrays
 
 
 @dataclass(frozen=True)
@@ -115,46 +116,21 @@ def lqr_backward(F_tilde: np.ndarray, cost_tilde: np.ndarray, kl_precision: np.n
     dU, dX = m - n, n - 1
     if kl_precision is not None:
         eta = np.asarray(eta, dtype=np.float64).reshape(B)
-        eta_column = eta[:, None, None]
         normaliser = eta + entropy_weight
     else:
         normaliser = np.ones(B)
-    F_tilde_T = np.ascontiguousarray(np.swapaxes(F_tilde, -1, -2))
     gains = np.empty((B, T, dU, n))  # Q_uu⁻¹ [Q_ux, q_u] = −[K, k]
     precision = np.empty((B, T, dU, dU))
     cov = np.empty((B, T, dU, dU))
     chol = np.empty((B, T, dU, dU))
     failed = np.zeros(B, dtype=bool)
-    Q = np.empty((B, m, m))
-    value_times_F = np.empty((B, n, m))
-    value = np.zeros((B, n, n))
-    scratch = np.empty((B, n, n))
-    with np.errstate(over="ignore", invalid="ignore"):  # overflow is detected in the loop and marked failed
-        for t in range(T - 1, -1, -1):
-            np.matmul(value, F_tilde[:, t], out=value_times_F)
-            np.matmul(F_tilde_T[:, t], value_times_F, out=Q)
-            Q += cost_tilde[:, t]
-            Q_uu = Q[:, n:, n:]
-            if kl_precision is not None:
-                Q_uu += eta_column * kl_precision[:, t]
-            try:
-                chol[:, t] = np.linalg.cholesky(Q_uu)
-                # LAPACK factors NaN without complaint: a value function that overflowed (unstable
-                # dynamics) is a failure too, not a controller.
-                bad = ~np.isfinite(chol[:, t]).all(axis=(-2, -1)) | ~np.isfinite(Q[:, :n, :]).all(axis=(-2, -1))
-            except np.linalg.LinAlgError:
-                bad = _not_positive_definite(Q_uu)
-            if bad.any():
-                failed |= bad
-                Q[bad] = np.eye(m)  # the rest of this entry's recursion stays finite; it is redone at a larger η
-                chol[:, t] = np.linalg.cholesky(Q_uu)
-            precision[:, t] = Q_uu
-            cov[:, t] = np.linalg.inv(Q_uu)
-            np.matmul(cov[:, t], Q[:, n:, :n], out=gains[:, t])
-            np.matmul(Q[:, :n, n:], gains[:, t], out=scratch)
-            np.subtract(Q[:, :n, :n], scratch, out=value)
-            np.add(value, np.swapaxes(value, -1, -2), out=scratch)
-            np.multiply(scratch, 0.5, out=value)
+    use_kl = kl_precision is not None
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is detected in the recursion and marked failed
+        backward_recursion(np.ascontiguousarray(F_tilde, dtype=np.float64),
+                           np.ascontiguousarray(cost_tilde, dtype=np.float64),
+                           np.ascontiguousarray(kl_precision, dtype=np.float64) if use_kl else np.zeros((1, 1, 1, 1)),
+                           np.ascontiguousarray(eta, dtype=np.float64) if use_kl else np.zeros(B),
+                           use_kl, gains, precision, cov, chol, failed)
     scale = normaliser[:, None, None, None]
     precision = 0.5 * (precision + np.swapaxes(precision, -1, -2)) / scale
     cov = 0.5 * (cov + np.swapaxes(cov, -1, -2)) * scale
@@ -196,21 +172,16 @@ class DeviationProblem:
 
 def deviation_problem(dynamics: DynamicsBatch, cost: CostBatch, reference: ControllerBatch) -> DeviationProblem:
     """Rewrite dynamics, cost and KL term in the deviation coordinates of :class:`DeviationProblem`."""
-    dX = dynamics.dX
+    B, T, dX, dXU = dynamics.F.shape
     n = dX + 1
-    F_tilde = homogeneous_dynamics(dynamics)
-    cost_tilde = homogeneous_cost(cost.C, cost.c, dX)
     reference_gains = np.concatenate([reference.K, reference.k[..., None]], axis=-1)  # (B, T, dU, n)
-    F_tilde[..., :n] += F_tilde[..., n:] @ reference_gains
-    # Mᵀ C̃ M by blocks, G = [K̄ k̄]: C'_su = C_su + Gᵀ C_uu, C'_ss = C_ss + C_su G + (C_su G)ᵀ + Gᵀ C_uu G.
-    gains_T = np.swapaxes(reference_gains, -1, -2)
-    su_times_gains = cost_tilde[..., :n, n:] @ reference_gains
-    su = cost_tilde[..., :n, n:] + gains_T @ cost_tilde[..., n:, n:]
-    ss = (cost_tilde[..., :n, :n] + su_times_gains + np.swapaxes(su_times_gains, -1, -2)
-          + gains_T @ cost_tilde[..., n:, n:] @ reference_gains)
-    cost_tilde[..., :n, :n] = 0.5 * (ss + np.swapaxes(ss, -1, -2))  # symmetric up to rounding in the last term
-    cost_tilde[..., :n, n:] = su
-    cost_tilde[..., n:, :n] = np.swapaxes(su, -1, -2)
+    # F̃M = [F̃_s + F̃_u G, F̃_u] and Mᵀ C̃ M by blocks, G = [K̄ k̄]: C'_su = C_su + Gᵀ C_uu,
+    # C'_ss = C_ss + C_su G + (C_su G)ᵀ + Gᵀ C_uu G (symmetrised: it is so only up to rounding).
+    F_tilde = np.empty((B, T, n, dXU + 1))
+    cost_tilde = np.empty((B, T, dXU + 1, dXU + 1))
+    c = np.ascontiguousarray
+    deviation_arrays(c(dynamics.F, dtype=np.float64), c(dynamics.f, dtype=np.float64), c(cost.C, dtype=np.float64),
+                     c(cost.c, dtype=np.float64), reference_gains, F_tilde, cost_tilde)
     return DeviationProblem(F_tilde=F_tilde, cost_tilde=cost_tilde, kl_precision=reference.inv_cov,
                             reference_gains=reference_gains)
 
