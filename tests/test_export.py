@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from gps.cli import main
 from gps.policy_opt import export
@@ -178,3 +179,24 @@ def test_gps_export_default_names(policy_run):
         assert main(["--quiet", "export", str(policy_run), "--format", fmt]) == 0
         assert (policy_run / DEFAULT_FILES[fmt]).is_file()
     assert DEFAULT_FILES["torchscript"] == "policy_torchscript.pt"  # the name before --format existed
+
+
+class DataDependentBranch(torch.nn.Module):
+    """A model torch.export cannot capture: Python control flow on a tensor's value."""
+
+    def forward(self, obs):
+        return obs[:, :3] if bool(obs.sum() > 0) else -obs[:, :3]
+
+
+@pytest.mark.parametrize("fmt", ["onnx", "torch-export"])
+def test_an_exporter_failure_is_one_line_and_writes_nothing(tmp_path, fmt, capfd):
+    """The exporter's pages of explanation and printed graphs become one line naming the cause."""
+    policy = state_policy()
+    policy.model = DataDependentBranch()
+    with pytest.raises(ExportError) as raised:
+        export_policy(policy, tmp_path / DEFAULT_FILES[fmt], fmt)
+    message = str(raised.value)
+    assert "failed" in message and "data-dependent" in message and len(message.splitlines()) == 1
+    assert "\x1b" not in message
+    assert capfd.readouterr() == ("", "")
+    assert list(tmp_path.iterdir()) == []

@@ -17,10 +17,13 @@ and torch.export files are run on a random batch before they are written (onnxru
 
 from __future__ import annotations
 
+import contextlib
 import io
 import logging
+import re
 import warnings
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 import torch
@@ -70,6 +73,32 @@ def _dynamic_batch(policy: GlobalPolicy) -> dict:
     return {name: {0: batch} for name in input_names(policy)}
 
 
+def _first_line(error: Exception) -> str:
+    """The exporters' messages run to pages (the ONNX one names its cause under "## Exception
+    summary"); the command line reports one line, without terminal colours."""
+    text = re.sub(r"\x1b\[[0-9;]*m", "", str(error))
+    _, summary, cause = text.partition("## Exception summary")
+    lines = [line.strip() for line in (cause if summary else text).splitlines() if line.strip()]
+    return lines[0] if lines else type(error).__name__
+
+
+@contextlib.contextmanager
+def _quiet_exporter() -> Iterator[None]:
+    """Keep torch's exporters from talking: their warnings (deprecations inside torch, shape-naming
+    notes), log records (every torchvision operator the ONNX registry misses) and the graphs they
+    print when a capture fails. The numerical check after each export is what counts."""
+    logger = logging.getLogger("torch")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()), \
+                contextlib.redirect_stderr(io.StringIO()):
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        logger.setLevel(level)
+
+
 def _check(policy: GlobalPolicy, inputs: PolicyInputs, actions: np.ndarray, what: str) -> float:
     """The largest |exported − policy| on ``inputs``; ExportError beyond :data:`TOLERANCE`."""
     expected = policy.mean_actions(inputs)
@@ -98,20 +127,13 @@ def onnx_bytes(policy: GlobalPolicy) -> tuple[bytes, float]:
         raise ImportError(f"ONNX export needs {_ONNX_PACKAGES}; {error.name} is missing") from None
     model = policy.model.cpu().eval()
     inputs = check_inputs(policy)
-    onnx_logger = logging.getLogger("torch.onnx")
-    level = onnx_logger.level
-    onnx_logger.setLevel(logging.ERROR)  # it notes every torchvision operator it cannot find
     try:
-        with warnings.catch_warnings():
-            # torch's own deprecation and shape-naming notes; the check below is what counts.
-            warnings.simplefilter("ignore")
+        with _quiet_exporter():
             program = torch.onnx.export(model, _arguments(policy, inputs), None, input_names=list(input_names(policy)),
                                         output_names=["action"], dynamic_shapes=_dynamic_batch(policy),
                                         dynamo=True, verbose=False)
     except Exception as error:  # the exporter raises its own error types
-        raise ExportError(f"torch.onnx.export failed: {error}") from None
-    finally:
-        onnx_logger.setLevel(level)
+        raise ExportError(f"torch.onnx.export failed: {_first_line(error)}") from None
     program.model.metadata_props[METADATA_KEY] = policy.export_metadata()
     data = program.model_proto.SerializeToString()
     session = onnxruntime.InferenceSession(data, providers=["CPUExecutionProvider"])
@@ -130,13 +152,12 @@ def torch_export_bytes(policy: GlobalPolicy) -> tuple[bytes, float]:
     inputs = check_inputs(policy)
     arguments = _arguments(policy, inputs)
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with _quiet_exporter():
             program = torch.export.export(model, arguments, dynamic_shapes=_dynamic_batch(policy))
             buffer = io.BytesIO()
             torch.export.save(program, buffer, extra_files={f"{METADATA_KEY}.json": policy.export_metadata()})
     except Exception as error:  # torch.export raises its own error types
-        raise ExportError(f"torch.export failed: {error}") from None
+        raise ExportError(f"torch.export failed: {_first_line(error)}") from None
     data = buffer.getvalue()
     with torch.inference_mode():
         reloaded = torch.export.load(io.BytesIO(data)).module()
