@@ -11,7 +11,6 @@ from functools import cached_property
 
 import numpy as np
 from scipy.linalg.lapack import dtrtri
-from scipy.special import logsumexp
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
@@ -72,11 +71,11 @@ class GaussianMixtureModel:
             (P, K), rows summing to one.
         """
         log_joint = self.log_weighted_densities(points)
-        return np.exp(log_joint - logsumexp(log_joint, axis=1, keepdims=True))
+        return np.exp(log_joint - _log_sum_exp(log_joint)[:, None])
 
     def mean_log_likelihood(self, points: np.ndarray) -> float:
         """Average log p(x) over points (P, d)."""
-        return float(logsumexp(self.log_weighted_densities(points), axis=1).mean())
+        return float(_log_sum_exp(self.log_weighted_densities(points)).mean())
 
     def moment_match(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per time step, the moments of the mixture reweighted by that step's average responsibilities.
@@ -97,9 +96,9 @@ class GaussianMixtureModel:
         cluster_weights = self.responsibilities(points.reshape(T * N, d)).reshape(T, N, -1).mean(axis=1)  # (T, K)
         mean = cluster_weights @ self.means
         offsets = self.means[None, :, :] - mean[:, None, :]  # (T, K, d)
-        cov = ((cluster_weights @ self.covariances.reshape(self.n_clusters, d * d)).reshape(T, d, d)
-               + np.swapaxes(offsets * cluster_weights[:, :, None], 1, 2) @ offsets)
-        return mean, 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        cov = (cluster_weights @ self.covariances.reshape(self.n_clusters, d * d)).reshape(T, d, d)
+        cov += np.swapaxes(offsets * cluster_weights[:, :, None], 1, 2) @ offsets
+        return mean, _symmetrised(cov)
 
     def affine_transformed(self, scale: np.ndarray, shift: np.ndarray) -> "GaussianMixtureModel":
         """The mixture of x' = scale ⊙ x + shift (scale, shift: (d,)); used to carry a fit across re-normalisations."""
@@ -207,6 +206,22 @@ def _precision_cholesky(covariances: np.ndarray) -> np.ndarray:
     return upper
 
 
+def _symmetrised(matrices: np.ndarray) -> np.ndarray:
+    """0.5 (A + Aᵀ) of (..., d, d), with one temporary."""
+    out = matrices + np.swapaxes(matrices, -1, -2)
+    out *= 0.5
+    return out
+
+
+def _log_sum_exp(log_values: np.ndarray) -> np.ndarray:
+    """log Σ_k exp(a_pk) per row of (P, K), shifted by the row's maximum (scipy's logsumexp without its
+    generality, which costs more than the sum at P = 2000, K = 20)."""
+    largest = log_values.max(axis=1)
+    shift = np.where(np.isfinite(largest), largest, 0.0)
+    with np.errstate(divide="ignore"):
+        return np.log(np.exp(log_values - shift[:, None]).sum(axis=1)) + shift
+
+
 def _log_weighted_densities(points: np.ndarray, weights: np.ndarray, means: np.ndarray,
                             precision_cholesky: np.ndarray) -> np.ndarray:
     """log(w_k N(x_p; μ_k, Σ_k)), (P, K), from points (P, d) and P_k (K, d, d) of :func:`_precision_cholesky`.
@@ -259,7 +274,7 @@ def _warm_em(points: np.ndarray, weights: np.ndarray, means: np.ndarray, precisi
     covariances = np.empty((means.shape[0], d, d))
     for _ in range(max_iterations):
         log_joint = _log_weighted_densities(points, weights, means, precision_cholesky)
-        log_norm = logsumexp(log_joint, axis=1)
+        log_norm = _log_sum_exp(log_joint)
         previous_bound, lower_bound = lower_bound, float(log_norm.mean())
         with np.errstate(under="ignore"):
             responsibilities = np.exp(log_joint - log_norm[:, None])

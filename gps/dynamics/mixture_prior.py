@@ -127,7 +127,10 @@ def mixture_niw_prior(fitted: NormalisedMixture, points: np.ndarray, strength: f
     steps, _, dim = points.shape
     mean_normalised, cov_normalised = fitted.mixture.moment_match((points - fitted.mean) / fitted.std)
     mean = mean_normalised * fitted.std + fitted.mean
-    cov = cov_normalised * fitted.std[:, None] * fitted.std[None, :]
+    scatter = cov_normalised  # becomes strength · cov in data units, in place (a (S, D, D) array)
+    scatter *= fitted.std[:, None]
+    scatter *= fitted.std[None, :]
+    scatter *= strength
     scatter_count = strength * max(fitted.n_points - dim - 2, 0) / fitted.n_points
-    return NormalInverseWishart(mean=mean, scatter=strength * cov, mean_count=np.full(steps, float(strength)),
+    return NormalInverseWishart(mean=mean, scatter=scatter, mean_count=np.full(steps, float(strength)),
                                 scatter_count=np.full(steps, scatter_count))

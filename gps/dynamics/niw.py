@@ -56,7 +56,10 @@ class LinearGaussianConditional(NamedTuple):
 
 
 def _symmetrise(matrices: np.ndarray) -> np.ndarray:
-    return 0.5 * (matrices + np.swapaxes(matrices, -1, -2))
+    """0.5 (A + Aᵀ) of (..., d, d), with one temporary."""
+    out = matrices + np.swapaxes(matrices, -1, -2)
+    out *= 0.5
+    return out
 
 
 def map_joint_gaussian(points: np.ndarray, prior: NormalInverseWishart | None = None
@@ -93,8 +96,10 @@ def map_joint_gaussian(points: np.ndarray, prior: NormalInverseWishart | None = 
         raise ValueError("prior scatter_count n0 must satisfy N + n0 > 0 at every time step")
     mean_shift = mean - prior_mean
     mean_weight = np.where(N + mean_count > 0, N * mean_count / np.maximum(N + mean_count, 1e-300), 0.0)
-    cov = (scatter + prior_scatter
-           + mean_weight[:, None, None] * mean_shift[:, :, None] * mean_shift[:, None, :]) / denominator[:, None, None]
+    cov = scatter  # (N S + Φ + w (x̄ − μ0)(x̄ − μ0)ᵀ) / (N + n0), in place
+    cov += prior_scatter
+    cov += (mean_weight[:, None, None] * mean_shift[:, :, None]) * mean_shift[:, None, :]
+    cov /= denominator[:, None, None]
     return mean, _symmetrise(cov)
 
 

@@ -12,8 +12,7 @@ from gps.costs.base import QuadraticCost
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
 from gps.traj_opt.batch import ControllerBatch, CostBatch, DynamicsBatch
 from gps.traj_opt.errors import TrajOptError
-from gps.traj_opt.forward import Marginals, forward_pass
-from gps.traj_opt.kl import trajectory_kl
+from gps.traj_opt.forward import Marginals, forward_pass, forward_pass_and_kl
 from gps.traj_opt.lqr import deviation_backward, deviation_problem
 
 # Before a bracket is found, a step in log η is −g / slope with g = log(KL / target); far
@@ -165,9 +164,9 @@ class KLConstrainedLQR:
             eta = np.exp(log_eta)
             backward = deviation_backward(sub[0], eta[index], self.entropy_weight)
             with np.errstate(over="ignore", invalid="ignore"):  # failed entries may overflow; they are discarded
-                marginals = forward_pass(sub[1], backward.controller)
+                marginals, pass_kl = forward_pass_and_kl(sub[1], backward.controller, sub[2])
                 kl = np.full(M, np.nan)
-                kl[index] = trajectory_kl(marginals, backward.controller, sub[2])
+                kl[index] = pass_kl
             batched_passes += 1
             backward_passes[index] += 1
             failed = np.zeros(M, dtype=bool)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gps.traj_opt.batch import ControllerBatch, CostBatch, DynamicsBatch
-from gps.traj_opt.kernels import forward_recursion
+from gps.traj_opt.kernels import forward_kl_recursion, forward_recursion
 
 
 @dataclass(frozen=True)
@@ -46,6 +46,29 @@ def forward_pass(dynamics: DynamicsBatch, controller: ControllerBatch) -> Margin
                       c(dynamics.x0_cov, dtype=np.float64), c(controller.K, dtype=np.float64),
                       c(controller.k, dtype=np.float64), c(controller.cov, dtype=np.float64), mean, cov)
     return Marginals(mean=mean, cov=cov, dX=dX)
+
+
+def forward_pass_and_kl(dynamics: DynamicsBatch, controller: ControllerBatch, reference: ControllerBatch
+                        ) -> tuple[Marginals, np.ndarray]:
+    """:func:`forward_pass` and :func:`gps.traj_opt.kl.trajectory_kl` of ``controller`` from ``reference``
+    in one recursion (the dual search needs both after every backward pass).
+
+    Returns:
+        The marginals, and the KL (B,) summed over t (each step's term clipped at 0).
+    """
+    B, T, dU, dX = controller.K.shape
+    mean = np.empty((B, T, dX + dU))
+    cov = np.empty((B, T, dX + dU, dX + dU))
+    kl = np.empty((B, T))
+    c = np.ascontiguousarray
+    forward_kl_recursion(c(dynamics.F, dtype=np.float64), c(dynamics.f, dtype=np.float64),
+                         c(dynamics.cov, dtype=np.float64), c(dynamics.x0_mean, dtype=np.float64),
+                         c(dynamics.x0_cov, dtype=np.float64), c(controller.K, dtype=np.float64),
+                         c(controller.k, dtype=np.float64), c(controller.cov, dtype=np.float64),
+                         c(controller.logdet_cov, dtype=np.float64), c(reference.K, dtype=np.float64),
+                         c(reference.k, dtype=np.float64), c(reference.inv_cov, dtype=np.float64),
+                         c(reference.logdet_cov, dtype=np.float64), mean, cov, kl)
+    return Marginals(mean=mean, cov=cov, dX=dX), np.maximum(kl, 0.0).sum(axis=1)
 
 
 def expected_cost(marginals: Marginals, cost: CostBatch) -> np.ndarray:

@@ -36,6 +36,18 @@ def _cholesky_in_place(A, L) -> bool:
 
 
 @numba.njit(cache=True)
+def _all_finite(A) -> bool:
+    """Whether the 2-D array A holds no NaN or inf: its sum is finite iff its entries are, unless it overflows."""
+    s = 0.0
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            s += A[i, j]
+    if np.isfinite(s):
+        return True
+    return bool(np.isfinite(A).all())
+
+
+@numba.njit(cache=True)
 def _inverse_from_cholesky(L, inverse_lower, out) -> None:
     """out ← (L Lᵀ)⁻¹ = L⁻ᵀ L⁻¹, with L⁻¹ formed in ``inverse_lower`` (all (d, d))."""
     d = L.shape[0]
@@ -104,7 +116,7 @@ def backward_recursion(F_tilde, cost_tilde, kl_precision, eta, use_kl, gains, pr
             Q_uu[:, :] = Q[n:, n:]
             bad = not _cholesky_in_place(Q_uu, L)
             if not bad:
-                bad = not (np.isfinite(L).all() and np.isfinite(Q[:n, :]).all())
+                bad = not (_all_finite(L) and _all_finite(Q[:n, :]))
             if bad:
                 failed[b] = True
                 Q[:, :] = 0.0
@@ -141,31 +153,82 @@ def forward_recursion(F, f, dynamics_cov, x0_mean, x0_cov, K, k, controller_cov,
         F: (B, T, dX, dX+dU); f: (B, T, dX); dynamics_cov: (B, T, dX, dX); x0_mean: (B, dX);
         x0_cov: (B, dX, dX); K: (B, T, dU, dX); k: (B, T, dU); controller_cov: (B, T, dU, dU).
     """
+    _forward(F, f, dynamics_cov, x0_mean, x0_cov, K, k, controller_cov, mean, cov,
+             False, K, k, controller_cov, np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)))
+
+
+@numba.njit(cache=True)
+def forward_kl_recursion(F, f, dynamics_cov, x0_mean, x0_cov, K, k, controller_cov, logdet_cov,
+                         reference_K, reference_k, reference_precision, reference_logdet_cov, mean, cov, kl) -> None:
+    """:func:`forward_recursion`, and per step the KL of :func:`gps.traj_opt.kl.trajectory_kl` (before its
+    clipping at 0) from the reference controller, written into kl (B, T).
+
+    Args:
+        logdet_cov: log det Σ of the controller, (B, T).
+        reference_K, reference_k, reference_precision, reference_logdet_cov: the reference's K̄ (B, T, dU, dX),
+            k̄ (B, T, dU), P̄ = Σ̄⁻¹ (B, T, dU, dU) and log det Σ̄ (B, T).
+    """
+    _forward(F, f, dynamics_cov, x0_mean, x0_cov, K, k, controller_cov, mean, cov,
+             True, reference_K, reference_k, reference_precision, reference_logdet_cov, logdet_cov, kl)
+
+
+@numba.njit(cache=True)
+def _forward(F, f, dynamics_cov, x0_mean, x0_cov, K, k, controller_cov, mean, cov,
+             with_kl, reference_K, reference_k, reference_precision, reference_logdet_cov, logdet_cov, kl) -> None:
     B, T, dU, dX = K.shape
     m = dX + dU
-    z_cov = np.empty((m, m))
     state_cov = np.empty((dX, dX))
     cross = np.empty((dU, dX))
     action_cov = np.empty((dU, dU))
     F_times_cov = np.empty((dX, m))
     next_cov = np.empty((dX, dX))
+    gain_diff = np.empty((dU, dX))
+    weighted_gain_diff = np.empty((dU, dX))
+    gain_diff_cov = np.empty((dU, dX))
+    mean_diff = np.empty(dU)
     for b in range(B):
         state_cov[:, :] = x0_cov[b]
         mean[b, 0, :dX] = x0_mean[b]
         for t in range(T):
             gain = K[b, t]
+            z_cov = cov[b, t]
             np.dot(gain, state_cov, cross)  # Σ_ux = K Σ_x
             np.dot(cross, gain.T, action_cov)
             z_cov[:dX, :dX] = state_cov
             z_cov[dX:, :dX] = cross
             z_cov[:dX, dX:] = cross.T
-            z_cov[dX:, dX:] = action_cov + controller_cov[b, t]  # Σ_uu = Σ_ux Kᵀ + Σ
+            for i in range(dU):  # Σ_uu = Σ_ux Kᵀ + Σ
+                for j in range(dU):
+                    z_cov[dX + i, dX + j] = action_cov[i, j] + controller_cov[b, t, i, j]
             for i in range(dU):
                 s = 0.0
                 for l in range(dX):
                     s += gain[i, l] * mean[b, t, l]
                 mean[b, t, dX + i] = s + k[b, t, i]
-            cov[b, t] = z_cov
+            if with_kl:
+                # 0.5 [log det Σ̄ − log det Σ − dU + tr(P̄Σ) + (ΔKμ + Δk)ᵀP̄(ΔKμ + Δk) + ⟨P̄ΔK, ΔKΣ_x⟩]
+                precision = reference_precision[b, t]
+                for i in range(dU):
+                    s = 0.0
+                    for l in range(dX):
+                        gain_diff[i, l] = reference_K[b, t, i, l] - gain[i, l]
+                        s += gain_diff[i, l] * mean[b, t, l]
+                    mean_diff[i] = s + (reference_k[b, t, i] - k[b, t, i])
+                np.dot(precision, gain_diff, weighted_gain_diff)
+                np.dot(gain_diff, state_cov, gain_diff_cov)
+                trace = 0.0
+                quadratic = 0.0
+                for i in range(dU):
+                    weighted = 0.0
+                    for j in range(dU):
+                        trace += precision[i, j] * controller_cov[b, t, i, j]
+                        weighted += precision[i, j] * mean_diff[j]
+                    quadratic += mean_diff[i] * weighted
+                frobenius = 0.0
+                for i in range(dU):
+                    for l in range(dX):
+                        frobenius += weighted_gain_diff[i, l] * gain_diff_cov[i, l]
+                kl[b, t] = 0.5 * (reference_logdet_cov[b, t] - logdet_cov[b, t] - dU + trace + quadratic + frobenius)
             if t < T - 1:
                 dynamics = F[b, t]
                 for i in range(dX):
