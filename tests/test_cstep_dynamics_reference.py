@@ -63,3 +63,32 @@ def test_the_comparison_can_fail(reference):
     outputs["warm/K"][1, 5, 0, 2] += 1e-8 * np.abs(outputs["warm/K"]).max()
     with pytest.raises(AssertionError, match="warm/K"):
         _assert_matches(outputs, reference, "cstep")
+
+
+@pytest.mark.parametrize("max_iterations", [1, 3, 100])
+def test_warm_started_em_is_scikit_learns(max_iterations):
+    """The vectorised warm-started EM gives scikit-learn's GaussianMixture fit from the same start."""
+    import warnings
+
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.mixture import GaussianMixture
+
+    from gps.dynamics.gmm import GaussianMixtureModel
+
+    rng = np.random.default_rng(3)
+    centres = 3.0 * rng.normal(size=(5, 9))
+    points = (centres[rng.integers(0, 5, size=600)] + rng.normal(size=(600, 9)) @ (0.3 * rng.normal(size=(9, 9))))
+    start = GaussianMixtureModel.fit(points[:300], 5, seed=1)  # a different fit, as the last iteration's would be
+    ours = GaussianMixtureModel.fit(points, 5, seed=2, previous=start, max_iterations=max_iterations)
+    chol = start.precision_cholesky
+    precisions = chol @ np.swapaxes(chol, 1, 2)
+    reference = GaussianMixture(n_components=5, covariance_type="full", max_iter=max_iterations, tol=1e-3,
+                                reg_covar=1e-6, weights_init=start.weights / start.weights.sum(),
+                                means_init=start.means, precisions_init=0.5 * (precisions + np.swapaxes(precisions, 1, 2)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        reference.fit(points)
+    for name, expected in (("weights", reference.weights_), ("means", reference.means_),
+                           ("covariances", reference.covariances_)):
+        np.testing.assert_allclose(getattr(ours, name), expected, rtol=RELATIVE,
+                                   atol=RELATIVE * np.abs(expected).max(), err_msg=name)

@@ -187,7 +187,7 @@ _ILL_DEFINED = ("fitting the mixture failed because some clusters have an ill-de
 
 
 _NEGLIGIBLE = 1e-100
-_WHITENING_BLOCKS = 3
+_WHITENING_BLOCKS = 4
 
 
 def _precision_cholesky(covariances: np.ndarray) -> np.ndarray:
@@ -229,7 +229,7 @@ def _log_weighted_densities(points: np.ndarray, weights: np.ndarray, means: np.n
     The whitened residuals (x_p − μ_k) P_k = [1, x_p] [−μ_k P_k; P_k] of every point under every cluster
     are products of the points, with a leading 1, and one (d+1, K d) matrix. P_k is upper triangular, so
     whitened coordinates j < hi need only the points' first hi coordinates: the product runs in
-    _WHITENING_BLOCKS column blocks, each on the rows it needs (about two thirds of the full product's work).
+    _WHITENING_BLOCKS column blocks, each on the rows it needs (with 4 blocks about 63 % of the full product's work).
     """
     K, d = means.shape
     P = points.shape[0]
