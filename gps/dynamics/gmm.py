@@ -188,6 +188,7 @@ _ILL_DEFINED = ("fitting the mixture failed because some clusters have an ill-de
 
 _NEGLIGIBLE = 1e-100
 _WHITENING_BLOCKS = 4
+_POINTS_PER_CHUNK = 128
 
 
 def _precision_cholesky(covariances: np.ndarray) -> np.ndarray:
@@ -241,10 +242,14 @@ def _log_weighted_densities(points: np.ndarray, weights: np.ndarray, means: np.n
     factors[1:] = np.swapaxes(precision_cholesky, 0, 1)
     squared = np.zeros((P, K))
     edges = np.linspace(0, d, min(_WHITENING_BLOCKS, d) + 1).round().astype(int)
-    for low, high in zip(edges[:-1], edges[1:]):
-        block = np.ascontiguousarray(factors[:high + 1, :, low:high]).reshape(high + 1, K * (high - low))
-        whitened = (augmented[:, :high + 1] @ block).reshape(P, K, high - low)
-        squared += np.einsum("pkd,pkd->pk", whitened, whitened)
+    blocks = [(high, np.ascontiguousarray(factors[:high + 1, :, low:high]).reshape(high + 1, K * (high - low)))
+              for low, high in zip(edges[:-1], edges[1:])]
+    # A few hundred points at a time, so that the (points, K, block) residuals stay in cache.
+    for start in range(0, P, _POINTS_PER_CHUNK):
+        stop = min(start + _POINTS_PER_CHUNK, P)
+        for high, block in blocks:
+            whitened = (augmented[start:stop, :high + 1] @ block).reshape(stop - start, K, -1)
+            squared[start:stop] += np.einsum("pkd,pkd->pk", whitened, whitened)
     log_det_precision = np.log(np.diagonal(precision_cholesky, axis1=1, axis2=2)).sum(axis=1)  # (K,)
     log_density = -0.5 * squared + log_det_precision[None, :] - 0.5 * d * np.log(2.0 * np.pi)
     with np.errstate(divide="ignore"):
