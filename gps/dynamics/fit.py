@@ -11,6 +11,9 @@ from gps.dynamics.niw import condition_on_inputs, map_joint_gaussian
 from gps.dynamics.prior import DynamicsPrior, check_trajectories, transition_tuples
 
 
+_STEPS_PER_CHUNK = 16
+
+
 @dataclass(frozen=True)
 class JointFit:
     """The MAP joint Gaussians of (x_t, u_t, x_{t+1}) at every step, before conditioning.
@@ -53,8 +56,18 @@ def fit_joint(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None, initial
     """The NIW MAP joint Gaussian of each step's transitions (see :func:`fit_dynamics`)."""
     X, U = check_trajectories(X, U)
     N, T, dX = X.shape
-    niw_prior = None if prior is None else prior.evaluate(X, U)
-    mean, cov = map_joint_gaussian(transition_tuples(X, U), niw_prior)
+    tuples = transition_tuples(X, U)
+    if prior is None or prior.config.prior == "none":
+        mean, cov = map_joint_gaussian(tuples, None)
+    else:
+        # Every step is independent: a few at a time, so that their (steps, D, D) arrays stay in cache
+        # through the prior's evaluation and the MAP estimate (each a handful of passes over them).
+        mean = np.empty(tuples.shape[::2])
+        cov = np.empty(tuples.shape[:1] + tuples.shape[2:] * 2)
+        for start in range(0, T - 1, _STEPS_PER_CHUNK):
+            stop = min(start + _STEPS_PER_CHUNK, T - 1)
+            niw_prior = prior.evaluate(X[:, start:stop + 1], U[:, start:stop + 1])
+            mean[start:stop], cov[start:stop] = map_joint_gaussian(tuples[start:stop], niw_prior)
     x0 = X[:, 0]
     x0_cov = np.cov(x0, rowvar=False).reshape(dX, dX) if N > 1 else np.zeros((dX, dX))
     x0_cov = 0.5 * (x0_cov + x0_cov.T) + initial_state_var * np.eye(dX)
