@@ -4,7 +4,7 @@
 named state layout, a success test and a set of named per-sample figures (:class:`Metric`). What
 a task may do besides — render camera images, write a video, plot paths of a tracked point — it
 declares explicitly (``Task.image_shape``, and the capability protocols :class:`RendersVideo`,
-:class:`PlotsPaths`, :class:`TimesRendering` checked with ``isinstance``).
+:class:`PlotsPaths`, :class:`TimesRendering`, :class:`DrawsScenes` checked with ``isinstance``).
 """
 
 from __future__ import annotations
@@ -160,6 +160,17 @@ class PlotsPaths(Protocol):
 
     def plotted_goal(self, condition: int) -> np.ndarray:
         """Where the point should end up in the condition, (3,), metres."""
+        ...
+
+
+@runtime_checkable
+class DrawsScenes(Protocol):
+    """A task with a camera that can draw scenes beyond its conditions: its objects placed at random
+    where its conditions could put them, the robot near where its rollouts go. Images and states
+    only, no rollouts: what a vision policy's state estimate is fitted to (``predicted_state``)."""
+
+    def random_scenes(self, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` scenes drawn from ``seed``: their full states (n, dX) and camera images (n, C, H, W) uint8."""
         ...
 
 

@@ -41,7 +41,10 @@ algorithms = {
             network=NetworkConfig(kind="visuomotor", conv_channels=(16, 16, 16), kernel_size=3, first_stride=2,
                                   num_kp=None, hidden=(128, 128)),
             observed_state=("joint_pos", "joint_vel"),
-            sstep=SStepConfig(learning_rate=1e-3, batch_size=64, iterations=1000, num_threads=1),
+            predicted_state=("ee_points", "ee_point_vel"),
+            scenes=2000,
+            sstep=SStepConfig(learning_rate=1e-3, batch_size=64, iterations=1000, num_threads=1,
+                              scene_batch_size=32, pretrain_iterations=2000),
         ),
     ),
 }

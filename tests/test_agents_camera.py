@@ -188,3 +188,19 @@ def test_write_video_rejects_bad_input(tmp_path):
     with pytest.raises(ValueError, match="fps"):
         write_video(_moving_square_frames(), tmp_path / "clip.gif", fps=0.0)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_camera_pose_is_part_of_the_agent_config(agent):
+    """camera_pos/lookat/fovy place the workspace camera: the defaults are the scene's, another pose
+    draws another picture, and a malformed pose is an error that names the field."""
+    config = agent.config
+    assert config.scene().camera_pos == config.camera_pos
+    moved = PandaReachAgent(dataclasses.replace(config, camera_pos=(0.9, -0.4, 0.8), camera_lookat=(0.5, 0.0, 0.2),
+                                                camera_fovy=40.0))
+    qpos = np.asarray(config.conditions[0].initial_qpos)
+    assert not np.array_equal(moved.render(0, qpos, 32, 32), agent.render(0, qpos, 32, 32))
+    for field, value in (("camera_pos", (1.0, 0.0)), ("camera_lookat", (0.0, float("nan"), 0.0))):
+        with pytest.raises(ValueError, match=field):
+            dataclasses.replace(config, **{field: value})
+    with pytest.raises(ValueError, match="camera_fovy"):
+        dataclasses.replace(config, camera_fovy=200.0)

@@ -82,6 +82,45 @@ def test_every_hole_is_visible_where_it_projects_and_nothing_else_is_green(visio
         model.geom_rgba[blocks] = saved
 
 
+def test_the_policy_estimates_the_peg_points_from_random_scenes(vision):
+    policy = vision.algorithms["mdgps"].policy
+    assert policy.predicted_state == ("ee_points", "ee_point_vel") and policy.scenes > 0
+
+
+def test_random_scenes_are_reproducible_and_drawn_like_the_rollouts_images(vision):
+    """Scenes from one seed are identical; another seed draws others; each scene's state is the
+    state of its arm pose over its hole, and its image is what the rollout camera sees there."""
+    small = dataclasses.replace(vision.task, agent=dataclasses.replace(
+        vision.task.agent, T=2, conditions=vision.task.agent.conditions[:1],
+        camera=dataclasses.replace(vision.task.agent.camera, height=32, width=32)))
+    try:
+        task = small.build()
+        states, images = task.random_scenes(6, seed=3)
+    except RenderingUnavailableError as error:
+        pytest.skip(f"no OpenGL backend: {error}")
+    assert states.shape == (6, task.agent.dX) and images.shape == (6, 3, 32, 32) and images.dtype == np.uint8
+    again, again_images = task.random_scenes(6, seed=3)
+    np.testing.assert_array_equal(again, states)
+    np.testing.assert_array_equal(again_images, images)
+    assert not np.array_equal(task.random_scenes(6, seed=4)[0], states)
+    layout = task.layout
+    np.testing.assert_array_equal(states[:, layout["joint_vel"]], 0.0)
+    tips = states[:, layout["ee_points"]][:, :3]
+    # Up to 3 cm to the side and 15 cm up, then moved by the joint perturbation (a few cm at most).
+    assert np.all(np.linalg.norm(tips[:, :2], axis=1) < 0.08) and np.all((tips[:, 2] > -0.03) & (tips[:, 2] < 0.2))
+    # The rollout camera's first image of a condition is the scene image of the same pose and hole.
+    from gps.controllers.linear_gaussian import LinearGaussianController
+
+    dX, dU = task.agent.dX, task.agent.dU
+    still = LinearGaussianController.from_covariance(np.zeros((2, dU, dX)), np.zeros((2, dU)),
+                                                     np.broadcast_to(np.eye(dU), (2, dU, dU)))
+    batch = task.agent.sample(still, 0, np.zeros((1, 2, dU)))
+    condition = small.agent.conditions[0]
+    scene = dataclasses.replace(small, agent=dataclasses.replace(small.agent, conditions=(condition,))).build()
+    rendered = scene.agent.render(0, np.asarray(condition.initial_qpos), 32, 32).transpose(2, 0, 1)
+    np.testing.assert_array_equal(batch.images[0, 0], rendered)
+
+
 def test_a_short_vision_run_trains_and_is_evaluated_on_held_out_holes(vision, tmp_path):
     """experiments/peg_insert_vision, shortened (2 of its 8 holes, 20 steps, 32×32 images, 20 S-step
     gradient steps): it checks that the image policy trains, is evaluated and records the peg's
@@ -91,7 +130,8 @@ def test_a_short_vision_run_trains_and_is_evaluated_on_held_out_holes(vision, tm
                  f"task.test_conditions={_peg_conditions_literal(vision.task.test_conditions[:2])}",
                  "task.agent.T=20", "task.agent.camera.height=32", "task.agent.camera.width=32",
                  "task.samples_per_condition=2", "algorithm.policy.sstep.iterations=20",
-                 "algorithm.policy.sstep.batch_size=32"]
+                 "algorithm.policy.sstep.batch_size=32", "algorithm.policy.scenes=16",
+                 "algorithm.policy.sstep.pretrain_iterations=5"]
     args = ["--quiet", "run", str(EXPERIMENT), "--iterations", "1", "--out", str(run_dir)]
     for override in overrides:
         args += ["--set", override]
@@ -102,6 +142,7 @@ def test_a_short_vision_run_trains_and_is_evaluated_on_held_out_holes(vision, tm
     for key in ("policy_tip_distance", "policy_insertion_depth", "policy_success_rate", "policy_cost"):
         assert len(record[key]) == 2, key
     assert np.isfinite(record["policy_loss"]) and np.all(np.isfinite(record["kl_policy"]))
+    assert np.isfinite(record["policy_prediction_rms"])
     assert main(["--quiet", "eval", str(run_dir), "--conditions", "test", "--episodes", "1"]) == 0
     evaluation = json.loads((run_dir / "eval.json").read_text())
     assert evaluation["conditions"] == "test" and len(evaluation["per_condition"]) == 2

@@ -31,6 +31,9 @@ class PandaAgentConfig:
         camera: when set, ``sample`` renders one image per control step, stores
             them in ``SampleBatch.images`` and passes them to the policy as
             ``observation``; None: no images, the policy sees x only.
+        camera_pos, camera_lookat, camera_fovy: where the scene's fixed ``workspace`` camera is
+            (metres, world), the point it looks at (metres, world) and its vertical field of view
+            (degrees); the defaults are :class:`agents.panda.model.PandaSceneConfig`'s.
     """
 
     T: int = 100
@@ -42,6 +45,9 @@ class PandaAgentConfig:
     max_qacc: float = 1.0e4
     noise_smoothing: float = 1.5
     camera: CameraConfig | None = None
+    camera_pos: tuple[float, float, float] = PandaSceneConfig.camera_pos
+    camera_lookat: tuple[float, float, float] = PandaSceneConfig.camera_lookat
+    camera_fovy: float = PandaSceneConfig.camera_fovy
 
     def __post_init__(self) -> None:
         name_of = type(self).__name__
@@ -61,7 +67,13 @@ class PandaAgentConfig:
                 f"{name_of}.control_period ({self.control_period} s) must be a whole multiple of "
                 f"physics_timestep ({self.physics_timestep} s)"
             )
-        self.scene()  # validates the integrator name
+        for name in ("camera_pos", "camera_lookat"):
+            value = getattr(self, name)
+            if (not isinstance(value, (tuple, list)) or len(value) != 3
+                    or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in value)):
+                raise ValueError(f"{name_of}.{name} must be 3 finite numbers (metres), got {value!r}")
+            object.__setattr__(self, name, tuple(float(v) for v in value))
+        self.scene()  # validates the integrator name and the camera
         if self.camera is not None and not isinstance(self.camera, CameraConfig):
             raise ValueError(f"{name_of}.camera must be a CameraConfig or None, got {type(self.camera).__name__}")
 
@@ -73,7 +85,9 @@ class PandaAgentConfig:
     def scene(self) -> PandaSceneConfig:
         """The scene's physical options."""
         return PandaSceneConfig(physics_timestep=self.physics_timestep, joint_damping=self.joint_damping,
-                                joint_armature=self.joint_armature, integrator=self.integrator)
+                                joint_armature=self.joint_armature, integrator=self.integrator,
+                                camera_pos=self.camera_pos, camera_lookat=self.camera_lookat,
+                                camera_fovy=self.camera_fovy)
 
     def rollout(self) -> RolloutConfig:
         """The control loop's settings."""

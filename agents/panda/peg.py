@@ -14,6 +14,7 @@ relative to the hole's bottom (6, metres, world frame), and their velocities (6,
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -23,7 +24,7 @@ import numpy as np
 
 from agents.panda.agent import PandaAgentConfig, joint_centring_cost
 from agents.panda.conditions import READY_QPOS
-from agents.panda.model import TOOL_FRAME, build_panda_spec, urdf_torque_limits
+from agents.panda.model import TOOL_FRAME, build_panda_spec, urdf_joint_limits, urdf_torque_limits
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import JointState, SitePoints
 from agents.panda.task import PandaTask, build_task, check_task_config
@@ -86,21 +87,27 @@ def _peg_conditions(holes: tuple, starts: tuple) -> tuple[PegCondition, ...]:
     kinematics = PandaKinematics(PEG_POINTS)
     conditions = []
     for hole, start in zip(holes, starts):
-        tip = np.array([hole[0], hole[1], TABLE_TOP]) + np.asarray(start, dtype=float)
-        goal = np.stack([tip, tip + INSERTED[1]])  # vertical: the upper point straight above the tip
-        q = np.array(READY_QPOS)
-        for _ in range(200):  # Gauss-Newton with damping; a few dozen steps converge
-            positions, J = kinematics.points_and_jacobian(q)
-            error = (goal - positions).ravel()
-            if np.linalg.norm(error) < 1e-6:
-                break
-            q = np.clip(q + J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(6), error),
-                        kinematics.lower_limits, kinematics.upper_limits)
-        if np.linalg.norm(error) > 1e-4:
+        q, residual = _peg_pose(kinematics, hole, start)
+        if residual > 1e-4:
             raise ValueError(f"peg_conditions: no joint angles put the peg above hole {hole} (residual "
-                             f"{np.linalg.norm(error):.3g} m)")
+                             f"{residual:.3g} m)")
         conditions.append(PegCondition(tuple(q.tolist()), tuple(hole)))
     return tuple(conditions)
+
+
+def _peg_pose(kinematics, hole, start) -> tuple[np.ndarray, float]:
+    """Joint angles (7,) that put the peg vertical with its tip at hole + start, and the residual, m."""
+    tip = np.array([hole[0], hole[1], TABLE_TOP]) + np.asarray(start, dtype=float)
+    goal = np.stack([tip, tip + INSERTED[1]])  # vertical: the upper point straight above the tip
+    q = np.array(READY_QPOS)
+    for _ in range(200):  # Gauss-Newton with damping; a few dozen steps converge
+        positions, J = kinematics.points_and_jacobian(q)
+        error = (goal - positions).ravel()
+        if np.linalg.norm(error) < 1e-6:
+            break
+        q = np.clip(q + J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(6), error),
+                    kinematics.lower_limits, kinematics.upper_limits)
+    return q, float(np.linalg.norm(error))
 
 
 #: Tip start relative to the hole's bottom, metres: 14 cm straight above it (9 cm above the rim).
@@ -205,6 +212,8 @@ class PegTaskConfig:
             term the C-step learns one that lifts the peg out of the hole in the last few steps.
         test_conditions: held-out hole positions for ``gps eval``.
         success_distance: a sample succeeds when the tip ends closer than this to the hole's bottom, m.
+        scene_holes: the rectangle of the table, ((x_min, y_min), (x_max, y_max)) in metres, where
+            :meth:`PegTask.random_scenes` places the hole.
     """
 
     agent: PandaPegConfig = field(default_factory=PandaPegConfig)
@@ -218,9 +227,14 @@ class PegTaskConfig:
     joint_velocity_weight: float = 0.0
     test_conditions: tuple[PegCondition, ...] = field(default_factory=default_peg_test_conditions)
     success_distance: float = 0.01
+    scene_holes: tuple[tuple[float, float], tuple[float, float]] = ((0.33, -0.25), (0.72, 0.2))
 
     def __post_init__(self) -> None:
         check_task_config(self, ("action_weight", "joint_centring_weight", "joint_velocity_weight"))
+        low, high = np.asarray(self.scene_holes, dtype=float) if np.shape(self.scene_holes) == (2, 2) else (None, None)
+        if low is None or not (np.all(np.isfinite([low, high])) and np.all(low < high)):
+            raise ValueError(f"scene_holes must be ((x_min, y_min), (x_max, y_max)) with min < max, metres; "
+                             f"got {self.scene_holes!r}")
 
     def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
               initial_joint_noise: float = 0.0) -> "PegTask":
@@ -259,6 +273,42 @@ class PegTask(PandaTask):
     def success(self, samples: SampleBatch) -> np.ndarray:
         """The peg tip ends within ``success_distance`` of the hole's bottom (so inside the hole), bool (N,)."""
         return np.linalg.norm(tip_position(samples), axis=1) < self.config.success_distance
+
+    def random_scenes(self, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` scenes (``gps.task.DrawsScenes``): the hole anywhere in ``scene_holes``, the arm at rest
+        with the peg where insertions go — in four of five above the rim (tip 0.5–10 cm above it, up to
+        3 cm to the side, the axis vertical), in one of five inside the bore — its joints then
+        perturbed by N(0, 0.02²) rad.
+
+        Returns:
+            states (n, dX) (joint velocities 0) and camera images (n, 3, H, W) uint8, rendered as the
+            rollouts' are (raises ValueError for a task without a camera).
+        """
+        camera = self.config.agent.camera
+        if camera is None:
+            raise ValueError("random_scenes renders camera images; the task has no camera (set task.agent.camera)")
+        from agents.panda.kinematics import PandaKinematics
+
+        kinematics = PandaKinematics(PEG_POINTS)
+        rng = np.random.default_rng(seed)
+        low, high = np.asarray(self.config.scene_holes, dtype=float)
+        lower, upper = urdf_joint_limits()
+        scenes: list[PegCondition] = []
+        while len(scenes) < n:  # a draw the arm cannot reach with the peg vertical is drawn again
+            hole = rng.uniform(low, high)
+            inside = rng.random() < 0.2
+            radius, angle = (0.003 if inside else 0.03) * np.sqrt(rng.random()), rng.uniform(0.0, 2 * np.pi)
+            height = rng.uniform(0.0, HOLE_DEPTH) if inside else rng.uniform(HOLE_DEPTH + 0.005, HOLE_DEPTH + 0.1)
+            q, residual = _peg_pose(kinematics, hole, (radius * np.cos(angle), radius * np.sin(angle), height))
+            if residual < 1e-4:
+                q = np.clip(q + rng.normal(0.0, 0.02, 7), lower, upper)
+                scenes.append(PegCondition(tuple(q.tolist()), tuple(hole.tolist())))
+        scenes = tuple(scenes)
+        agent = PandaPegAgent(dataclasses.replace(self.config.agent, conditions=scenes))
+        states = np.stack([agent.initial_state(i) for i in range(n)])
+        images = np.stack([agent.render(i, np.asarray(c.initial_qpos), camera.height, camera.width, camera.camera)
+                           for i, c in enumerate(scenes)])
+        return states, np.ascontiguousarray(images.transpose(0, 3, 1, 2))
 
     def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
         """World positions of the peg tip, (N, T, 3), metres."""

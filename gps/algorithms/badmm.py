@@ -315,12 +315,14 @@ class BADMM(GlobalPolicyAlgorithm):
         policy, trainer = state.policy, PolicyTrainer(config.policy.sstep)
         inputs = policy_inputs(samples, self.observed, policy.uses_images)
         time_steps = row_time_steps(samples)
+        prediction = self.prediction_data(samples, seed)
         sstep_streams = config.inner_iterations + 1
         if not policy.normalization_fitted:
             # The first iteration catches the untrained policy up with the initial controllers (λ = 0).
             clock = time.perf_counter()
             mean, precision = controller_targets(samples, local.controllers)
-            trainer.train(policy, inputs, mean, precision, time_steps, iteration=sstep_streams * iteration)
+            trainer.train(policy, inputs, mean, precision, time_steps, iteration=sstep_streams * iteration,
+                          prediction=prediction)
             seconds["sstep"] += time.perf_counter() - clock
 
         clock = time.perf_counter()
@@ -362,7 +364,7 @@ class BADMM(GlobalPolicyAlgorithm):
                 inner_trainer = PolicyTrainer(dataclasses.replace(config.policy.sstep,
                                                                   iterations=config.final_sstep_iterations))
             sstep = inner_trainer.train(policy, inputs, mean, precision, time_steps, weights,
-                                        iteration=sstep_streams * iteration + 1 + inner)
+                                        iteration=sstep_streams * iteration + 1 + inner, prediction=prediction)
             seconds["sstep"] += time.perf_counter() - clock
 
             clock = time.perf_counter()

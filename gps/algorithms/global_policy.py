@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -16,9 +16,9 @@ from gps.errors import UserError
 from gps.policy_opt.linearization import PolicyLinearizationConfig, fit_policy_prior, linearize_policy
 from gps.policy_opt.networks import NetworkConfig
 from gps.policy_opt.policy import GlobalPolicy, PolicyInputs
-from gps.policy_opt.trainer import SStepConfig
+from gps.policy_opt.trainer import PredictionData, SStepConfig
 from gps.samples import SampleBatch, StateLayout
-from gps.task import Task
+from gps.task import DrawsScenes, Task
 
 POLICY_FILE = "policy.safetensors"
 
@@ -34,14 +34,36 @@ class GlobalPolicyConfig:
             task's whole state, in its layout's order.
         sstep: optimiser settings of each S-step.
         seed: seeds the weight initialisation.
+        predicted_state: visuomotor only: state slices the policy does not observe but estimates
+            from its image and observed state, and acts on (``NetworkConfig.predicted_dim``; the
+            S-step regresses the estimate onto their true values). Empty: none.
+        scenes: with ``predicted_state``, how many extra scenes to draw once per run for that
+            regression — the task's objects placed at random (the task must implement
+            :class:`gps.task.DrawsScenes`); 0: the S-step's rows alone. No rollouts: images and
+            states only, the simulated counterpart of labelled pose images.
     """
 
     network: NetworkConfig = field(default_factory=NetworkConfig)
     observed_state: tuple[str, ...] | None = None
     sstep: SStepConfig = field(default_factory=SStepConfig)
     seed: int = 0
+    predicted_state: tuple[str, ...] = ()
+    scenes: int = 0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.predicted_state, tuple) or not all(isinstance(n, str) for n in self.predicted_state):
+            raise ValueError(f"predicted_state must be a tuple of state slice names, got {self.predicted_state!r}")
+        if self.predicted_state:
+            if self.network.kind != "visuomotor":
+                raise ValueError("predicted_state is for visuomotor policies (a state policy observes its state)")
+            if len(set(self.predicted_state)) != len(self.predicted_state):
+                raise ValueError(f"predicted_state names a slice twice: {self.predicted_state}")
+            if self.observed_state is not None and set(self.predicted_state) & set(self.observed_state):
+                raise ValueError(f"predicted_state {self.predicted_state} overlaps observed_state {self.observed_state}")
+        if isinstance(self.scenes, bool) or not isinstance(self.scenes, int) or self.scenes < 0:
+            raise ValueError(f"scenes must be a non-negative int, got {self.scenes!r}")
+        if self.scenes and not self.predicted_state:
+            raise ValueError("scenes train the estimate of predicted_state; name predicted_state too")
         if self.observed_state is None:
             return
         if not self.observed_state:
@@ -68,7 +90,14 @@ def build_global_policy(config: GlobalPolicyConfig, task: Task) -> GlobalPolicy:
         image_shape = task.image_shape
         if image_shape is None:
             raise ValueError("a visuomotor policy needs a task with a camera (set task.agent.camera)")
-    return GlobalPolicy(config.network, obs_dim=len(indices), action_dim=task.agent.dU, horizon=task.agent.T,
+    network = config.network
+    if config.predicted_state:
+        predicted = len(observed_indices(task.agent.layout, config.predicted_state))
+        if network.predicted_dim not in (0, predicted):
+            raise ValueError(f"network.predicted_dim is {network.predicted_dim}, but predicted_state "
+                             f"{config.predicted_state} has {predicted} dimensions; leave predicted_dim unset")
+        network = replace(network, predicted_dim=predicted)
+    return GlobalPolicy(network, obs_dim=len(indices), action_dim=task.agent.dU, horizon=task.agent.T,
                         image_shape=image_shape, seed=config.seed)
 
 
@@ -176,6 +205,31 @@ class GlobalPolicyAlgorithm:
             self.observed = observed_indices(task.agent.layout, config.policy.observed_state)
         except ValueError as error:
             raise UserError(f"algorithm.policy.{error}") from None
+        self.predicted = None
+        if config.policy.predicted_state:
+            try:
+                self.predicted = observed_indices(task.agent.layout, config.policy.predicted_state)
+            except ValueError as error:
+                raise UserError(f"algorithm.policy.predicted_{str(error).removeprefix('observed_')}") from None
+        if config.policy.scenes and not isinstance(task, DrawsScenes):
+            raise UserError(f"algorithm.policy.scenes = {config.policy.scenes}, but the task "
+                            f"({type(task).__name__}) cannot draw scenes")
+        self._scenes: tuple[PolicyInputs, np.ndarray] | None = None
+
+    def prediction_data(self, samples: list[SampleBatch], seed: int) -> PredictionData | None:
+        """The predictor's targets for an S-step on ``samples`` (rows in :func:`policy_inputs` order);
+        None for a policy without a predictor. The scenes are drawn at the first call, from ``seed``
+        (the run's seed), and kept: a resumed run draws the same ones."""
+        if self.predicted is None:
+            return None
+        rows = np.concatenate([batch.X[..., self.predicted].reshape(-1, len(self.predicted)) for batch in samples])
+        count = self.config.policy.scenes
+        if not count:
+            return PredictionData(rows)
+        if self._scenes is None:
+            states, images = self.task.random_scenes(count, stream_seed(seed, 0, 3))
+            self._scenes = (PolicyInputs(obs=states[:, self.observed], images=images), states[:, self.predicted])
+        return PredictionData(rows, *self._scenes)
 
     def new_policy(self) -> GlobalPolicy:
         try:

@@ -108,7 +108,7 @@ class MDGPS(GlobalPolicyAlgorithm):
         if not policy.normalization_fitted:
             # The first iteration catches the untrained policy up with the initial controllers.
             clock = time.perf_counter()
-            self.sstep(trainer, policy, inputs, samples, local.controllers, iteration, stream=0)
+            self.sstep(trainer, policy, inputs, samples, local.controllers, iteration, stream=0, seed=seed)
             sstep_seconds += time.perf_counter() - clock
 
         clock = time.perf_counter()
@@ -126,7 +126,7 @@ class MDGPS(GlobalPolicyAlgorithm):
         seconds["cstep"] = time.perf_counter() - clock
 
         clock = time.perf_counter()
-        sstep = self.sstep(trainer, policy, inputs, samples, controllers, iteration, stream=1)
+        sstep = self.sstep(trainer, policy, inputs, samples, controllers, iteration, stream=1, seed=seed)
         sstep_seconds += time.perf_counter() - clock
         seconds["sstep"] = sstep_seconds
 
@@ -146,14 +146,16 @@ class MDGPS(GlobalPolicyAlgorithm):
                    "cstep_backward_passes": np.asarray(result.backward_passes).tolist(),
                    "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.tolist(),
                    **model_and_cstep_metrics(models.fit, result.kept_reference)}
+        if sstep.prediction_error is not None:  # RMS of the image policy's state estimate, normalised units
+            metrics["policy_prediction_rms"] = sstep.prediction_error
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
     def sstep(self, trainer: PolicyTrainer, policy: GlobalPolicy, inputs, samples, controllers, iteration: int,
-              stream: int):
+              stream: int, seed: int):
         """Fit π_θ to the controllers' actions at the sampled states, weighted by their precisions."""
         mean, precision = controller_targets(samples, controllers)
         return trainer.train(policy, inputs, mean, precision, row_time_steps(samples),
-                             iteration=2 * iteration + stream)
+                             iteration=2 * iteration + stream, prediction=self.prediction_data(samples, seed))
 
     def linearize(self, policy: GlobalPolicy, inputs, samples: list[SampleBatch],
                   previous: NormalisedMixture | None, seed: int | None):

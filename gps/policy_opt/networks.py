@@ -45,6 +45,11 @@ class NetworkConfig:
         num_kp: keypoints of the spatial softmax; None uses the last conv's channels.
         temperature: initial spatial-softmax temperature τ.
         learnable_temperature: learn τ with the weights.
+        predicted_dim: visuomotor only: when > 0, a predictor MLP (widths ``hidden``) maps the
+            feature points and the state to this many values — a part of the state the policy does
+            not observe, such as an object's position relative to the hand, in normalised units —
+            and the head acts on [predicted, state] alone (:class:`VisuomotorNetwork`). Set by
+            ``GlobalPolicyConfig.predicted_state``, which names those slices.
     """
 
     kind: Literal["mlp", "visuomotor"] = "mlp"
@@ -55,6 +60,7 @@ class NetworkConfig:
     num_kp: int | None = None
     temperature: float = 1.0
     learnable_temperature: bool = True
+    predicted_dim: int = 0
 
     def __post_init__(self) -> None:
         if self.kind not in NETWORK_KINDS:
@@ -74,12 +80,18 @@ class NetworkConfig:
         object.__setattr__(self, "temperature", float(self.temperature))
         if not isinstance(self.learnable_temperature, bool):
             raise TypeError(f"NetworkConfig.learnable_temperature must be a bool, got {self.learnable_temperature!r}")
+        if isinstance(self.predicted_dim, bool) or not isinstance(self.predicted_dim, int) or self.predicted_dim < 0:
+            raise ValueError(f"NetworkConfig.predicted_dim must be a non-negative int, got {self.predicted_dim!r}")
+        if self.predicted_dim and self.kind != "visuomotor":
+            raise ValueError("NetworkConfig.predicted_dim is for 'visuomotor' networks (a state policy sees its state)")
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready dict (tuples become lists)."""
         data = asdict(self)
         data["hidden"] = list(self.hidden)
         data["conv_channels"] = list(self.conv_channels)
+        if not self.predicted_dim:
+            del data["predicted_dim"]  # as before it existed: checkpoints of such networks are unchanged
         return data
 
     @classmethod
@@ -186,13 +198,21 @@ class ConvBackbone(nn.Module):
 class VisuomotorNetwork(nn.Module):
     """μ_θ(image, state): conv backbone → spatial softmax → [feature points, state] → MLP head.
 
+    With ``predicted_dim`` > 0 the feature points and the state first go through a predictor MLP
+    to ŝ (B, predicted_dim), an estimate of state the policy does not observe (trained with its own
+    regression loss in the S-step, see :mod:`gps.policy_opt.trainer`), and the head acts on
+    [ŝ, state], with ŝ's gradient stopped there: a bottleneck that makes the policy act on what a
+    state policy would see instead of on whatever in the image told the training conditions apart. ŝ is in normalised units: the
+    buffers ``predicted_mean``/``predicted_std`` (predicted_dim,) map it to the state's units.
+
     Args:
         image_shape: (C, H, W) of the camera images.
         state_dim: size of the joint state fed beside the image (angles and velocities).
         action_dim: dU (torques).
         conv_channels, kernel_size, first_stride: the backbone, see :class:`ConvBackbone`.
         num_kp, temperature, learnable_temperature: the :class:`SpatialSoftmax`.
-        hidden: the fully connected ReLU layers of the head.
+        hidden: the fully connected ReLU layers of the head (and of the predictor).
+        predicted_dim: size of ŝ; 0 for none.
 
     Shape:
         image (B, C, H, W) uint8 (scaled to [0, 1] here; a float image is taken
@@ -211,6 +231,7 @@ class VisuomotorNetwork(nn.Module):
         learnable_temperature: bool = True,
         hidden: tuple[int, ...] = (64, 64),
         kernel_size: int = 3,
+        predicted_dim: int = 0,
     ) -> None:
         super().__init__()
         if state_dim < 0:
@@ -224,7 +245,15 @@ class VisuomotorNetwork(nn.Module):
         )
         num_points, coords = self.spatial_softmax.output_shape()
         self.feature_dim = num_points * coords
-        self.head = MLP(self.feature_dim + self.state_dim, self.action_dim, hidden)
+        self.predicted_dim = int(predicted_dim)
+        if self.predicted_dim:
+            self.predictor = MLP(self.feature_dim + self.state_dim, self.predicted_dim, hidden)
+            self.register_buffer("predicted_mean", torch.zeros(self.predicted_dim))
+            self.register_buffer("predicted_std", torch.ones(self.predicted_dim))
+            self.head = MLP(self.predicted_dim + self.state_dim, self.action_dim, hidden)
+        else:
+            self.predictor = nn.Identity()  # unused; keeps forward scriptable
+            self.head = MLP(self.feature_dim + self.state_dim, self.action_dim, hidden)
 
     def output_shape(self) -> tuple[int]:
         """(action_dim,)."""
@@ -238,10 +267,23 @@ class VisuomotorNetwork(nn.Module):
             pixels = image.to(torch.float32)
         return self.spatial_softmax(self.backbone(pixels))
 
+    def predict(self, image: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """ŝ, normalised: (B, C, H, W) uint8 and (B, state_dim) → (B, predicted_dim)."""
+        points = self.feature_points(image).flatten(start_dim=1)
+        return self.predictor(torch.cat((points, state), dim=1))
+
+    def forward_with_prediction(self, image: torch.Tensor, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(action (B, action_dim), ŝ normalised (B, predicted_dim)); ŝ has no columns without a predictor."""
+        points = self.feature_points(image).flatten(start_dim=1)
+        if not self.predicted_dim:
+            return self.head(torch.cat((points, state), dim=1)), points[:, :0]
+        predicted = self.predictor(torch.cat((points, state), dim=1))
+        # Stopped gradient: the action loss trains the head alone; ŝ learns from its own regression.
+        return self.head(torch.cat((predicted.detach(), state), dim=1)), predicted
+
     def forward(self, image: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """(B, C, H, W) uint8 and (B, state_dim) → (B, action_dim)."""
-        points = self.feature_points(image).flatten(start_dim=1)
-        return self.head(torch.cat((points, state), dim=1))
+        return self.forward_with_prediction(image, state)[0]
 
 
 def build_network(
@@ -275,4 +317,5 @@ def build_network(
         learnable_temperature=config.learnable_temperature,
         hidden=config.hidden,
         kernel_size=config.kernel_size,
+        predicted_dim=config.predicted_dim,
     )

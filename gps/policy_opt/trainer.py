@@ -11,6 +11,18 @@ closed form Σ_t = (mean of P_n over the rows with t_n = t)⁻¹ — the minimis
 over Σ_t of the mean KL(π_t ‖ p_n) at that step. Rows with w_n = 0 are dropped
 before training (they may even hold NaN targets).
 
+A visuomotor network with a predictor (``NetworkConfig.predicted_dim``) also regresses its
+estimate ŝ onto the true values s_n of the state slices it does not observe, in normalised
+units, at the S-step's rows and at extra scenes (:class:`PredictionData`: images of the task's
+objects placed at random, with their states), adding
+
+    prediction_weight · (mean over rows of |ŝ_n − s_n|² + mean over scenes of |ŝ_m − s_m|²) / d_s
+
+to L. The head acts on ŝ with its gradient stopped, so the action loss trains the head alone and
+ŝ is trained by its regression alone: an estimator fitted on many placements of the objects,
+rather than on the few training conditions, feeding a head that acts like a state policy.
+Before the first S-step's action regression, ``pretrain_iterations`` steps fit ŝ alone.
+
 Determinism: the minibatch order comes from a ``torch.Generator`` seeded with
 (config.seed, iteration); no global RNG is read or written. The networks have
 no dropout, so given the seed, the data and the starting weights, a CPU run is
@@ -48,6 +60,9 @@ class SStepConfig:
         num_threads: torch intra-op CPU threads during the S-step (restored
             afterwards); None leaves torch's setting. On a small machine shared
             with other processes, 1 can be many times faster than oversubscribing.
+        prediction_weight: weight of the ŝ regression (networks with a predictor only).
+        scene_batch_size: scenes per gradient step, besides the rows (with :class:`PredictionData` scenes).
+        pretrain_iterations: gradient steps fitting ŝ alone before the first S-step's action regression.
     """
 
     learning_rate: float = 1e-3
@@ -58,18 +73,22 @@ class SStepConfig:
     device: str = "cpu"
     refit_normalization: bool = False
     num_threads: int | None = None
+    prediction_weight: float = 1.0
+    scene_batch_size: int = 32
+    pretrain_iterations: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("learning_rate", "weight_decay"):
+        for name in ("learning_rate", "weight_decay", "prediction_weight"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise TypeError(f"SStepConfig.{name} must be a finite float, got {value!r}")
             object.__setattr__(self, name, float(value))
         if self.learning_rate <= 0:
             raise ValueError(f"SStepConfig.learning_rate must be positive, got {self.learning_rate}")
-        if self.weight_decay < 0:
-            raise ValueError(f"SStepConfig.weight_decay must be non-negative, got {self.weight_decay}")
-        for name in ("batch_size", "iterations", "seed"):
+        for name in ("weight_decay", "prediction_weight"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"SStepConfig.{name} must be non-negative, got {getattr(self, name)}")
+        for name in ("batch_size", "iterations", "seed", "scene_batch_size", "pretrain_iterations"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
                 raise TypeError(f"SStepConfig.{name} must be an int, got {value!r}")
@@ -78,6 +97,9 @@ class SStepConfig:
                 f"SStepConfig needs batch_size > 0, iterations ≥ 0, seed ≥ 0; got "
                 f"{self.batch_size}, {self.iterations}, {self.seed}"
             )
+        if self.scene_batch_size <= 0 or self.pretrain_iterations < 0:
+            raise ValueError(f"SStepConfig needs scene_batch_size > 0 and pretrain_iterations ≥ 0; got "
+                             f"{self.scene_batch_size}, {self.pretrain_iterations}")
         if not isinstance(self.device, str) or not (self.device == "cpu" or self.device.split(":")[0] == "cuda"):
             raise ValueError(f"SStepConfig.device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}")
         if self.num_threads is not None and (
@@ -89,12 +111,45 @@ class SStepConfig:
 
 
 @dataclass(frozen=True)
+class PredictionData:
+    """What the predictor ŝ of a visuomotor network regresses onto.
+
+    Args:
+        rows: s_n, the true predicted slices at the S-step's rows, (num, d_s) (row order of the inputs).
+        scene_inputs: observations of extra scenes (images and joint state), or None for none.
+        scene_targets: s_m of those scenes, (num_scenes, d_s), or None.
+    """
+
+    rows: np.ndarray
+    scene_inputs: PolicyInputs | None = None
+    scene_targets: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        rows = np.asarray(self.rows, dtype=np.float64)
+        if rows.ndim != 2:
+            raise ValueError(f"PredictionData.rows must be (num, d_s), got {rows.shape}")
+        object.__setattr__(self, "rows", rows)
+        if (self.scene_inputs is None) != (self.scene_targets is None):
+            raise ValueError("PredictionData needs both scene_inputs and scene_targets, or neither")
+        if self.scene_targets is not None:
+            targets = np.asarray(self.scene_targets, dtype=np.float64)
+            if targets.shape != (self.scene_inputs.num, rows.shape[1]):
+                raise ValueError(f"PredictionData.scene_targets must be ({self.scene_inputs.num}, {rows.shape[1]}), "
+                                 f"got {targets.shape}")
+            if not np.all(np.isfinite(targets)):
+                raise ValueError("PredictionData.scene_targets contain NaN or inf")
+            object.__setattr__(self, "scene_targets", targets)
+
+
+@dataclass(frozen=True)
 class SStepResult:
     """What one S-step did.
 
     Args:
         loss_history: the minibatch loss at each gradient step, (iterations,).
-        final_loss: L(θ) over all rows with w > 0 after training.
+        final_loss: L(θ) over all rows with w > 0 after training (the action term).
+        prediction_error: with a predictor, the RMS of ŝ − s over the rows after training, in
+            normalised units (per dimension); None without one.
         num_rows: rows used (w > 0).
         seconds: wall time of the S-step.
     """
@@ -103,6 +158,7 @@ class SStepResult:
     final_loss: float
     num_rows: int
     seconds: float
+    prediction_error: float | None = None
 
 
 def resolve_device(name: str) -> torch.device:
@@ -136,6 +192,7 @@ class PolicyTrainer:
         time_steps: np.ndarray,
         weights: np.ndarray | None = None,
         iteration: int = 0,
+        prediction: PredictionData | None = None,
     ) -> SStepResult:
         """One S-step, updating ``policy`` in place (weights, Σ_t, and the normalisation if due).
 
@@ -147,6 +204,7 @@ class PolicyTrainer:
             time_steps: t_n, (num,) ints in [0, policy.horizon); every step needs a row with w > 0.
             weights: w_n ≥ 0, (num,); None means all ones.
             iteration: the algorithm iteration, mixed into the minibatch seed.
+            prediction: the predictor's targets; required exactly when the network has a predictor.
         """
         started = time.perf_counter()
         config = self.config
@@ -164,6 +222,13 @@ class PolicyTrainer:
             raise ValueError(f"time_steps must be ({num},) ints, got {time_steps.dtype} {time_steps.shape}")
         if weights.shape != (num,) or not np.all(np.isfinite(weights)) or np.any(weights < 0):
             raise ValueError(f"weights must be ({num},), finite and non-negative")
+        network = policy.model.network
+        predicted_dim = getattr(network, "predicted_dim", 0)
+        if (prediction is not None) != (predicted_dim > 0):
+            raise ValueError("prediction targets are needed exactly when the network has a predictor "
+                             f"(its predicted_dim is {predicted_dim})")
+        if prediction is not None and prediction.rows.shape != (num, predicted_dim):
+            raise ValueError(f"prediction rows must be ({num}, {predicted_dim}), got {prediction.rows.shape}")
         kept = weights > 0
         if not np.any(kept):
             raise ValueError("every S-step weight is zero: there is nothing to fit")
@@ -174,10 +239,21 @@ class PolicyTrainer:
             raise ValueError("S-step targets or precisions contain NaN or inf in rows with weight > 0")
         if not np.all(np.isfinite(inputs.obs)):
             raise ValueError("S-step observations contain NaN or inf in rows with weight > 0")
+        predicted_rows = None if prediction is None else prediction.rows[kept]
+        if predicted_rows is not None and not np.all(np.isfinite(predicted_rows)):
+            raise ValueError("prediction targets contain NaN or inf in rows with weight > 0")
 
         covariance = covariance_from_precisions(target_precision, time_steps, policy.horizon)
-        if config.refit_normalization or not policy.normalization_fitted:
+        first = not policy.normalization_fitted
+        if config.refit_normalization or first:
             policy.set_normalization(ObservationNormalization.from_data(inputs.obs))
+            if prediction is not None:
+                pool = predicted_rows if prediction.scene_targets is None else np.concatenate(
+                    (predicted_rows, prediction.scene_targets))
+                scale = ObservationNormalization.from_data(pool)
+                with torch.no_grad():
+                    network.predicted_mean.copy_(torch.from_numpy(scale.mean))
+                    network.predicted_std.copy_(torch.from_numpy(scale.std))
         policy.set_covariance(covariance)
 
         device = self.device
@@ -192,6 +268,10 @@ class PolicyTrainer:
         batch_size = min(config.batch_size, rows)
         seed = int(np.random.SeedSequence([config.seed, int(iteration)]).generate_state(1)[0])
         generator = torch.Generator(device="cpu").manual_seed(seed)
+        predictor = None
+        if prediction is not None:
+            scene_seed = int(np.random.SeedSequence([config.seed, int(iteration), 1]).generate_state(1)[0])
+            predictor = _PredictionLoss(policy, obs_t, images_t, predicted_rows, prediction, config, device, scene_seed)
         # Kept on the device and read once at the end: a per-step .item() would sync a GPU.
         losses = torch.empty(config.iterations, dtype=torch.float32, device=device)
         model = policy.model
@@ -203,23 +283,30 @@ class PolicyTrainer:
             optimizer = torch.optim.Adam(
                 model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
             )
-            order = torch.randperm(rows, generator=generator)
-            position = 0
+            batches = _Minibatches(rows, batch_size, generator)
+            if predictor is not None and first:
+                for _ in range(config.pretrain_iterations):
+                    loss = predictor.loss(batches.next(device))
+                    optimizer.zero_grad(set_to_none=True)
+                    loss.backward()
+                    optimizer.step()
             for step in range(config.iterations):
-                if position + batch_size > rows:  # new epoch; the short tail of the last one is skipped
-                    order = torch.randperm(rows, generator=generator)
-                    position = 0
-                batch = order[position : position + batch_size].to(device)
-                position += batch_size
-                predicted = policy.forward_tensors(obs_t[batch], None if images_t is None else images_t[batch])
+                batch = batches.next(device)
+                if predictor is None:
+                    predicted = policy.forward_tensors(obs_t[batch], None if images_t is None else images_t[batch])
+                    extra = 0.0
+                else:
+                    predicted, estimate = predictor.forward(batch)
+                    extra = predictor.loss(batch, estimate)
                 quadratic = _weighted_quadratic(predicted - mean_t[batch], precision_t[batch])
                 loss = (weight_t[batch] * quadratic).mean()
                 optimizer.zero_grad(set_to_none=True)
-                loss.backward()
+                (loss + extra).backward()
                 optimizer.step()
                 losses[step] = loss.detach()
             loss_history = losses.cpu().numpy().astype(np.float64)
             final_loss = self._full_loss(policy, obs_t, images_t, mean_t, precision_t, weight_t)
+            prediction_error = None if predictor is None else predictor.rms_error()
         finally:
             model.to("cpu").eval()
             torch.set_num_threads(previous_threads)
@@ -228,6 +315,7 @@ class PolicyTrainer:
             final_loss=final_loss,
             num_rows=rows,
             seconds=time.perf_counter() - started,
+            prediction_error=prediction_error,
         )
 
     @staticmethod
@@ -249,3 +337,73 @@ class PolicyTrainer:
                 predicted = policy.forward_tensors(obs[rows], None if images is None else images[rows])
                 total += float((weight[rows] * _weighted_quadratic(predicted - mean[rows], precision[rows])).sum())
         return total / obs.shape[0]
+
+
+class _Minibatches:
+    """Row indices for successive gradient steps: epochs of a seeded permutation, short tails skipped."""
+
+    def __init__(self, rows: int, batch_size: int, generator: torch.Generator) -> None:
+        self.rows, self.batch_size, self.generator = rows, batch_size, generator
+        self.order = torch.randperm(rows, generator=generator)
+        self.position = 0
+
+    def next(self, device: torch.device) -> torch.Tensor:
+        if self.position + self.batch_size > self.rows:  # new epoch; the short tail of the last one is skipped
+            self.order = torch.randperm(self.rows, generator=self.generator)
+            self.position = 0
+        batch = self.order[self.position : self.position + self.batch_size].to(device)
+        self.position += self.batch_size
+        return batch
+
+
+class _PredictionLoss:
+    """The ŝ regression of a network with a predictor: at the rows, and at a minibatch of scenes.
+
+    Targets are normalised with the network's ``predicted_mean``/``predicted_std``; the loss is
+    ``prediction_weight / d_s`` times the summed squared error, averaged over each minibatch.
+    """
+
+    def __init__(self, policy: GlobalPolicy, obs: torch.Tensor, images: torch.Tensor, predicted_rows: np.ndarray,
+                 prediction: PredictionData, config: SStepConfig, device: torch.device, seed: int) -> None:
+        self.model, self.network = policy.model, policy.model.network
+        self.obs, self.images, self.device = obs, images, device
+        mean = self.network.predicted_mean.cpu().numpy().astype(np.float64)
+        std = self.network.predicted_std.cpu().numpy().astype(np.float64)
+        self.weight = config.prediction_weight / predicted_rows.shape[1]
+        self.target = torch.as_tensor((predicted_rows - mean) / std, dtype=torch.float32, device=device)
+        self.scenes = None
+        if prediction.scene_inputs is not None:
+            scene = prediction.scene_inputs
+            self.scene_obs = torch.as_tensor(scene.obs, dtype=torch.float32, device=device)
+            self.scene_images = torch.as_tensor(scene.images, device=device)
+            self.scene_target = torch.as_tensor((prediction.scene_targets - mean) / std, dtype=torch.float32,
+                                                device=device)
+            generator = torch.Generator(device="cpu").manual_seed(seed)
+            self.scenes = _Minibatches(scene.num, min(config.scene_batch_size, scene.num), generator)
+
+    def forward(self, batch: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(action means (B, dU), ŝ (B, d_s)) at rows ``batch``."""
+        return self.network.forward_with_prediction(self.images[batch], self.model.normalize(self.obs[batch]))
+
+    def loss(self, batch: torch.Tensor, estimate: torch.Tensor | None = None) -> torch.Tensor:
+        """The weighted ŝ regression at rows ``batch`` (``estimate``: ŝ there, or None to compute it)
+        plus, with scenes, at the next minibatch of scenes."""
+        if estimate is None:
+            estimate = self.network.predict(self.images[batch], self.model.normalize(self.obs[batch]))
+        total = ((estimate - self.target[batch]) ** 2).sum(dim=1).mean()
+        if self.scenes is not None:
+            scenes = self.scenes.next(self.device)
+            scene_estimate = self.network.predict(self.scene_images[scenes], self.model.normalize(self.scene_obs[scenes]))
+            total = total + ((scene_estimate - self.scene_target[scenes]) ** 2).sum(dim=1).mean()
+        return self.weight * total
+
+    def rms_error(self, batch_size: int = 1024) -> float:
+        """RMS of ŝ − s over all rows and dimensions, normalised units."""
+        self.model.eval()
+        total = 0.0
+        with torch.inference_mode():
+            for start in range(0, self.obs.shape[0], batch_size):
+                rows = slice(start, start + batch_size)
+                estimate = self.network.predict(self.images[rows], self.model.normalize(self.obs[rows]))
+                total += float(((estimate - self.target[rows]) ** 2).sum())
+        return math.sqrt(total / self.target.numel())
