@@ -132,11 +132,8 @@ def backward_recursion(F_tilde, cost_tilde, kl_precision, eta, use_kl, gains, pr
             np.dot(cov[b, t], Q_us, gains[b, t])  # Q_uu⁻¹ Q_us
             np.dot(Q_su, gains[b, t], correction)
             for i in range(n):  # Ṽ = sym(Q_ss − Q_su Q_uu⁻¹ Q_us)
-                for j in range(n):
-                    value[i, j] = Q[i, j] - correction[i, j]
-            for i in range(n):
-                for j in range(i):
-                    s = 0.5 * (value[i, j] + value[j, i])
+                for j in range(i + 1):
+                    s = 0.5 * ((Q[i, j] - correction[i, j]) + (Q[j, i] - correction[j, i]))
                     value[i, j] = s
                     value[j, i] = s
 
@@ -238,10 +235,12 @@ def _forward(F, f, dynamics_cov, x0_mean, x0_cov, K, k, controller_cov, mean, co
                     mean[b, t + 1, i] = s + f[b, t, i]
                 np.dot(dynamics, z_cov, F_times_cov)
                 np.dot(F_times_cov, dynamics.T, next_cov)
-                next_cov += dynamics_cov[b, t]
-                for i in range(dX):
-                    for j in range(dX):
-                        state_cov[i, j] = 0.5 * (next_cov[i, j] + next_cov[j, i])
+                noise = dynamics_cov[b, t]
+                for i in range(dX):  # Σ_x' = sym(F Σ_z Fᵀ + Σ^dyn)
+                    for j in range(i + 1):
+                        s = 0.5 * ((next_cov[i, j] + noise[i, j]) + (next_cov[j, i] + noise[j, i]))
+                        state_cov[i, j] = s
+                        state_cov[j, i] = s
 
 
 @numba.njit(cache=True)
