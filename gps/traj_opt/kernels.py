@@ -270,10 +270,10 @@ def deviation_arrays(F, f, C, c, reference_gains, F_tilde, cost_tilde) -> None:
         for t in range(T):
             G = reference_gains[b, t]
             Ft = F_tilde[b, t]
-            Ft[:, :] = 0.0
             Ft[:dX, :dX] = F[b, t, :, :dX]
             Ft[:dX, dX] = f[b, t]
             Ft[:dX, n:] = F[b, t, :, dX:]
+            Ft[dX, :] = 0.0
             Ft[dX, dX] = 1.0
             F_u[:, :] = Ft[:, n:]
             np.dot(F_u, G, closed)
@@ -295,12 +295,12 @@ def deviation_arrays(F, f, C, c, reference_gains, F_tilde, cost_tilde) -> None:
             np.dot(C_su, G, su_times_gains)
             np.dot(G.T, C_uu, gains_T_C_uu)
             np.dot(gains_T_C_uu, G, quadratic)
-            for i in range(n):
-                for j in range(n):
-                    quadratic[i, j] = ((Ct[i, j] + su_times_gains[i, j]) + su_times_gains[j, i]) + quadratic[i, j]
-            for i in range(n):
-                for j in range(n):
-                    Ct[i, j] = 0.5 * (quadratic[i, j] + quadratic[j, i])
+            for i in range(n):  # C'_ss, symmetrised
+                for j in range(i + 1):
+                    upper = ((Ct[i, j] + su_times_gains[i, j]) + su_times_gains[j, i]) + quadratic[i, j]
+                    lower = ((Ct[j, i] + su_times_gains[j, i]) + su_times_gains[i, j]) + quadratic[j, i]
+                    Ct[i, j] = 0.5 * (upper + lower)
+                    Ct[j, i] = Ct[i, j]
             for i in range(n):
                 for j in range(dU):
                     s = C_su[i, j] + gains_T_C_uu[i, j]
