@@ -3,10 +3,10 @@
 Notation: z = [x; u], B batch entries (conditions, or conditions × η candidates).
 Internally the recursion works in homogeneous coordinates z̃ = [x; 1; u] so that
 the value function 0.5 x̃ᵀ Ṽ x̃ (up to a constant) with x̃ = [x; 1] carries V (its x-block) and v
-(its last column) in one matrix, and each time step is a handful of batched
-calls: Q̃ = C̃ + F̃ᵀ Ṽ F̃, one Cholesky factorisation of Q_uu (the PD test), one
-batched inverse Σ = Q_uu⁻¹ (cheaper than a solve with dX+1 right-hand sides),
-[K k] = −Σ Q̃_us, and the update of Ṽ.
+(its last column) in one matrix, and each time step is Q̃ = C̃ + F̃ᵀ Ṽ F̃, one Cholesky factorisation
+of Q_uu (the PD test), Σ = Q_uu⁻¹ from that factor, [K k] = −Σ Q̃_us and the update of Ṽ. The
+recursion is compiled (:mod:`gps.traj_opt.kernels`): per step it is two BLAS products of about
+40 × 40 matrices, which numpy's per-call overhead used to outweigh.
 
 The C-step solves for the deviation δu = u − K̄x − k̄ from its reference controller
 (:func:`deviation_problem`), where the KL term is 0.5 η δuᵀP̄δu with no state coupling; see
