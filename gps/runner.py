@@ -67,7 +67,8 @@ class Run:
         policies = self.algorithm.sampling_policies(state)
         noises = [make_noise(iteration_rng(self.config.seed, iteration, 0, condition), self.task.samples_per_condition,
                              agent.T, agent.dU, self.task.noise_smoothing) for condition in range(len(policies))]
-        return sample_conditions(agent, policies, list(range(len(policies))), noises, self.config.sampling)
+        return sample_conditions(agent, policies, list(range(len(policies))), noises, self.config.sampling,
+                                 self.config.task)
 
     def save_checkpoint(self, state: Any, iteration: int) -> None:
         """Write ``checkpoints/iteration_NNNN/`` atomically (build in a temporary folder, rename)."""
@@ -157,7 +158,8 @@ class Run:
         ``policy_<metric>`` for each of the task's metrics, ``policy_cost`` and ``policy_success_rate``."""
         agent = self.task.agent
         batches = sample_conditions(agent, [policy] * agent.n_conditions, list(range(agent.n_conditions)),
-                                    [np.zeros((1, agent.T, agent.dU))] * agent.n_conditions, self.config.sampling)
+                                    [np.zeros((1, agent.T, agent.dU))] * agent.n_conditions, self.config.sampling,
+                                    self.config.task)
         figures = condition_means(self.task, batches, prefix="policy_")
         success_rate = figures.pop("policy_success_rate")
         costs = [float(self.task.cost.evaluate(batch).l.sum()) for batch in batches]

@@ -176,7 +176,9 @@ def test_the_sampling_section_is_read_overridden_and_validated(tmp_path):
     assert config.sampling == SamplingConfig(batch=False, threads=2)
     for bad, message in (("sampling.threads=0", "threads must be a positive int"),
                          ("sampling.backend='cluster'", "expected one of"),
-                         ("sampling.workers=2", "unknown key 'workers'")):
+                         ("sampling.workers=0", "workers must be a positive int"),
+                         ("sampling.address=''", "address must be a non-empty string"),
+                         ("sampling.nodes=2", "unknown key 'nodes'")):
         with pytest.raises(UserError, match=message):
             load_experiment(exp, [bad])
     bad = tmp_path / "bad"
@@ -186,7 +188,7 @@ def test_the_sampling_section_is_read_overridden_and_validated(tmp_path):
         load_experiment(bad)
     # config.json round trip; a run recorded before the section existed gets the defaults.
     saved = config.to_json()
-    assert saved["sampling"] == {"backend": "local", "batch": False, "threads": 2}
+    assert saved["sampling"] == {"backend": "local", "batch": False, "threads": 2, "workers": 2, "address": None}
     assert config_from_json(saved) == config
     del saved["sampling"]
     assert config_from_json(saved).sampling == SamplingConfig()
