@@ -163,6 +163,7 @@ class MujocoAgent:
         # one renderer per (height, width, camera), made on first use.
         self._frame_data = mujoco.MjData(model)
         self._frame_renderers: dict[tuple[int, int, str], CameraRenderer] = {}
+        self._lineariser = None  # made on first use by linearise_dynamics
 
     def initial_state(self, condition: int) -> np.ndarray:
         """The state x_0 of a condition (at rest), (dX,)."""
@@ -171,6 +172,22 @@ class MujocoAgent:
         x = np.empty(self.dX)
         self._observe(x, np.empty((self._jacobian_rows, self.physics.model.ptr.nv)))
         return x
+
+    def linearise_dynamics(self, X: np.ndarray, U: np.ndarray, condition: int) -> tuple[np.ndarray, np.ndarray]:
+        """The control step linearised around each (X[t], U[t]) of ``condition`` by central differences
+        (``agents.linearise``; the ``gps.task.LinearisesDynamics`` capability): F (T, dX, dX + dU),
+        f (T, dX), entry T-1 zero.
+
+        Raises:
+            ValueError: the state holds no ``JointState`` slices, or the model has actuator activations.
+        """
+        self._check_condition(condition)
+        if self._lineariser is None:
+            from agents.linearise import ControlStepLineariser
+
+            self._lineariser = ControlStepLineariser(self.physics.model.ptr, self._sensors, self.rollout.substeps,
+                                                     self.action_limits)
+        return self._lineariser.linearise(X, U, self.starts.mocap_pos[condition])
 
     def make_noise(self, rng: np.random.Generator, N: int) -> np.ndarray:
         """Exploration noise for N rollouts with this agent's T, dU and smoothing, (N, T, dU)."""

@@ -4,7 +4,8 @@
 named state layout, a success test and a set of named per-sample figures (:class:`Metric`). What
 a task may do besides — render camera images, write a video, plot paths of a tracked point — it
 declares explicitly (``Task.image_shape``, and the capability protocols :class:`RendersVideo`,
-:class:`PlotsPaths`, :class:`TimesRendering`, :class:`DrawsScenes` checked with ``isinstance``).
+:class:`PlotsPaths`, :class:`TimesRendering`, :class:`DrawsScenes`, :class:`LinearisesDynamics`
+checked with ``isinstance``).
 """
 
 from __future__ import annotations
@@ -171,6 +172,27 @@ class DrawsScenes(Protocol):
 
     def random_scenes(self, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
         """``n`` scenes drawn from ``seed``: their full states (n, dX) and camera images (n, C, H, W) uint8."""
+        ...
+
+
+@runtime_checkable
+class LinearisesDynamics(Protocol):
+    """An agent that knows its own dynamics well enough to linearise them: a simulator, or a model of
+    the robot. What the physics dynamics prior (``algorithm.local.dynamics.prior = "physics"`` or
+    ``"gmm+physics"``) is built from."""
+
+    def linearise_dynamics(self, X: np.ndarray, U: np.ndarray, condition: int) -> tuple[np.ndarray, np.ndarray]:
+        """The control step x_{t+1} ≈ F_t [x_t; u_t] + f_t linearised around each (X[t], U[t]) of the
+        condition, in the task's state space (the map the samples' transitions follow).
+
+        Args:
+            X: expansion states, (T, dX) (the iteration's mean trajectory).
+            U: expansion actions, (T, dU).
+            condition: index of the condition (its fixed scene: targets, objects).
+
+        Returns:
+            F (T, dX, dX + dU) and f (T, dX); entry T-1 is not used (zero).
+        """
         ...
 
 
