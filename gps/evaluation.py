@@ -18,7 +18,7 @@ from gps.experiment import ExperimentConfig
 from gps.io import atomic_write_json, check_can_create
 from gps.policy_opt.export import DEFAULT_FILES, EXPORT_FORMATS, ExportError, export_policy
 from gps.runner import checkpoint_path, read_run
-from gps.task import RendersVideo, Task, task_figures
+from gps.task import Metric, RendersVideo, ScoresEpisodes, task_figures
 from gps.threads import single_threaded
 
 EVAL_FILE = "eval.json"
@@ -84,10 +84,10 @@ def load_trained_policy(run_dir: Path, config: ExperimentConfig, iteration: int,
     return load_policy_into(policy, path)
 
 
-def _summary(task: Task, metrics: dict[str, np.ndarray], success: np.ndarray, costs: np.ndarray) -> dict:
+def _summary(specs: tuple[Metric, ...], metrics: dict[str, np.ndarray], success: np.ndarray, costs: np.ndarray) -> dict:
     """Episodes, success rate, mean and max of each metric, and mean cost of some episodes."""
     summary = {"episodes": int(success.size), "success_rate": float(success.mean())}
-    for metric in task.metric_specs:
+    for metric in specs:
         values = metrics[metric.name]
         summary[f"mean_{metric.name}"] = float(values.mean())
         summary[f"max_{metric.name}"] = float(values.max())
@@ -114,7 +114,9 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
         The evaluation record: what was rolled out (``evaluated``: ``global_policy`` or
         ``local_controllers``), per condition and overall the task's success rate, the mean and max
         of each of its metrics (``mean_<metric>``, ``max_<metric>``) and the mean cost; ``metrics``
-        describes the metrics, and the task's success parameters are recorded alongside.
+        describes the metrics, and the task's success parameters are recorded alongside. A task that
+        scores episodes of its own (:class:`gps.task.ScoresEpisodes`, a benchmark's full episode) adds
+        those figures as metrics, from one such episode per rolled-out condition.
     """
     run_dir = Path(run_dir)
     config, iteration = load_run(run_dir)
@@ -143,15 +145,22 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
                for metric in task.metric_specs}
     success = np.concatenate([s for _, s in figures]).reshape(-1, episodes)
     costs = np.array([float(task.cost.evaluate(batch).l.sum()) for batch in batches]).reshape(-1, episodes)
+    specs = tuple(task.metric_specs)
+    if isinstance(task, ScoresEpisodes):  # the task's own full episodes (a benchmark's return), beside its metrics
+        with single_threaded():
+            scores = [task.score_episode(policy, condition) for condition, policy in enumerate(policies)]
+        specs += tuple(task.episode_metric_specs)
+        for metric in task.episode_metric_specs:
+            metrics[metric.name] = np.array([float(score[metric.name]) for score in scores]).reshape(-1, episodes)
     record = {
         "run": str(run_dir), "iteration": iteration,
         "evaluated": "global_policy" if trains_global_policy(config) else "local_controllers",
         "conditions": conditions, "episodes_per_condition": episodes,
         "seed": seed, "initial_joint_noise": initial_joint_noise, **task.success_parameters,
-        "metrics": [dataclasses.asdict(metric) for metric in task.metric_specs],
-        "per_condition": [_summary(task, {name: values[m] for name, values in metrics.items()}, success[m], costs[m])
+        "metrics": [dataclasses.asdict(metric) for metric in specs],
+        "per_condition": [_summary(specs, {name: values[m] for name, values in metrics.items()}, success[m], costs[m])
                           for m in range(success.shape[0])],
-        "overall": _summary(task, {name: values.ravel() for name, values in metrics.items()}, success.ravel(),
+        "overall": _summary(specs, {name: values.ravel() for name, values in metrics.items()}, success.ravel(),
                             costs.ravel()),
     }
     if video is not None:

@@ -4,8 +4,8 @@
 named state layout, a success test and a set of named per-sample figures (:class:`Metric`). What
 a task may do besides — render camera images, write a video, plot paths of a tracked point — it
 declares explicitly (``Task.image_shape``, and the capability protocols :class:`RendersVideo`,
-:class:`PlotsPaths`, :class:`TimesRendering`, :class:`DrawsScenes`, :class:`LinearisesDynamics`
-checked with ``isinstance``).
+:class:`PlotsPaths`, :class:`TimesRendering`, :class:`DrawsScenes`, :class:`LinearisesDynamics`,
+:class:`ScoresEpisodes` checked with ``isinstance``).
 """
 
 from __future__ import annotations
@@ -193,6 +193,23 @@ class LinearisesDynamics(Protocol):
         Returns:
             F (T, dX, dX + dU) and f (T, dX); entry T-1 is not used (zero).
         """
+        ...
+
+
+@runtime_checkable
+class ScoresEpisodes(Protocol):
+    """A task with an episode of its own beyond the training horizon — a benchmark's episode, whose
+    score (such as a suite's return) ``gps eval`` reports beside the task's metrics.
+
+    Attributes:
+        episode_metric_specs: the figures ``score_episode`` returns, in order.
+    """
+
+    episode_metric_specs: tuple[Metric, ...]
+
+    def score_episode(self, policy: Policy, condition: int) -> dict[str, float]:
+        """Run ``policy`` without exploration noise through the task's own full episode from
+        ``condition``; its figures ``{metric.name: value}`` for every entry of ``episode_metric_specs``."""
         ...
 
 
