@@ -1,12 +1,14 @@
-"""Sampling speed on arm_reach's first iteration: the per-rollout loop against batched stepping.
+"""Sampling speed on arm_reach's first iteration: the per-rollout loop, batched stepping and Ray.
 
 Samples iteration 0 of ``experiments/arm_reach`` (its initial controllers, 4 conditions × 5
 rollouts × T=100, the run's own noise) with the per-rollout loop (``MujocoAgent.sample`` per
 condition, the reference) and with ``mujoco.batch`` on 1 and 2 threads (``sample_many``), checks
 that all give the same samples, and times MuJoCo alone replaying the same torques over the same
 substeps (``mujoco.rollout``, one thread, open loop: the raw ``mj_step`` time of the same steps).
-Every repeat runs every mode once, interleaved, so that the load of a shared machine falls on all
-of them alike; medians over the repeats. Prints rollouts per second, the speed-ups over the loop
+Every repeat runs every local mode once, interleaved, so that the load of a shared machine falls on
+all of them alike; medians over the repeats. With Ray installed (and without ``--no-ray``), the Ray
+backend with 1 and 2 workers on a loopback cluster follows, each in a block of repeats after one
+warm-up call (which starts the workers); it is checked to give the same samples too. Prints rollouts per second, the speed-ups over the loop
 (goal: 2 threads ≥ 1.7×) and sampling time / raw step time (goal ≤ 1.2), with the core count and
 the load average.
 
@@ -34,6 +36,7 @@ from gps.algorithms import build_algorithm  # noqa: E402
 from gps.experiment import load_experiment  # noqa: E402
 from gps.noise import make_noise  # noqa: E402
 from gps.runner import iteration_rng  # noqa: E402
+from gps.sampling import SamplingConfig, sample_conditions  # noqa: E402
 from gps.threads import single_threaded  # noqa: E402
 
 
@@ -59,9 +62,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument("--experiment", type=Path, default=ROOT / "experiments" / "arm_reach")
+    parser.add_argument("--no-ray", action="store_true", help="skip the Ray backend")
     args = parser.parse_args()
 
     config, _ = load_experiment(args.experiment)
+    task_config = config.task
     task = config.task.build()
     agent = task.agent
     algorithm = build_algorithm(config.algorithm_name, config.algorithm, task)
@@ -93,6 +98,25 @@ def main() -> None:
                 times[name].append(time.perf_counter() - start)
             replay.append(replay_seconds(agent, conditions, reference))
             loads.append(os.getloadavg()[0])
+        if not args.no_ray:
+            try:
+                import ray  # noqa: F401
+            except ModuleNotFoundError:
+                print("Ray is not installed (pip install -e '.[ray]'): its rows are skipped")
+            else:
+                os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"  # a loopback cluster
+                for workers in (1, 2):
+                    name = f"ray, {workers} worker{'s' if workers > 1 else ''}"
+                    config = SamplingConfig(backend="ray", workers=workers)
+                    batches = sample_conditions(agent, policies, conditions, noises, config, task_config)  # warm-up
+                    if not all(np.array_equal(a.X, b.X) and np.array_equal(a.U, b.U) for a, b in zip(reference, batches)):
+                        raise SystemExit(f"{name}: the samples differ from the per-rollout loop's")
+                    times[name] = []
+                    for _ in range(args.repeats):
+                        start = time.perf_counter()
+                        sample_conditions(agent, policies, conditions, noises, config, task_config)
+                        times[name].append(time.perf_counter() - start)
+                        loads.append(os.getloadavg()[0])
 
     medians = {name: statistics.median(values) for name, values in times.items()}
     raw = statistics.median(replay)

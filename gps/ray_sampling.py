@@ -11,7 +11,7 @@ failure is the one the local backend would raise first: the first failing chunk'
 
 The cluster: ``sampling.address`` if set, else ``RAY_ADDRESS`` (``ray.init(address=...)``, for a
 cluster that runs already; its nodes need this project installed), else a local cluster of
-``workers × threads`` CPUs on the loopback interface (127.0.0.1), without dashboard or usage statistics,
+as many CPUs as the machine has (at least ``workers × threads``) on the loopback interface (127.0.0.1), without dashboard or usage statistics,
 which puts this checkout on the workers' ``PYTHONPATH``. Ray resolves a loopback node address to
 the machine's outward one, looking its route up; for the local cluster that lookup is switched off
 (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, Ray's single-machine mode), so the node is 127.0.0.1.
@@ -36,7 +36,8 @@ from gps.policy import Policy
 from gps.samples import SampleBatch
 
 _PROJECT_ROOT = str(Path(__file__).resolve().parents[1])
-_POOL: dict[str, Any] = {"key": None, "actors": []}
+# The one pool of workers, and the CPUs of the local cluster this process started (None: none).
+_POOL: dict[str, Any] = {"key": None, "actors": [], "local_cpus": None}
 
 
 def _ray():
@@ -50,8 +51,11 @@ def _ray():
 def _connect(address: str | None, cpus: int) -> None:
     """Join the configured cluster, or start a loopback one; nothing else is reached."""
     ray = _ray()
+    local_cpus = _POOL["local_cpus"]
     if ray.is_initialized():
-        return
+        if local_cpus is None or cpus <= local_cpus:
+            return
+        ray.shutdown()  # our own local cluster, too small for the new pool: start a larger one
     address = address or os.environ.get("RAY_ADDRESS") or None
     if address is not None:
         ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING,
@@ -62,6 +66,8 @@ def _connect(address: str | None, cpus: int) -> None:
     if "ray._private.ray_constants" in sys.modules:  # imported before this: the same switch, set directly
         sys.modules["ray._private.ray_constants"].ENABLE_RAY_CLUSTER = False
     python_path = os.pathsep.join(p for p in (_PROJECT_ROOT, os.environ.get("PYTHONPATH")) if p)
+    cpus = max(cpus, os.cpu_count() or 1)
+    _POOL["local_cpus"] = cpus
     ray.init(address="local", num_cpus=cpus, include_dashboard=False, log_to_driver=False,
              logging_level=logging.WARNING, _node_ip_address="127.0.0.1",
              runtime_env={"env_vars": {"PYTHONPATH": python_path, "RAY_USAGE_STATS_ENABLED": "0",
@@ -89,9 +95,10 @@ def _pool(task_config: Any, workers: int, address: str | None, threads: int) -> 
            threads)
     if _POOL["key"] != key:
         ray = _ray()
-        _connect(address, workers * threads)
         for old in _POOL["actors"]:  # their CPUs are the new pool's
             ray.kill(old)
+        _POOL["actors"] = []
+        _connect(address, workers * threads)
         actor = ray.remote(num_cpus=threads)(_Worker)
         _POOL.update(key=key, actors=[actor.remote(task_config) for _ in range(workers)])
     return _POOL["actors"]
@@ -99,7 +106,7 @@ def _pool(task_config: Any, workers: int, address: str | None, threads: int) -> 
 
 def shutdown() -> None:
     """Drop the worker pools and disconnect from Ray (stopping a cluster this process started)."""
-    _POOL.update(key=None, actors=[])
+    _POOL.update(key=None, actors=[], local_cpus=None)
     ray = _ray()
     if ray.is_initialized():
         ray.shutdown()
