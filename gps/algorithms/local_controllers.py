@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -37,10 +37,11 @@ from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.fit import fit_joint
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
+from gps.dynamics.physics_prior import PhysicsLinearisation
 from gps.dynamics.prior import DynamicsPrior, DynamicsPriorConfig
 from gps.errors import UserError
 from gps.samples import SampleBatch
-from gps.task import Task
+from gps.task import LinearisesDynamics, Task
 from gps.traj_opt.batch import ControllerBatch, CostBatch, DynamicsBatch
 from gps.traj_opt.dual import KLConstrainedLQR
 from gps.traj_opt.forward import expected_cost, forward_pass
@@ -160,11 +161,23 @@ class DynamicsFitter:
     Given the controllers that produced the samples, each model is checked against its samples and
     refitted with a ten times stronger ridge while it predicts far more state spread than they show
     (``DynamicsPriorConfig.max_model_spread``, up to ``max_regularization``).
+
+    Args:
+        config: the prior and regression settings.
+        per_condition: one prior per condition, or one shared.
+        linearise: ``(X (T, dX), U (T, dU), condition) -> (F (T, dX, dX+dU), f (T, dX))``, the agent's
+            linearised dynamics (``gps.task.LinearisesDynamics``), called around each condition's
+            sample mean when the prior is ``"physics"`` or ``"gmm+physics"``; None otherwise.
     """
 
-    def __init__(self, config: DynamicsPriorConfig, per_condition: bool) -> None:
+    def __init__(self, config: DynamicsPriorConfig, per_condition: bool,
+                 linearise: Callable[[np.ndarray, np.ndarray, int], tuple[np.ndarray, np.ndarray]] | None = None
+                 ) -> None:
+        if config.uses_physics and linearise is None:
+            raise ValueError(f"the dynamics prior {config.prior!r} needs the agent's linearised dynamics")
         self.config = config
         self.per_condition = per_condition
+        self.linearise = linearise
 
     def empty_priors(self, n_conditions: int) -> tuple[DynamicsPrior, ...]:
         return tuple(DynamicsPrior(self.config) for _ in range(n_conditions if self.per_condition else 1))
@@ -191,7 +204,10 @@ class DynamicsFitter:
         ridge, ratio = np.full(M, self.config.regularization), np.full(M, np.nan)
         # One condition at a time: each has its own prior and its own ridge schedule.
         for m, (batch, prior) in enumerate(zip(samples, per_condition)):
-            joint = fit_joint(batch.X, batch.U, prior)
+            physics = None
+            if self.config.uses_physics:  # around the iteration's mean trajectory
+                physics = PhysicsLinearisation(*self.linearise(batch.X.mean(axis=0), batch.U.mean(axis=0), m))
+            joint = fit_joint(batch.X, batch.U, prior, physics=physics)
             if controllers is None:
                 dynamics.append(joint.dynamics(self.config.regularization))
                 continue
@@ -312,7 +328,14 @@ class LocalControllers:
         self.config = config
         self.task = task
         self.n_conditions = task.agent.n_conditions
-        self.fitter = DynamicsFitter(config.dynamics, config.prior_per_condition)
+        linearise = None
+        if config.dynamics.uses_physics:
+            if not isinstance(task.agent, LinearisesDynamics):
+                raise UserError(f"algorithm.local.dynamics.prior = {config.dynamics.prior!r} needs an agent that "
+                                f"linearises its own dynamics (gps.task.LinearisesDynamics); "
+                                f"{type(task.agent).__name__} does not")
+            linearise = task.agent.linearise_dynamics
+        self.fitter = DynamicsFitter(config.dynamics, config.prior_per_condition, linearise)
 
     @property
     def controller_shape(self) -> tuple[int, int, int]:

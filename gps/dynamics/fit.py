@@ -1,4 +1,5 @@
-"""Fit time-varying linear-Gaussian dynamics to sampled trajectories, per time step, with an optional GMM prior."""
+"""Fit time-varying linear-Gaussian dynamics to sampled trajectories, per time step, with an optional GMM
+prior, physics prior (``gps.dynamics.physics_prior``) or both."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
-from gps.dynamics.niw import condition_on_inputs, map_joint_gaussian
+from gps.dynamics.niw import NormalInverseWishart, condition_on_inputs, map_joint_gaussian
+from gps.dynamics.physics_prior import PhysicsLinearisation, check_linearisation, physics_niw_prior, pooled_niw
 from gps.dynamics.prior import DynamicsPrior, check_trajectories, transition_tuples
 
 
@@ -51,22 +53,33 @@ class JointFit:
         return LinearGaussianDynamics(F=F, f=f, cov=cov, x0_mean=self.x0_mean, x0_cov=self.x0_cov)
 
 
-def fit_joint(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None, initial_state_var: float = 1e-6
-              ) -> JointFit:
+def fit_joint(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None, initial_state_var: float = 1e-6,
+              physics: PhysicsLinearisation | None = None) -> JointFit:
     """The NIW MAP joint Gaussian of each step's transitions (see :func:`fit_dynamics`)."""
     X, U = check_trajectories(X, U)
     N, T, dX = X.shape
     tuples = transition_tuples(X, U)
-    if prior is None or prior.config.prior == "none":
+    mixture = prior is not None and prior.config.uses_mixture
+    physical = prior is not None and prior.config.uses_physics
+    if physical and physics is None:
+        raise ValueError(f"the dynamics prior {prior.config.prior!r} needs the agent's linearised dynamics")
+    if not mixture and not physical:
         mean, cov = map_joint_gaussian(tuples, None)
     else:
+        physics_prior = None
+        if physical:  # over all steps at once: its covariances pool the steps
+            model = check_linearisation(physics.F, physics.f, T, dX, U.shape[2])
+            physics_prior = physics_niw_prior(model, tuples, prior.config.physics_strength)
         # Every step is independent: a few at a time, so that their (steps, D, D) arrays stay in cache
         # through the prior's evaluation and the MAP estimate (each a handful of passes over them).
         mean = np.empty(tuples.shape[::2])
         cov = np.empty(tuples.shape[:1] + tuples.shape[2:] * 2)
         for start in range(0, T - 1, _STEPS_PER_CHUNK):
             stop = min(start + _STEPS_PER_CHUNK, T - 1)
-            niw_prior = prior.evaluate(X[:, start:stop + 1], U[:, start:stop + 1])
+            niw_prior = prior.evaluate(X[:, start:stop + 1], U[:, start:stop + 1]) if mixture else None
+            if physics_prior is not None:
+                part = NormalInverseWishart(*(array[start:stop] for array in physics_prior))
+                niw_prior = part if niw_prior is None else pooled_niw(niw_prior, part)
             mean[start:stop], cov[start:stop] = map_joint_gaussian(tuples[start:stop], niw_prior)
     x0 = X[:, 0]
     x0_cov = np.cov(x0, rowvar=False).reshape(dX, dX) if N > 1 else np.zeros((dX, dX))
@@ -75,7 +88,8 @@ def fit_joint(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None, initial
 
 
 def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None, regularization: float = 1e-6,
-                 initial_state_var: float = 1e-6) -> LinearGaussianDynamics:
+                 initial_state_var: float = 1e-6, physics: PhysicsLinearisation | None = None
+                 ) -> LinearGaussianDynamics:
     """Regress x_{t+1} on (x_t, u_t) over the samples at every step, with the NIW MAP posterior.
 
     All T-1 steps are solved at once (batched); entry T-1 of F, f, cov is zero.
@@ -85,11 +99,14 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None, regu
         U: actions, (N, T, dU).
         prior: a fitted DynamicsPrior (evaluated on these samples), or None (or a prior configured
             with ``prior="none"``) for plain regression, which needs N > dX + dU to be well posed.
+            With ``prior="physics"`` or ``"gmm+physics"`` the physics prior is built from ``physics``.
         regularization: added to the (x, u) block of each step's joint covariance.
         initial_state_var: diagonal floor added to the initial-state sample covariance.
+        physics: the agent's linearisation around these samples' mean (F (T, dX, dX+dU), f (T, dX)),
+            needed by the physics priors, ignored by the others.
 
     Returns:
         LinearGaussianDynamics with F (T, dX, dX+dU), f (T, dX), cov (T, dX, dX), x0_mean (dX,),
         x0_cov (dX, dX) (sample covariance of X[:, 0] + initial_state_var · I).
     """
-    return fit_joint(X, U, prior, initial_state_var).dynamics(regularization)
+    return fit_joint(X, U, prior, initial_state_var, physics).dynamics(regularization)

@@ -39,7 +39,12 @@ class DynamicsPriorConfig(MixturePriorConfig):
 
     Args:
         prior: ``"gmm"``, the mixture prior; ``"none"``, plain per-step regression on the current
-            samples (no buffer, no mixture: ``update`` keeps the prior empty, ``evaluate`` gives None).
+            samples (no buffer, no mixture: ``update`` keeps the prior empty, ``evaluate`` gives None);
+            ``"physics"``, the agent's linearised dynamics around the samples' mean as the prior
+            (``gps.dynamics.physics_prior``; no buffer, no mixture, as ``"none"`` here); ``"gmm+physics"``,
+            both priors pooled as two sets of pseudo-observations. The physics ones need an agent that
+            is ``gps.task.LinearisesDynamics``.
+        physics_strength: pseudo-observation count of the physics prior (m = n0 = this).
         max_trajectories: trajectories kept in the buffer (the most recent).
         max_model_spread: a fitted model is refitted with a ten times stronger ridge while it predicts
             more than this multiple of the state spread its own samples show under the controller
@@ -49,11 +54,22 @@ class DynamicsPriorConfig(MixturePriorConfig):
     """
 
     prior: str = "gmm"
+    physics_strength: float = 1.0
     max_trajectories: int = 20
     max_model_spread: float = 5.0
     max_regularization: float = 1e-2
 
-    PRIORS: ClassVar[tuple[str, ...]] = ("gmm", "none")
+    PRIORS: ClassVar[tuple[str, ...]] = ("gmm", "none", "physics", "gmm+physics")
+
+    @property
+    def uses_mixture(self) -> bool:
+        """Whether the prior holds a buffer and a mixture (``"gmm"``, ``"gmm+physics"``)."""
+        return self.prior in ("gmm", "gmm+physics")
+
+    @property
+    def uses_physics(self) -> bool:
+        """Whether the fit needs the agent's linearised dynamics (``"physics"``, ``"gmm+physics"``)."""
+        return self.prior in ("physics", "gmm+physics")
 
     def __post_init__(self) -> None:
         if self.prior not in self.PRIORS:
@@ -61,7 +77,7 @@ class DynamicsPriorConfig(MixturePriorConfig):
                              f"got {self.prior!r}")
         self._check_counts(("max_trajectories",))
         super().__post_init__()
-        for name in ("max_model_spread", "max_regularization"):
+        for name in ("physics_strength", "max_model_spread", "max_regularization"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
                     or not (np.isfinite(value) and value > 0):
@@ -156,10 +172,10 @@ class DynamicsPrior:
             seed: seeds the mixture fit.
 
         Returns:
-            The updated prior (``self``, still empty, when ``config.prior`` is ``"none"``).
+            The updated prior (``self``, still empty, when ``config.prior`` is ``"none"`` or ``"physics"``).
         """
         X, U = check_trajectories(X, U)
-        if self.config.prior == "none":
+        if not self.config.uses_mixture:
             return self
         if self.X is not None:
             if X.shape[1:] != self.X.shape[1:] or U.shape[1:] != self.U.shape[1:]:
@@ -186,9 +202,9 @@ class DynamicsPrior:
 
         Returns:
             (μ0 (T-1, D), Φ (T-1, D, D), m (T-1,), n0 (T-1,)) in data units, D = 2 dX + dU; None when
-            ``config.prior`` is ``"none"`` (plain regression).
+            ``config.prior`` is ``"none"`` or ``"physics"`` (no mixture).
         """
-        if self.config.prior == "none":
+        if not self.config.uses_mixture:
             return None
         if self.mixture is None:
             raise ValueError("the dynamics prior is empty; call update() before evaluate()")
