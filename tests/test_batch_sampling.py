@@ -146,6 +146,24 @@ def test_policies_that_are_not_controllers_roll_out_one_by_one():
     assert_identical([agent.sample(Hold(), m, noises[m]) for m in (0, 1)], batched)
 
 
+def test_camera_agents_keep_their_rendering_path():
+    from agents.camera import CameraConfig
+    from agents.rendering import RenderingUnavailableError
+
+    try:
+        agent = PandaReachAgent(PandaReachConfig(T=5, camera=CameraConfig()))
+    except RenderingUnavailableError as error:
+        pytest.skip(f"no OpenGL backend: {error}")
+    rng = np.random.default_rng(4)
+    controllers = random_controllers(agent, rng, count=2)
+    noises = [agent.make_noise(rng, 2) for _ in controllers]
+    reference, batched = loop_and_batch(agent, controllers, [0, 1], noises, 2)
+    for a, b in zip(reference, batched):
+        np.testing.assert_array_equal(b.X, a.X, strict=True)
+        np.testing.assert_array_equal(b.images, a.images, strict=True)
+        assert b.images.shape == (2, 5, *CameraConfig().image_shape)
+
+
 def test_sample_many_checks_its_inputs():
     agent = PandaReachAgent(PandaReachConfig(T=10))
     controllers = random_controllers(agent, np.random.default_rng(0), count=1)
