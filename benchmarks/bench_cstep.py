@@ -1,8 +1,9 @@
-"""Time the C-step (KL-constrained LQR) for M=4 conditions, T=100, dX=32, dU=7.
+"""Time the C-step (KL-constrained LQR) for M=4 conditions, T=100, dX=32, dU=7, on one BLAS thread.
 
 Prints the median seconds per batched backward pass, per batched backward+forward+KL
 pass, per full solve (cold start at η=1 and warm start from the previous η after the
-step multiplier changed), and the passes per solve.
+step multiplier changed), and the passes per solve. On a real iteration's inputs:
+benchmarks/bench_cstep_dynamics.py.
 
     .venv/bin/python benchmarks/bench_cstep.py
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 if __package__ in (None, ""):  # run as a script: make the repository root importable
     import pathlib, sys
@@ -97,4 +99,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with threadpool_limits(limits=1):  # one thread is fastest for these small matrices on a shared machine
+        main()
