@@ -40,7 +40,8 @@ _PROJECT_ROOT = str(Path(__file__).resolve().parents[1])
 _POOL: dict[str, Any] = {"key": None, "actors": [], "local_cpus": None}
 
 
-def _ray():
+def require_ray():
+    """The ``ray`` module; a UserError naming the extra to install when it is missing."""
     try:
         import ray
     except ModuleNotFoundError:
@@ -50,7 +51,7 @@ def _ray():
 
 def _connect(address: str | None, cpus: int) -> None:
     """Join the configured cluster, or start a loopback one; nothing else is reached."""
-    ray = _ray()
+    ray = require_ray()
     local_cpus = _POOL["local_cpus"]
     if ray.is_initialized():
         if local_cpus is None or cpus <= local_cpus:
@@ -94,7 +95,7 @@ def _pool(task_config: Any, workers: int, address: str | None, threads: int) -> 
     key = (json.dumps(to_mapping(task_config), sort_keys=True), type(task_config).__qualname__, workers, address,
            threads)
     if _POOL["key"] != key:
-        ray = _ray()
+        ray = require_ray()
         for old in _POOL["actors"]:  # their CPUs are the new pool's
             ray.kill(old)
         _POOL["actors"] = []
@@ -107,7 +108,7 @@ def _pool(task_config: Any, workers: int, address: str | None, threads: int) -> 
 def shutdown() -> None:
     """Drop the worker pools and disconnect from Ray (stopping a cluster this process started)."""
     _POOL.update(key=None, actors=[], local_cpus=None)
-    ray = _ray()
+    ray = require_ray()
     if ray.is_initialized():
         ray.shutdown()
 
@@ -153,7 +154,7 @@ def ray_sample(task_config: Any, policies: Sequence[Policy], conditions: Sequenc
         whatever the first failing chunk raised (``SimulationError`` for a blow-up);
         RunError: a worker died.
     """
-    ray = _ray()
+    ray = require_ray()
     noises = [np.asarray(noise, dtype=np.float64) for noise in noises]
     if not noises or any(noise.ndim != 3 or noise.shape[0] == 0 for noise in noises):
         raise ValueError(f"the Ray backend needs at least one rollout (N, T, dU) per entry, got "

@@ -220,6 +220,10 @@ def _build_now(run_dir: Path, config: ExperimentConfig, display: ProgressDisplay
         raise UserError(f"task {config.task_name!r}: episodes of T={task.agent.T} step(s) are too short to "
                         f"run; fitting dynamics needs T >= {MIN_STEPS}")
     _check_devices(config.algorithm, "algorithm")
+    if config.sampling.backend == "ray":  # refused before the run folder is written
+        from gps.ray_sampling import require_ray
+
+        require_ray()
     algorithm = build_algorithm(config.algorithm_name, config.algorithm, task)
     return Run(run_dir=run_dir, config=config, task=task, algorithm=algorithm, display=display)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -228,3 +229,10 @@ def test_a_run_has_the_same_metrics_batched_on_two_threads_and_one_by_one(tmp_pa
     assert records["batch state"].keys() == records["loop state"].keys()
     for key, value in records["loop state"].items():
         np.testing.assert_array_equal(records["batch state"][key], value, strict=True, err_msg=key)
+
+
+def test_the_ray_backend_without_ray_is_refused_before_anything_is_written(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if the 'ray' extra were not installed
+    exp = write_reach_experiment(tmp_path / "exp")
+    assert main(["--quiet", "run", str(exp), "--out", str(tmp_path / "run"), "--set", "sampling.backend=ray"]) == 2
+    assert not (tmp_path / "run").exists()
