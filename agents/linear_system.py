@@ -76,6 +76,18 @@ class PointMassAgent:
     def initial_state(self, condition: int) -> np.ndarray:
         return np.concatenate([np.asarray(self.config.initial_positions[condition], dtype=float), np.zeros(self.dU)])
 
+    def linearise_dynamics(self, X: np.ndarray, U: np.ndarray, condition: int) -> tuple[np.ndarray, np.ndarray]:
+        """The exact dynamics as ``gps.task.LinearisesDynamics``: F_t = [A B], f_t = 0 at every step but
+        the last (zero), wherever the expansion point (the clip of ±force_limit is not modelled).
+
+        Returns:
+            F (T, dX, dX + dU), f (T, dX).
+        """
+        T = np.asarray(X).shape[0]
+        F = np.zeros((T, 2 * self.dU, 3 * self.dU))
+        F[:-1] = np.hstack([self.A, self.B])
+        return F, np.zeros((T, 2 * self.dU))
+
     def sample(self, policy, condition: int, noise: np.ndarray) -> SampleBatch:
         """Roll out ``policy`` for each of the N noise sequences (N, T, dU)."""
         N, T = noise.shape[0], self.T
