@@ -10,9 +10,10 @@ thread), so the samples are bit-identical whatever the backend and the number of
 failure is the one the local backend would raise first: the first failing chunk's.
 
 The cluster: ``sampling.address`` if set, else ``RAY_ADDRESS`` (``ray.init(address=...)``, for a
-cluster that runs already; its nodes need this project installed), else a local cluster of
-as many CPUs as the machine has (at least ``workers × threads``) on the loopback interface (127.0.0.1), without dashboard or usage statistics,
-which puts this checkout on the workers' ``PYTHONPATH``. Ray resolves a loopback node address to
+cluster that runs already; its nodes need this project installed), else a local cluster with as
+many CPUs as the machine has (at least ``workers × threads``) on the loopback interface
+(127.0.0.1), without dashboard or usage statistics, which puts this checkout on the workers'
+``PYTHONPATH``. Ray resolves a loopback node address to
 the machine's outward one, looking its route up; for the local cluster that lookup is switched off
 (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, Ray's single-machine mode), so the node is 127.0.0.1.
 One pool of workers is kept for the life of the process: a call for another task config, worker
@@ -106,7 +107,7 @@ def _pool(task_config: Any, workers: int, address: str | None, threads: int) -> 
 
 
 def shutdown() -> None:
-    """Drop the worker pools and disconnect from Ray (stopping a cluster this process started)."""
+    """Drop the worker pool and disconnect from Ray (stopping a cluster this process started)."""
     _POOL.update(key=None, actors=[], local_cpus=None)
     ray = require_ray()
     if ray.is_initialized():
@@ -160,7 +161,7 @@ def ray_sample(task_config: Any, policies: Sequence[Policy], conditions: Sequenc
         raise ValueError(f"the Ray backend needs at least one rollout (N, T, dU) per entry, got "
                          f"{[noise.shape for noise in noises]}")
     pool = _pool(task_config, workers, address, threads)
-    work = [parts for parts in chunks([noise.shape[0] for noise in noises], workers)]
+    work = chunks([noise.shape[0] for noise in noises], workers)
     futures = []
     for actor, parts in zip(pool, work):
         if not parts:
