@@ -1,11 +1,13 @@
-"""Compiled (numba) time recursions of the LQR backward pass and the forward pass.
+"""Compiled (numba) recursions of the C-step: the LQR backward pass, the forward pass (with the dual
+search's KL) and the deviation problem's arrays.
 
 At dX = 32, dU = 7 one time step of either recursion is two BLAS products of about 40 × 40 matrices and
 a handful of 7 × 7 operations: in numpy each is a call with microseconds of overhead and batched over
 at most a few conditions, so the overhead outweighed the arithmetic (5.5 ms per condition and pass).
 Here each step is the same two BLAS products (``np.dot`` calls dgemm) and loops for the small parts,
 one condition at a time. The arithmetic is that of the numpy recursions they replace (same products,
-same symmetrisations); only rounding differs. ``cache=True`` keeps the compiled code between processes.
+same symmetrisations; Σ = Q_uu⁻¹ from Q_uu's Cholesky factor rather than an LU solve); only rounding
+differs (tests/test_cstep_dynamics_reference.py holds the results to 1e-9). ``cache=True`` keeps the compiled code between processes.
 """
 
 from __future__ import annotations
