@@ -19,7 +19,9 @@ samples) the seeds solved and the median and each seed's env steps.
 Usage:
     python benchmarks/bench_physics_prior.py [--experiment experiments/arm_reach] [--seeds 0-2]
         [--samples 5,2] [--priors gmm,physics,gmm+physics] [--iterations 15] [--jobs 1] [--out DIR]
-        [--no-stop-at-success]
+        [--no-stop-at-success] [--set KEY=VALUE ...]
+
+``--set`` passes further overrides to every run (e.g. ``algorithm.local.dynamics.physics_strength=5``).
 """
 
 from __future__ import annotations
@@ -87,7 +89,8 @@ def run_prior(prior: str, samples: int, seed: int, args: argparse.Namespace, out
     command = gps_command("--quiet", "run", str(args.experiment), "--seed", str(seed), "--out", str(run_dir),
                           "--iterations", str(args.iterations),
                           "--set", f"task.samples_per_condition={samples}",
-                          "--set", f"algorithm.local.dynamics.prior={prior}")
+                          "--set", f"algorithm.local.dynamics.prior={prior}",
+                          *[item for override in args.set for item in ("--set", override)])
     started = time.perf_counter()
     metrics = run_dir / "metrics.jsonl"
     result = PriorRun(prior=prior, samples=samples, seed=seed)
@@ -148,6 +151,8 @@ def main() -> int:
     parser.add_argument("--iterations", type=int, default=15)
     parser.add_argument("--jobs", type=int, default=1, help="runs at a time (each run is single-threaded)")
     parser.add_argument("--out", type=Path, help="folder for the runs (default: a new temporary folder)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a further override for every run (repeatable)")
     parser.add_argument("--no-stop-at-success", dest="stop_at_success", action="store_false",
                         help="run every iteration even after every condition succeeded")
     args = parser.parse_args()
@@ -159,7 +164,8 @@ def main() -> int:
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_physics_prior_"))
     out.mkdir(parents=True, exist_ok=True)
     print(f"{args.experiment}: priors {', '.join(args.priors)}, samples {args.samples}, seeds {args.seeds}, "
-          f"{args.iterations} iterations at most, runs under {out}", flush=True)
+          f"{args.iterations} iterations at most{', ' + ' '.join(args.set) if args.set else ''}, runs under {out}",
+          flush=True)
     print(f"{'prior':>12} {'samples':>7} {'seed':>4} {'exit':>4} {'iters':>5} {'solved@':>7} {'env steps':>9} "
           f"{'worst [m]':>9} {'secs':>6}", flush=True)
     jobs = [(prior, samples, seed) for seed in args.seeds for samples in args.samples for prior in args.priors]
