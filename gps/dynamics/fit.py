@@ -59,8 +59,9 @@ def fit_joint(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None, initial
     X, U = check_trajectories(X, U)
     N, T, dX = X.shape
     tuples = transition_tuples(X, U)
-    mixture = prior is not None and prior.config.uses_mixture
-    physical = prior is not None and prior.config.uses_physics
+    config = getattr(prior, "config", None)  # None: any object with evaluate(X, U), evaluated as it is
+    mixture = prior is not None and (config is None or config.uses_mixture)
+    physical = config is not None and config.uses_physics
     if physical and physics is None:
         raise ValueError(f"the dynamics prior {prior.config.prior!r} needs the agent's linearised dynamics")
     if not mixture and not physical:
@@ -71,11 +72,13 @@ def fit_joint(X: np.ndarray, U: np.ndarray, prior: DynamicsPrior | None, initial
             model = check_linearisation(physics.F, physics.f, T, dX, U.shape[2])
             physics_prior = physics_niw_prior(model, tuples, prior.config.physics_strength)
         # Every step is independent: a few at a time, so that their (steps, D, D) arrays stay in cache
-        # through the prior's evaluation and the MAP estimate (each a handful of passes over them).
+        # through the prior's evaluation and the MAP estimate (each a handful of passes over them). A
+        # prior of another kind is evaluated on all steps at once, as it may not take a part of them.
+        chunk = _STEPS_PER_CHUNK if isinstance(prior, DynamicsPrior) else T - 1
         mean = np.empty(tuples.shape[::2])
         cov = np.empty(tuples.shape[:1] + tuples.shape[2:] * 2)
-        for start in range(0, T - 1, _STEPS_PER_CHUNK):
-            stop = min(start + _STEPS_PER_CHUNK, T - 1)
+        for start in range(0, T - 1, chunk):
+            stop = min(start + chunk, T - 1)
             niw_prior = prior.evaluate(X[:, start:stop + 1], U[:, start:stop + 1]) if mixture else None
             if physics_prior is not None:
                 part = NormalInverseWishart(*(array[start:stop] for array in physics_prior))
