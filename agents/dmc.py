@@ -1,0 +1,429 @@
+"""dm_control suite tasks as GPS agents and tasks: the suite's own physics, initialisation and reward.
+
+A condition is a seed of the suite's initialisation: ``suite.load(domain, task,
+task_kwargs={"random": seed})`` then ``env.reset()`` places the robot and the target, and every
+rollout of the condition starts from exactly that physics state (kept once, restored with MuJoCo's
+``mj_setState`` inside the suite's own reset context). A control step is the suite's own:
+``task.before_step``, ``control_timestep / physics timestep`` physics steps, ``task.after_step`` — so
+a rollout visits exactly the states that ``env.step`` visits with the same (clipped) actions.
+
+State x: ``joint_pos`` (qpos, nq), ``joint_vel`` (qvel, nv), then the suite task's observation
+entries named in the config that are not qpos or qvel already (reacher: ``to_target``, the finger-to-
+target vector in the plane, metres; a function of qpos and the condition's target). Action u: the
+actuators' controls, clipped to the suite's action spec (reacher: [−1, 1], ×0.05 N·m of gear).
+
+The cost is not the suite's reward (reacher's is 1 inside the target and 0 elsewhere, which has no
+useful derivatives) but a smooth quadratic named in the hyperparameter file (``gps.costs``). The
+suite's reward is reported: :meth:`SuiteTask.score_episode` runs a policy through the suite's own
+episode (``env.step`` until its last step, 1000 steps for reacher) and sums its reward, the figure
+published suite results quote. The training horizon T is usually shorter than that episode: beyond
+step T − 1 a policy is asked for its action at step T − 1, i.e. a time-varying linear-Gaussian
+controller keeps the gains of its last step and a global (stationary) policy keeps running.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from agents.errors import SimulationError
+from agents.rendering import select_gl_backend
+from gps.costs import (ActionCost, ActionCostConfig, StateBoundsCost, StateBoundsCostConfig, StateCost,
+                       StateCostConfig, WeightedSumCost)
+from gps.policy import Policy
+from gps.samples import SampleBatch, StateLayout
+from gps.task import CONDITION_SETS, Metric
+
+#: Per domain: the observation entry whose norm is the distance the suite rewards, and the suite's own
+#: success radius read from its model (reacher: reward 1 when the finger is within target radius +
+#: finger radius of the target's centre).
+SUCCESS_DISTANCES = {
+    "reacher": ("to_target", lambda physics: float(physics.named.model.geom_size[["target", "finger"], 0].sum())),
+}
+
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # everything mj_step reads: time, qpos, qvel, act, warm start, ctrl...
+
+
+def _load_suite():
+    """``dm_control.suite``, imported after the GL backend is chosen (dm_control reads it once)."""
+    select_gl_backend()
+    from dm_control import suite
+
+    return suite
+
+
+@dataclass(frozen=True)
+class SuiteAgentConfig:
+    """A dm_control suite task rolled out as a GPS agent.
+
+    Args:
+        domain, task: the suite's names, e.g. ``"reacher"``, ``"hard"``.
+        seeds: one condition per seed of the suite's initialisation (``task_kwargs={"random": seed}``).
+        T: control steps per rollout (the training horizon; the suite's episode may be longer).
+        noise_smoothing: σ of the Gaussian time filter of the exploration noise, steps.
+        observations: the suite task's observation entries appended to the state after qpos and
+            qvel, in order (each flattened).
+        qpos_offsets: per condition, added to the suite's initial qpos (rad), for perturbed repeats
+            of a condition; empty: none.
+    """
+
+    domain: str = "reacher"
+    task: str = "hard"
+    seeds: tuple[int, ...] = tuple(range(8))
+    T: int = 100
+    noise_smoothing: float = 1.0
+    observations: tuple[str, ...] = ("to_target",)
+    qpos_offsets: tuple[tuple[float, ...], ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("domain", "task"):
+            if not isinstance(getattr(self, name), str) or not getattr(self, name):
+                raise ValueError(f"SuiteAgentConfig.{name} must be a non-empty string, got {getattr(self, name)!r}")
+        if not isinstance(self.seeds, tuple) or not self.seeds:
+            raise ValueError(f"seeds must be a non-empty tuple of ints, got {self.seeds!r}")
+        for seed in self.seeds:
+            if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+                raise ValueError(f"seeds must be ints in [0, 2**32), got {seed!r}")
+        if isinstance(self.T, bool) or not isinstance(self.T, int) or self.T < 2:
+            raise ValueError(f"T must be an int >= 2, got {self.T!r}")
+        if not (isinstance(self.noise_smoothing, (int, float)) and 0 <= self.noise_smoothing < math.inf):
+            raise ValueError(f"noise_smoothing must be a finite number >= 0, got {self.noise_smoothing!r}")
+        if len(set(self.observations)) != len(self.observations) or not all(
+                isinstance(name, str) and name for name in self.observations):
+            raise ValueError(f"observations must be distinct non-empty names, got {self.observations!r}")
+        if self.qpos_offsets and len(self.qpos_offsets) != len(self.seeds):
+            raise ValueError(f"qpos_offsets must be empty or one per seed ({len(self.seeds)}), "
+                             f"got {len(self.qpos_offsets)}")
+        for offset in self.qpos_offsets:
+            if not all(math.isfinite(v) for v in offset):
+                raise ValueError(f"qpos_offsets must be finite, got {offset!r}")
+
+
+class SuiteAgent:
+    """Rolls out policies on a dm_control suite task, one suite environment per condition.
+
+    Attributes:
+        config: the agent's configuration.
+        layout: ``joint_pos`` (nq), ``joint_vel`` (nv), then the configured observation entries.
+        dU, T: action dimension (the actuators), steps per rollout.
+        dt: the suite's control timestep, s.
+        n_conditions: number of conditions (seeds).
+        action_low, action_high: the suite's action bounds, (dU,); actions are clipped to them.
+        environments: the suite environment of each condition (its model holds the condition's
+            target); its physics is overwritten by every rollout.
+    Raises:
+        ValueError: an unknown suite task or observation, or a model the adapter cannot represent
+            (actuator activations, or not one actuated hinge/slide joint per action, in order).
+    """
+
+    def __init__(self, config: SuiteAgentConfig) -> None:
+        suite = _load_suite()
+        if (config.domain, config.task) not in suite.ALL_TASKS:
+            raise ValueError(f"dm_control suite has no task {config.domain}-{config.task}")
+        self.config = config
+        self.environments = [suite.load(config.domain, config.task, task_kwargs={"random": seed})
+                             for seed in config.seeds]
+        physics = self.environments[0].physics
+        model = physics.model.ptr
+        if model.na:
+            raise ValueError(f"{config.domain}-{config.task} has actuator activations, which the state omits")
+        if not model.nq == model.nv == model.nu:
+            raise ValueError(f"{config.domain}-{config.task}: the initial controllers need one joint per action "
+                             f"(nq = nv = nu), got nq={model.nq}, nv={model.nv}, nu={model.nu}")
+        dofs = model.jnt_dofadr[model.actuator_trnid[:, 0]]
+        if (model.actuator_trntype != mujoco.mjtTrn.mjTRN_JOINT).any() or (dofs != np.arange(model.nu)).any():
+            raise ValueError(f"{config.domain}-{config.task}: actuator i must drive joint i")
+        spec = self.environments[0].action_spec()
+        self.action_low = np.broadcast_to(np.asarray(spec.minimum, dtype=np.float64), spec.shape).copy()
+        self.action_high = np.broadcast_to(np.asarray(spec.maximum, dtype=np.float64), spec.shape).copy()
+        self.dU = int(model.nu)
+        self.T = config.T
+        self.dt = float(self.environments[0].control_timestep())
+        self._substeps = int(round(self.dt / physics.timestep()))
+        self.n_conditions = len(config.seeds)
+        observed = self.environments[0].task.get_observation(physics)
+        for name in config.observations:
+            if name not in observed:
+                raise ValueError(f"{config.domain}-{config.task} has no observation {name!r}; it has {list(observed)}")
+        self.layout = StateLayout((("joint_pos", int(model.nq)), ("joint_vel", int(model.nv)))
+                                  + tuple((name, int(np.size(observed[name]))) for name in config.observations))
+        self.dX = self.layout.dim
+        self._observed = [(name, self.layout[name]) for name in config.observations]
+        self._starts = [self._start_state(m) for m in range(self.n_conditions)]
+
+    def _start_state(self, condition: int) -> np.ndarray:
+        """The suite's initial physics state of a condition (its qpos offset added), as ``mj_getState``."""
+        env = self.environments[condition]
+        env.reset()
+        physics = env.physics
+        if self.config.qpos_offsets:
+            physics.data.qpos[:] += np.asarray(self.config.qpos_offsets[condition], dtype=np.float64)
+            physics.after_reset()
+        model, data = physics.model.ptr, physics.data.ptr
+        state = np.empty(mujoco.mj_stateSize(model, _STATE))
+        mujoco.mj_getState(model, data, state, _STATE)
+        return state
+
+    def start_episode(self, condition: int):
+        """Put the condition's physics at its initial state, as the suite's ``env.reset()`` leaves it;
+        returns the condition's environment."""
+        self._check_condition(condition)
+        env = self.environments[condition]
+        physics = env.physics
+        with physics.reset_context():  # mj_resetData, then (on exit) the suite's own forward pass
+            mujoco.mj_setState(physics.model.ptr, physics.data.ptr, self._starts[condition], _STATE)
+        return env
+
+    def observe(self, env, x: np.ndarray) -> None:
+        """Write the state of ``env``'s physics into x (dX,)."""
+        physics = env.physics
+        x[self.layout["joint_pos"]] = physics.data.qpos
+        x[self.layout["joint_vel"]] = physics.data.qvel
+        observation = env.task.get_observation(physics)
+        for name, part in self._observed:
+            x[part] = np.ravel(observation[name])
+
+    def initial_state(self, condition: int) -> np.ndarray:
+        """The state x_0 of a condition, (dX,)."""
+        x = np.empty(self.dX)
+        self.observe(self.start_episode(condition), x)
+        return x
+
+    def action_gains(self, condition: int) -> np.ndarray:
+        """Joint acceleration per unit action at the condition's start, (dU,): the actuated joint's
+        row of M⁻¹ (its mass matrix) times the actuator's moment, through MuJoCo's forward dynamics
+        (the change of qacc when action i goes from 0 to its upper bound)."""
+        physics = self.start_episode(condition).physics
+        model = physics.model.ptr
+        data = mujoco.MjData(model)
+        mujoco.mj_setState(model, data, self._starts[condition], _STATE)
+        data.ctrl[:] = 0.0
+        mujoco.mj_forward(model, data)
+        rest = data.qacc.copy()
+        gains = np.empty(self.dU)
+        for i in range(self.dU):  # dU forward passes of a small model
+            data.ctrl[:] = 0.0
+            data.ctrl[i] = self.action_high[i]
+            mujoco.mj_forward(model, data)
+            gains[i] = (data.qacc[i] - rest[i]) / self.action_high[i]
+        return gains
+
+    def apply_action(self, env, u: np.ndarray, out: np.ndarray, condition: int, n: int, t: int) -> None:
+        """One suite control step: clip u (dU,) to the action bounds into ``out`` (dU,) and step.
+
+        Raises:
+            SimulationError: a non-finite action, or the suite's physics reports an invalid state.
+        """
+        from dm_control.rl.control import PhysicsError
+
+        np.clip(u, self.action_low, self.action_high, out=out)
+        if not np.isfinite(out).all():
+            raise SimulationError(f"condition {condition}, sample {n}, step {t}: the policy returned a non-finite action {u}")
+        physics = env.physics
+        try:
+            env.task.before_step(out, physics)
+            physics.step(self._substeps)
+            env.task.after_step(physics)
+        except PhysicsError as error:
+            raise SimulationError(f"condition {condition}, sample {n}, step {t}: simulation blew up ({error})") from None
+
+    def sample(self, policy: Policy, condition: int, noise: np.ndarray) -> SampleBatch:
+        """Roll out N episodes of T steps of ``policy`` from ``condition``.
+
+        Args:
+            policy: anything with ``act(t, x, noise) -> u`` (u: (dU,)).
+            condition: index of the condition.
+            noise: standard-normal, time-smoothed noise, (N, T, dU).
+        Returns:
+            a SampleBatch with X (N, T, dX) (x_t is the state at which u_t is applied), U (N, T, dU)
+            clipped actions, and the noise.
+        Raises:
+            SimulationError: the suite's physics reports an invalid state, or a non-finite action.
+        """
+        self._check_condition(condition)
+        noise = np.asarray(noise, dtype=np.float64)
+        if noise.ndim != 3 or noise.shape[1:] != (self.T, self.dU):
+            raise ValueError(f"noise must be (N, {self.T}, {self.dU}), got {noise.shape}")
+        N = noise.shape[0]
+        X = np.empty((N, self.T, self.dX))
+        U = np.empty((N, self.T, self.dU))
+        for n in range(N):  # the simulator is stateful: rollouts and steps are sequential
+            env = self.start_episode(condition)
+            for t in range(self.T):
+                self.observe(env, X[n, t])
+                self.apply_action(env, policy.act(t, X[n, t], noise[n, t]), U[n, t], condition, n, t)
+        return SampleBatch(X=X, U=U, noise=noise, layout=self.layout)
+
+    def suite_episode(self, policy: Policy, condition: int) -> tuple[float, float, int]:
+        """Run ``policy`` without noise through the suite's own episode from ``condition``.
+
+        A fresh suite environment of the condition's seed is reset (the suite's initialisation, the
+        condition's qpos offset added) and stepped with ``env.step`` until the suite ends the
+        episode; the policy is asked for step min(t, T − 1) (see the module docstring).
+
+        Returns:
+            the suite's return (the sum of its rewards), the reward of its last step, and the number
+            of steps.
+        """
+        self._check_condition(condition)
+        env = _load_suite().load(self.config.domain, self.config.task,
+                                 task_kwargs={"random": self.config.seeds[condition]})
+        step = env.reset()
+        if self.config.qpos_offsets:
+            env.physics.data.qpos[:] += np.asarray(self.config.qpos_offsets[condition], dtype=np.float64)
+            env.physics.after_reset()
+        x, u, zero = np.empty(self.dX), np.empty(self.dU), np.zeros(self.dU)
+        total, t = 0.0, 0
+        while not step.last():  # the suite decides when its episode ends
+            self.observe(env, x)
+            np.clip(policy.act(min(t, self.T - 1), x, zero), self.action_low, self.action_high, out=u)
+            step = env.step(u)
+            total += float(step.reward)
+            t += 1
+        return total, float(step.reward), t
+
+    def _check_condition(self, condition: int) -> None:
+        if not 0 <= condition < self.n_conditions:
+            raise IndexError(f"condition {condition} out of range; the agent has {self.n_conditions}")
+
+
+def _default_state_costs() -> tuple[StateCostConfig, ...]:
+    return (StateCostConfig(slice_name="to_target", target=(0.0, 0.0), l1=1.0, l2=10.0, alpha=1e-4),)
+
+
+@dataclass(frozen=True)
+class SuiteTaskConfig:
+    """A dm_control suite task for GPS: its conditions, a smooth cost and the suite's success test.
+
+    Args:
+        agent: the suite task, its training seeds and the training horizon.
+        test_seeds: held-out seeds for ``gps eval --conditions test``.
+        samples_per_condition: rollouts per condition per iteration.
+        action_weight: w of the action cost 0.5 w Σ_i (u_i / bound_i)² per step.
+        state_costs: the state terms of the cost (``gps.costs.StateCost``), summed.
+        bounds_costs: soft bounds on state slices (``gps.costs.StateBoundsCost``), e.g. to keep a
+            joint off its limit, which the simulator enforces as a constraint the fitted linear
+            models cannot represent.
+        success_radius: a sample succeeds when the norm of the domain's distance observation
+            (``SUCCESS_DISTANCES``) is at most this at the last step, metres; None: the suite's own
+            radius (where its reward is 1).
+    """
+
+    agent: SuiteAgentConfig = field(default_factory=SuiteAgentConfig)
+    test_seeds: tuple[int, ...] = tuple(range(1000, 1016))
+    samples_per_condition: int = 5
+    action_weight: float = 1e-3
+    state_costs: tuple[StateCostConfig, ...] = field(default_factory=_default_state_costs)
+    bounds_costs: tuple[StateBoundsCostConfig, ...] = ()
+    success_radius: float | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.samples_per_condition, bool) or not isinstance(self.samples_per_condition, int) \
+                or self.samples_per_condition < 1:
+            raise ValueError(f"samples_per_condition must be an int >= 1, got {self.samples_per_condition!r}")
+        if isinstance(self.action_weight, bool) or not 0 <= self.action_weight < math.inf:
+            raise ValueError(f"action_weight must be a finite number >= 0, got {self.action_weight!r}")
+        if not self.state_costs or not all(isinstance(c, StateCostConfig) for c in self.state_costs):
+            raise ValueError("state_costs must be a non-empty tuple of StateCostConfig")
+        if not all(isinstance(c, StateBoundsCostConfig) for c in self.bounds_costs):
+            raise ValueError("bounds_costs must be a tuple of StateBoundsCostConfig")
+        if self.success_radius is not None and not 0 < self.success_radius < math.inf:
+            raise ValueError(f"success_radius must be a positive number of metres or None, got {self.success_radius!r}")
+        for seed in self.test_seeds:
+            if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+                raise ValueError(f"test_seeds must be ints in [0, 2**32), got {seed!r}")
+        if self.agent.domain not in SUCCESS_DISTANCES:
+            raise ValueError(f"no success test for suite domain {self.agent.domain!r} (known: {list(SUCCESS_DISTANCES)})")
+
+    def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
+              initial_joint_noise: float = 0.0) -> "SuiteTask":
+        """The task on its training seeds, its held-out ``"test"`` seeds or ``"all"``; each repeated
+        ``episodes`` times (condition index = base · episodes + e), repeat e > 0 starting at the
+        suite's initial qpos perturbed by N(0, initial_joint_noise²) rad, drawn from ``seed``."""
+        seeds = {"train": self.agent.seeds, "test": self.test_seeds, "all": self.agent.seeds + self.test_seeds}.get(conditions)
+        if seeds is None:
+            raise ValueError(f"conditions must be one of {CONDITION_SETS}, got {conditions!r}")
+        if not seeds:
+            raise ValueError("the task defines no test seeds")
+        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+            raise ValueError(f"episodes must be at least 1, got {episodes!r}")
+        if not 0 <= initial_joint_noise < math.inf:
+            raise ValueError(f"initial_joint_noise must be finite and non-negative, got {initial_joint_noise}")
+        if episodes == 1 and seeds == self.agent.seeds:
+            return SuiteTask(self)
+        offsets = ()
+        if episodes > 1:
+            nq = _load_suite().load(self.agent.domain, self.agent.task).physics.model.nq
+            rng = np.random.default_rng(seed)
+            offsets = []
+            for _ in seeds:  # draws in condition order: the same seed gives the same starts
+                offsets.append((0.0,) * nq)
+                offsets += [tuple((initial_joint_noise * rng.standard_normal(nq)).tolist()) for _ in range(episodes - 1)]
+        agent = dataclasses.replace(self.agent, seeds=tuple(s for s in seeds for _ in range(episodes)),
+                                    qpos_offsets=tuple(offsets))
+        return SuiteTask(dataclasses.replace(self, agent=agent))
+
+
+class SuiteTask:
+    """The task protocol (``gps.task.Task``) for a suite task; it scores the suite's own episodes
+    (``gps.task.ScoresEpisodes``).
+
+    Attributes (besides the protocol's):
+        success_radius: the success test's radius, metres.
+    """
+
+    image_shape = None  # no camera
+
+    def __init__(self, config: SuiteTaskConfig) -> None:
+        self.config = config
+        self.agent = SuiteAgent(config.agent)
+        self.layout = self.agent.layout
+        self.samples_per_condition = config.samples_per_condition
+        self.noise_smoothing = config.agent.noise_smoothing
+        self._distance, suite_radius = SUCCESS_DISTANCES[config.agent.domain]
+        self.success_radius = (suite_radius(self.agent.environments[0].physics) if config.success_radius is None
+                               else config.success_radius)
+        self.success_parameters = {"success_radius": self.success_radius}
+        self.metric_specs = (Metric("final_distance", "final distance", "m", "dist", threshold=self.success_radius,
+                                    log_scale=True),)
+        self.episode_metric_specs = (Metric("suite_return", "suite return", "", "return"),
+                                     Metric("suite_final_reward", "suite reward at the episode's last step", "",
+                                            "last reward"))
+        bounds = np.maximum(np.abs(self.agent.action_low), np.abs(self.agent.action_high))
+        weights = tuple(float(w) for w in config.action_weight / bounds**2)
+        self.cost = WeightedSumCost(terms=((ActionCost(ActionCostConfig(weights=weights)), 1.0),)
+                                    + tuple((StateCost(c), 1.0) for c in config.state_costs)
+                                    + tuple((StateBoundsCost(c), 1.0) for c in config.bounds_costs))
+
+    def initial_state(self, condition: int) -> np.ndarray:
+        return self.agent.initial_state(condition)
+
+    def action_scale(self) -> np.ndarray:
+        """The largest |action| the suite allows per dimension, (dU,)."""
+        return np.maximum(np.abs(self.agent.action_low), np.abs(self.agent.action_high))
+
+    def action_gains(self, condition: int) -> np.ndarray:
+        """Joint acceleration per unit action at the condition's start, (dU,)."""
+        return self.agent.action_gains(condition)
+
+    def final_distances(self, samples: SampleBatch) -> np.ndarray:
+        """The norm of the domain's distance observation at the last step, metres, (N,)."""
+        return np.linalg.norm(samples.state(self._distance)[:, -1], axis=-1)
+
+    def metrics(self, samples: SampleBatch) -> dict[str, np.ndarray]:
+        """``final_distance``: e.g. reacher's finger-to-target distance at the last step, metres, (N,)."""
+        return {"final_distance": self.final_distances(samples)}
+
+    def success(self, samples: SampleBatch) -> np.ndarray:
+        """The last step is where the suite rewards (within ``success_radius``), bool (N,)."""
+        return self.final_distances(samples) <= self.success_radius
+
+    def score_episode(self, policy: Policy, condition: int) -> dict[str, float]:
+        """The suite's own episode from ``condition`` (see :meth:`SuiteAgent.suite_episode`):
+        ``suite_return`` (the sum of its rewards) and ``suite_final_reward``."""
+        total, last, _ = self.agent.suite_episode(policy, condition)
+        return {"suite_return": total, "suite_final_reward": last}
