@@ -9,8 +9,9 @@ iteration sees:
 * the η search: the C-step's ``KLConstrainedLQR.solve`` for the 4 conditions, with the targets, η warm
   start, reference controllers, models and costs that ``TrajOpt.iterate`` hands it.
 
-Prints medians over ``--repeats`` repeats (and the minima), the passes of the search, and the machine's
-core count and load (the machine may be shared: compare medians from one run).
+Prints medians over ``--repeats`` repeats (and the minima, and the median CPU time of the process), the
+passes of the search, and the machine's core count and load (the machine may be shared: compare medians
+from one run).
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/bench_cstep_dynamics.py [--run RUN_DIR] [--repeats 9]
 
@@ -84,15 +85,18 @@ def iteration_inputs(run_dir: Path):
     return algorithm, state, samples, iteration, config.seed, cstep_args, cstep_kwargs, lqr
 
 
-def timed(fn, repeats: int) -> tuple[float, float]:
-    """Median and minimum seconds of ``repeats`` calls of ``fn`` (after one warm-up call)."""
+def timed(fn, repeats: int) -> tuple[float, float, float]:
+    """Median and minimum wall-clock seconds, and median CPU seconds of this process, of ``repeats`` calls
+    of ``fn`` (after one warm-up call). On a shared machine the CPU time is the steadier figure: it leaves
+    out the time the process waited for a core (not the slowdown of sharing caches and cores)."""
     fn()
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times)), float(np.min(times))
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return float(np.median(wall)), float(np.min(wall)), float(np.median(cpu))
 
 
 def main() -> None:
@@ -120,18 +124,19 @@ def report(run_dir: Path, repeats: int) -> None:
 
     result = cstep()
     fit = dynamics()
-    t_dyn, t_dyn_min = timed(dynamics, repeats)
-    t_cstep, t_cstep_min = timed(cstep, repeats)
+    t_dyn, t_dyn_min, t_dyn_cpu = timed(dynamics, repeats)
+    t_cstep, t_cstep_min, t_cstep_cpu = timed(cstep, repeats)
     load = os.getloadavg()
     print(f"run {run_dir}, checkpoint {CHECKPOINT}, iteration {iteration}: {M} conditions, "
           f"T={samples[0].T}, dX={samples[0].X.shape[2]}, dU={samples[0].U.shape[2]}, "
           f"{samples[0].N} samples per condition")
     print(f"cores {os.cpu_count()}, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}, BLAS threads 1, "
           f"{repeats} repeats")
-    print(f"dynamics prior update + fit ({M} conditions): median {t_dyn * 1e3:7.1f} ms  (min {t_dyn_min * 1e3:7.1f} ms)"
-          f"  ridge {fit.regularization.tolist()}")
-    print(f"eta search ({M} conditions):                median {t_cstep * 1e3:7.1f} ms  (min {t_cstep_min * 1e3:7.1f} ms)"
-          f"  batched passes {result.batched_passes}, per condition {result.backward_passes.tolist()}")
+    print(f"dynamics prior update + fit ({M} conditions): median {t_dyn * 1e3:7.1f} ms  (min {t_dyn_min * 1e3:7.1f} ms,"
+          f" CPU median {t_dyn_cpu * 1e3:7.1f} ms)  ridge {fit.regularization.tolist()}")
+    print(f"eta search ({M} conditions):                median {t_cstep * 1e3:7.1f} ms  (min {t_cstep_min * 1e3:7.1f} ms,"
+          f" CPU median {t_cstep_cpu * 1e3:7.1f} ms)  batched passes {result.batched_passes}, per condition "
+          f"{result.backward_passes.tolist()}")
     print(f"  eta {np.array2string(result.eta, precision=4)}, kl {np.array2string(result.kl, precision=4)}")
 
 
