@@ -400,6 +400,17 @@ class MujocoAgent:
         state[self._replayed] = qpos
         return self.render_frames(state[None], condition, height=height, width=width, camera=camera)[0]
 
+    def replay_qpos(self, X: np.ndarray, condition: int) -> np.ndarray:
+        """The ``qpos`` that ``render_frames`` draws for states X (F, dX): (F, nq).
+
+        The ``replayed`` slice gives the first coordinates; any others (an object's free joint) stay
+        at the condition's start. A task whose state locates its objects overrides this.
+        """
+        angles = X[:, self._replayed]
+        qpos = np.repeat(self.starts.qpos[condition][None], X.shape[0], axis=0)
+        qpos[:, :angles.shape[1]] = angles
+        return qpos
+
     def render_frames(self, X: np.ndarray, condition: int, height: int = 240, width: int = 320,
                       camera: str = DEFAULT_CAMERA) -> np.ndarray:
         """Images replaying the joint angles of states X in the condition's scene, for videos.
@@ -430,7 +441,7 @@ class MujocoAgent:
             camera_id(model, camera)  # a clear ValueError before any GL work
             renderer = CameraRenderer(model, CameraConfig(height=key[0], width=key[1], camera=key[2]))
             self._frame_renderers[key] = renderer
-        joint_angles = X[..., self._replayed].reshape(-1, model.nq)
+        joint_angles = self.replay_qpos(X.reshape(-1, self.dX), condition)
         frames = np.empty((joint_angles.shape[0], key[0], key[1], 3), dtype=np.uint8)
         mujoco.mj_resetData(model, data)
         data.mocap_pos[:] = self.starts.mocap_pos[condition]

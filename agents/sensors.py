@@ -130,3 +130,100 @@ class SitePoints:
             jacobian[:, 3 * row:3 * row + 3] = batch.jac(body, site_xpos[:, site], ids)[0]
         # A stack of (rows, nv) @ (nv, 1): per simulation the matrix-vector product of ``read``.
         out[:, n:] = np.matmul(jacobian, qvel[:, :, None])[:, :, 0]
+
+
+class NamedJointState:
+    """Angles (rad) and velocities (rad/s) of named hinge or slide joints, in a model that may also
+    have other coordinates (a free-joint object's pose): x holds only these joints.
+
+    Args:
+        model: the compiled model.
+        joints: names of hinge or slide joints, consecutive in ``qpos`` and in ``qvel``.
+        position, velocity: the names of the two slices.
+    """
+
+    jacobian_rows = 0
+    batch_fields = ()
+
+    def __init__(self, model: mujoco.MjModel, joints: Sequence[str], position: str = "joint_pos",
+                 velocity: str = "joint_vel") -> None:
+        ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name) for name in joints]
+        if not ids or min(ids) < 0:
+            raise ValueError(f"NamedJointState: joints {list(joints)} must be joints of the model")
+        hinge_or_slide = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+        if any(int(model.jnt_type[j]) not in hinge_or_slide for j in ids):
+            raise ValueError(f"NamedJointState: joints {list(joints)} must all be hinge or slide joints")
+        qpos, qvel = [int(model.jnt_qposadr[j]) for j in ids], [int(model.jnt_dofadr[j]) for j in ids]
+        for name, addresses in (("qpos", qpos), ("qvel", qvel)):
+            if addresses != list(range(addresses[0], addresses[0] + len(ids))):
+                raise ValueError(f"NamedJointState: joints {list(joints)} must be consecutive in {name}, "
+                                 f"got addresses {addresses}")
+        self.fields = ((position, len(ids)), (velocity, len(ids)))
+        self._n = len(ids)
+        self._qpos = slice(qpos[0], qpos[0] + len(ids))
+        self._qvel = slice(qvel[0], qvel[0] + len(ids))
+
+    def read(self, model: mujoco.MjModel, data: mujoco.MjData, out: np.ndarray, jacobian: np.ndarray) -> None:
+        out[:self._n] = data.qpos[self._qpos]
+        out[self._n:] = data.qvel[self._qvel]
+
+    def read_batch(self, batch: mujoco.batch.Batch, ids: np.ndarray | None, out: np.ndarray,
+                   jacobian: np.ndarray) -> None:
+        qpos, qvel = batch.bind("qpos")[:, self._qpos], batch.bind("qvel")[:, self._qvel]
+        out[:, :self._n] = qpos if ids is None else qpos[ids]
+        out[:, self._n:] = qvel if ids is None else qvel[ids]
+
+
+class RelativeSitePoints:
+    """World positions of sites relative to another site (m), on any bodies (an arm's tool, a free
+    object, a mocap goal), and their relative velocities (m/s).
+
+    No Jacobian rows: the points depend on the coordinates of both bodies, so a cost on them is a
+    plain cost on their slice of x, not one expanded through the joint angles.
+
+    Args:
+        model: the compiled model.
+        sites: names of P sites, consecutive in the model (one slice of ``site_xpos``).
+        origin: the site the points are measured from.
+        points, velocities: the names of the two slices, 3P each (stacked xyz).
+    """
+
+    jacobian_rows = 0
+    batch_fields = ("site_xpos",)
+
+    def __init__(self, model: mujoco.MjModel, sites: Sequence[str], origin: str, points: str,
+                 velocities: str) -> None:
+        ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name) for name in (*sites, origin)]
+        if not sites or min(ids) < 0:
+            raise ValueError(f"RelativeSitePoints: sites {list(sites)} and origin {origin!r} must be sites of the model")
+        ids, origin_id = ids[:-1], ids[-1]
+        if ids != list(range(ids[0], ids[0] + len(ids))):
+            raise ValueError(f"RelativeSitePoints: the sites {list(sites)} must be consecutive in the model, got ids {ids}")
+        self.fields = ((points, 3 * len(ids)), (velocities, 3 * len(ids)))
+        self._n = 3 * len(ids)
+        self._site_ids = tuple(ids) + (origin_id,)  # the origin's Jacobian comes last
+        self._site_bodies = tuple(int(model.site_bodyid[site]) for site in self._site_ids)
+        self._rows = slice(ids[0], ids[0] + len(ids))
+        self._origin = origin_id
+        self._jacobian = np.empty((self._n + 3, model.nv))  # the sites' then the origin's rows
+
+    def read(self, model: mujoco.MjModel, data: mujoco.MjData, out: np.ndarray, jacobian: np.ndarray) -> None:
+        n, J = self._n, self._jacobian
+        np.subtract(data.site_xpos[self._rows], data.site_xpos[self._origin], out=out[:n].reshape(-1, 3))
+        for row, site in enumerate(self._site_ids):
+            mujoco.mj_jacSite(model, data, J[3 * row:3 * row + 3], None, site)
+        relative = (J[:n].reshape(-1, 3, model.nv) - J[n:]).reshape(n, model.nv)
+        np.matmul(relative, data.qvel, out=out[n:])
+
+    def read_batch(self, batch: mujoco.batch.Batch, ids: np.ndarray | None, out: np.ndarray,
+                   jacobian: np.ndarray) -> None:
+        n = self._n
+        site_xpos, qvel = batch.bind("site_xpos"), batch.bind("qvel")
+        if ids is not None:
+            site_xpos, qvel = site_xpos[ids], qvel[ids]
+        out[:, :n] = (site_xpos[:, self._rows] - site_xpos[:, self._origin, None]).reshape(-1, n)
+        # mj_jacSite is mj_jac at the site's position on its body, as in SitePoints.read_batch.
+        J = np.stack([batch.jac(body, site_xpos[:, site], ids)[0]
+                      for site, body in zip(self._site_ids, self._site_bodies)], axis=1)  # (m, P + 1, 3, nv)
+        relative = (J[:, :-1] - J[:, -1:]).reshape(J.shape[0], n, -1)
+        out[:, n:] = np.matmul(relative, qvel[:, :, None])[:, :, 0]

@@ -1,0 +1,340 @@
+"""The Panda block-pushing task: push a block across a table to a goal with a rod held in the hand.
+
+A pusher (a capsule, 1 cm in radius, its tip's sphere 17 cm out of the flange) replaces the fingers,
+along the hand's axis. The block is a 5 cm cube of 0.4 kg on a free joint, standing on a fixed table;
+block, table and pusher slide with friction 0.4 (MuJoCo takes the larger of a pair's two). The goal
+is a mocap body (a flat green disc on the table, as wide as the success radius) that nothing touches.
+A condition is an initial arm configuration (at rest, the pusher vertical, its tip at the block's
+centre height 3 cm behind the block, on the far side from the goal), the block's start (x, y) and the
+goal's (x, y) on the table.
+
+State x (dX = 32): joint angles (7, rad), joint velocities (7, rad/s), the pusher's tip minus the
+block's centre (3, m, world frame) and its velocity (3, m/s), the block's centre and the centre of
+its +x face minus the goal (6, m; the second point gives the block's yaw) and their velocities (6,
+m/s). The block's own coordinates (its free joint's 7 of qpos, 6 of qvel) are not in x: the
+fitted dynamics see the block only through its points. Action u (dU = 7): joint torques (N·m) on top
+of gravity compensation, clipped to the URDF's limits.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from agents.panda.agent import PandaAgentConfig
+from agents.panda.conditions import READY_QPOS
+from agents.panda.model import ARM_JOINTS, TOOL_FRAME, build_panda_spec, urdf_torque_limits
+from agents.panda.task import PandaTask, build_task, check_task_config
+from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
+from agents.sensors import NamedJointState, RelativeSitePoints
+from gps.costs import ActionCost, ActionCostConfig, StateCost, StateCostConfig, WeightedSumCost
+from gps.samples import SampleBatch
+from gps.task import Metric
+
+PUSHER_RADIUS = 0.01  # metres
+PUSHER_START = 0.06  # where the pusher leaves the hand, along the hand's z axis from the flange, metres
+PUSHER_TIP = 0.17  # the centre of the pusher's spherical tip, along the hand's z axis, metres
+#: The points the initial pose's inverse kinematics places: the tip, and a point 8 cm up the axis.
+PUSHER_POINTS = (("pusher_tip", (0.0, 0.0, PUSHER_TIP)), ("pusher_upper", (0.0, 0.0, PUSHER_TIP - 0.08)))
+BLOCK_HALF = 0.025  # half the block's edge, metres
+BLOCK_MASS = 0.4  # kg
+FRICTION = 0.4  # sliding friction of the pusher, the block and the table
+TABLE_TOP = 0.2  # height of the table's surface, metres
+BLOCK_Z = TABLE_TOP + BLOCK_HALF  # the block's centre at rest on the table, metres
+#: The pusher tip's gap to the block's face at the start, metres.
+STANDOFF = 0.03
+GOAL_BODY = "goal"
+BLOCK_BODY = "block"
+#: The block's tracked sites in its own frame: its centre, and the centre of its +x face.
+BLOCK_SITES = (("block_centre", (0.0, 0.0, 0.0)), ("block_face", (BLOCK_HALF, 0.0, 0.0)))
+
+
+@dataclass(frozen=True)
+class PushCondition:
+    """One condition: the arm's joint angles at t = 0 (rad, at rest), the block's start (x, y) and the
+    goal's (x, y) on the table (m); the block starts unrotated."""
+
+    initial_qpos: tuple[float, ...]
+    block: tuple[float, float]
+    goal: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        for name, size in (("initial_qpos", 7), ("block", 2), ("goal", 2)):
+            value = tuple(float(v) for v in getattr(self, name))
+            if len(value) != size or not all(math.isfinite(v) for v in value):
+                raise ValueError(f"PushCondition.{name} must be {size} finite numbers, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, value)
+
+    @property
+    def goal_position(self) -> np.ndarray:
+        """Where the block's centre should end, world, (3,), metres."""
+        return np.array([self.goal[0], self.goal[1], BLOCK_Z])
+
+    @property
+    def qpos(self) -> np.ndarray:
+        """The whole model's qpos at t = 0: the arm's 7 angles, then the block's free joint (x, y, z, quaternion), (14,)."""
+        return np.array([*self.initial_qpos, self.block[0], self.block[1], BLOCK_Z, 1.0, 0.0, 0.0, 0.0])
+
+
+def push_conditions(blocks, goals) -> tuple[PushCondition, ...]:
+    """Conditions whose arm starts at rest with the pusher vertical, its tip at the block centre's height,
+    ``STANDOFF`` behind the block's face on the line from the goal through the block.
+
+    Args:
+        blocks, goals: (x, y) of each block start and its goal on the table, metres.
+    The joint angles come from damped least squares on the pusher's two points from Franka's ready
+    pose (pinocchio), solved once per process for each set of blocks and goals.
+    """
+    return _push_conditions(tuple(tuple(float(v) for v in b) for b in blocks),
+                            tuple(tuple(float(v) for v in g) for g in goals))
+
+
+@functools.cache
+def _push_conditions(blocks: tuple, goals: tuple) -> tuple[PushCondition, ...]:
+    from agents.panda.kinematics import PandaKinematics
+
+    if len(blocks) != len(goals):
+        raise ValueError(f"push_conditions: {len(blocks)} blocks but {len(goals)} goals")
+    kinematics = PandaKinematics(PUSHER_POINTS)
+    conditions = []
+    for block, goal in zip(blocks, goals):
+        direction = np.subtract(goal, block)
+        if np.linalg.norm(direction) < 1e-6:
+            raise ValueError(f"push_conditions: the goal {goal} is where the block {block} starts")
+        direction /= np.linalg.norm(direction)
+        # The cube is unrotated: the distance from its centre to its face along ``direction``.
+        reach = BLOCK_HALF / np.abs(direction).max()
+        tip_xy = np.asarray(block) - direction * (reach + PUSHER_RADIUS + STANDOFF)
+        tip = np.array([tip_xy[0], tip_xy[1], BLOCK_Z])
+        q, residual = _vertical_pose(kinematics, tip)
+        if residual > 1e-4:
+            raise ValueError(f"push_conditions: no joint angles put the pusher behind block {block} (residual "
+                             f"{residual:.3g} m)")
+        conditions.append(PushCondition(tuple(q.tolist()), tuple(block), tuple(goal)))
+    return tuple(conditions)
+
+
+def _vertical_pose(kinematics, tip: np.ndarray) -> tuple[np.ndarray, float]:
+    """Joint angles (7,) that put the pusher vertical with its tip at ``tip`` (3,), and the residual, m."""
+    goal = np.stack([tip, tip + np.array([0.0, 0.0, 0.08])])
+    q = np.array(READY_QPOS)
+    error = np.full(6, np.inf)
+    for _ in range(200):  # Gauss-Newton with damping; a few dozen steps converge
+        positions, J = kinematics.points_and_jacobian(q)
+        error = (goal - positions).ravel()
+        if np.linalg.norm(error) < 1e-6:
+            break
+        q = np.clip(q + J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(6), error),
+                    kinematics.lower_limits, kinematics.upper_limits)
+    return q, float(np.linalg.norm(error))
+
+
+#: (block start, goal) on the table, metres: 11.7–12.1 cm pushes, away from the robot's base and sideways.
+TRAINING_PUSHES = (((0.45, -0.10), (0.57, -0.10)), ((0.45, 0.10), (0.56, 0.15)),
+                   ((0.55, -0.02), (0.61, -0.12)), ((0.52, 0.05), (0.60, 0.14)))
+TEST_PUSHES = (((0.48, 0.0), (0.60, 0.0)), ((0.42, -0.02), (0.52, -0.09)), ((0.50, -0.14), (0.60, -0.20)),
+               ((0.47, 0.16), (0.58, 0.20)), ((0.55, 0.08), (0.64, 0.02)), ((0.40, 0.05), (0.50, 0.11)))
+
+
+def default_push_conditions() -> tuple[PushCondition, ...]:
+    """The 4 training conditions (``TRAINING_PUSHES``)."""
+    return push_conditions(*zip(*TRAINING_PUSHES))
+
+
+def default_push_test_conditions() -> tuple[PushCondition, ...]:
+    """6 held-out pushes (``TEST_PUSHES``)."""
+    return push_conditions(*zip(*TEST_PUSHES))
+
+
+@dataclass(frozen=True)
+class PandaPushConfig(PandaAgentConfig):
+    """The Panda of the push task (see ``PandaAgentConfig`` for the rest).
+
+    Args:
+        conditions: initial arm configurations, block starts and goals.
+        block_mass: kg.
+        friction: sliding friction of the pusher, the block and the table.
+    """
+
+    conditions: tuple[PushCondition, ...] = field(default_factory=default_push_conditions)
+    block_mass: float = BLOCK_MASS
+    friction: float = FRICTION
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.conditions, tuple) or not self.conditions:
+            raise ValueError(f"PandaPushConfig.conditions must be a non-empty tuple, got {type(self.conditions).__name__}")
+        for i, condition in enumerate(self.conditions):
+            if not isinstance(condition, PushCondition):
+                raise ValueError(f"PandaPushConfig.conditions[{i}] must be a PushCondition, got {type(condition).__name__}")
+        for name in ("block_mass", "friction"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < float("inf"):
+                raise ValueError(f"PandaPushConfig.{name} must be a positive number, got {value!r}")
+        super().__post_init__()
+
+
+def add_pusher_block_and_goal(spec: mujoco.MjSpec, block_mass: float = BLOCK_MASS, friction: float = FRICTION) -> None:
+    """The pusher on the tool frame with its tip site, the table, the block on a free joint with its
+    sites, and the goal: a mocap body with a site at the block centre's height and a visual-only disc."""
+    sliding = [friction, 0.005, 0.0001]
+    tool = spec.frame(TOOL_FRAME)
+    tool.add_geom(name="pusher", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                  size=[PUSHER_RADIUS, (PUSHER_TIP - PUSHER_START) / 2, 0],
+                  pos=[0.0, 0.0, (PUSHER_START + PUSHER_TIP) / 2], mass=0.05, rgba=[0.2, 0.3, 0.8, 1.0],
+                  contype=1, conaffinity=0, friction=sliding)
+    tool.add_site(name=PUSHER_POINTS[0][0], pos=list(PUSHER_POINTS[0][1]), size=[0.005, 0, 0], group=4)
+    world = spec.worldbody
+    world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.35, 0.4, 0.02],
+                   pos=[0.5, 0.0, TABLE_TOP - 0.02], rgba=[0.55, 0.45, 0.35, 1.0], contype=0, conaffinity=1,
+                   friction=sliding)
+    block = world.add_body(name=BLOCK_BODY, pos=[0.5, 0.0, BLOCK_Z])
+    block.add_freejoint(name="block")
+    block.add_geom(name="block", type=mujoco.mjtGeom.mjGEOM_BOX, size=[BLOCK_HALF] * 3, mass=block_mass,
+                   rgba=[0.85, 0.55, 0.1, 1.0], contype=1, conaffinity=1, friction=sliding)
+    for name, pos in BLOCK_SITES:
+        block.add_site(name=name, pos=list(pos), size=[0.004, 0, 0], group=4)
+    goal = world.add_body(name=GOAL_BODY, mocap=True, pos=[0.6, 0.0, BLOCK_Z])
+    goal.add_site(name=GOAL_BODY, size=[0.004, 0, 0], group=4)
+    goal.add_geom(name="goal", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.03, 0.0005, 0],
+                  pos=[0.0, 0.0, -BLOCK_HALF + 0.0006], rgba=[0.1, 0.7, 0.2, 0.5], contype=0, conaffinity=0)
+
+
+class PandaPushAgent(MujocoAgent):
+    """The push scene on the generic MuJoCo rollout. ``torque_limits``: URDF effort limits, N·m, (7,)."""
+
+    def __init__(self, config: PandaPushConfig | None = None) -> None:
+        self.config = config if config is not None else PandaPushConfig()
+        spec = build_panda_spec(self.config.scene(), gripper=False, name="panda_push")
+        add_pusher_block_and_goal(spec, self.config.block_mass, self.config.friction)
+        physics = physics_from_spec(spec)
+        model = physics.model.ptr
+        block_joint = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "block")
+        if (model.nq, model.nv, model.nu, model.jnt_qposadr[block_joint]) != (14, 13, 7, 7):
+            raise RuntimeError(f"the push scene must have nq = 14, nv = 13, nu = 7 with the block's free joint "
+                               f"after the arm's, got {model.nq}, {model.nv}, {model.nu}")
+        sensors = (NamedJointState(model, ARM_JOINTS),
+                   RelativeSitePoints(model, [PUSHER_POINTS[0][0]], BLOCK_SITES[0][0], "pusher_points",
+                                      "pusher_point_vel"),
+                   RelativeSitePoints(model, [name for name, _ in BLOCK_SITES], GOAL_BODY, "block_points",
+                                      "block_point_vel"))
+        conditions = self.config.conditions
+        starts = EpisodeStarts(qpos=np.array([c.qpos for c in conditions]),
+                               mocap_pos=np.array([c.goal_position for c in conditions])[:, None])
+        self.torque_limits = urdf_torque_limits()
+        super().__init__(physics, sensors, starts, self.config.rollout(), self.torque_limits)
+        self._block_points = self.layout["block_points"]
+
+    def replay_qpos(self, X: np.ndarray, condition: int) -> np.ndarray:
+        """The arm's angles and the block where its points put it (upright, at its tracked yaw), (F, 14)."""
+        qpos = super().replay_qpos(X, condition)
+        points = X[:, self._block_points].reshape(-1, 2, 3) + self.starts.mocap_pos[condition, 0]
+        face = points[:, 1] - points[:, 0]
+        yaw = np.arctan2(face[:, 1], face[:, 0])
+        qpos[:, 7:10] = points[:, 0]
+        qpos[:, 10:] = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=1)
+        return qpos
+
+    def condition_info(self, condition: int) -> dict:
+        """JSON-ready description of a condition: ``initial_qpos`` (7, rad), ``block`` and ``goal`` (2, m)."""
+        self._check_condition(condition)
+        c = self.config.conditions[condition]
+        return {"initial_qpos": list(c.initial_qpos), "block": list(c.block), "goal": list(c.goal)}
+
+
+def block_offset(samples: SampleBatch) -> np.ndarray:
+    """The block's centre minus the goal at the last step, (N, 3), metres."""
+    return samples.state("block_points")[:, -1, 0:3]
+
+
+def _pusher_cost() -> StateCostConfig:
+    return StateCostConfig(slice_name="pusher_points", target=(0.0,) * 3, l1=0.5, l2=5.0, alpha=1e-5,
+                           ramp="constant")
+
+
+def _block_cost() -> StateCostConfig:
+    return StateCostConfig(slice_name="block_points", target=(0.0,) * 6, weights=(1.0,) * 3 + (0.0,) * 3,
+                           l1=2.0, l2=20.0, alpha=1e-5, ramp="quadratic", final_weight=10.0)
+
+
+@dataclass(frozen=True)
+class PushTaskConfig:
+    """Push the block to the goal.
+
+    Args:
+        agent: the simulated arm, block and conditions.
+        samples_per_condition: rollouts per condition per iteration.
+        action_weight: joint i's torque weight is ``action_weight / torque_limit_i²`` (1/(N·m)²).
+        pusher_cost: a cost on the ``pusher_points`` slice (the tip minus the block's centre, m): it
+            keeps the tip at the block (it cannot reach the centre: the cost's floor is at contact).
+        block_cost: a cost on the ``block_points`` slice (the block's points minus the goal, m; the
+            default weighs the centre only), heavier and ramped up to the end.
+        joint_velocity_weight: w of 0.5 w Σ_i q̇_i² per step ((rad/s)⁻²); 0 turns it off. The pusher's
+            point fixes 3 of the arm's 7 degrees of freedom; this damps the others.
+        test_conditions: held-out pushes for ``gps eval``.
+        success_distance: a sample succeeds when the block's centre ends closer than this to the goal, m.
+    """
+
+    agent: PandaPushConfig = field(default_factory=PandaPushConfig)
+    samples_per_condition: int = 5
+    action_weight: float = 1.0
+    pusher_cost: StateCostConfig = field(default_factory=_pusher_cost)
+    block_cost: StateCostConfig = field(default_factory=_block_cost)
+    joint_velocity_weight: float = 0.5
+    test_conditions: tuple[PushCondition, ...] = field(default_factory=default_push_test_conditions)
+    success_distance: float = 0.03
+
+    def __post_init__(self) -> None:
+        check_task_config(self, ("action_weight", "joint_velocity_weight"))
+        for name, slice_name, size in (("pusher_cost", "pusher_points", 3), ("block_cost", "block_points", 6)):
+            cost = getattr(self, name)
+            if not isinstance(cost, StateCostConfig) or cost.slice_name != slice_name or len(cost.target) != size:
+                raise ValueError(f"{name} must be a StateCostConfig on the {slice_name!r} slice with {size} targets, "
+                                 f"got {cost!r}")
+
+    def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
+              initial_joint_noise: float = 0.0) -> "PushTask":
+        """The task on its training, held-out (``"test"``) or ``"all"`` conditions (see ``build_task``)."""
+        return build_task(self, PushTask, conditions, episodes, seed, initial_joint_noise)
+
+
+class PushTask(PandaTask):
+    """The task protocol (``gps.task.Task``) for block pushing; it plots the block's paths and renders videos."""
+
+    path_label = "block centre"
+
+    def __init__(self, config: PushTaskConfig) -> None:
+        super().__init__(config, PandaPushAgent(config.agent))
+        self.metric_specs = (
+            Metric("block_distance", "final distance of the block's centre to the goal", "m", "block",
+                   threshold=config.success_distance, log_scale=True),
+            Metric("pusher_distance", "final distance of the pusher's tip to the block's centre", "m", "pusher"),
+        )
+        weights = tuple(float(w) for w in config.action_weight / self.agent.torque_limits**2)
+        terms = [(ActionCost(ActionCostConfig(weights=weights)), 1.0), (StateCost(config.pusher_cost), 1.0),
+                 (StateCost(config.block_cost), 1.0)]
+        if config.joint_velocity_weight > 0:
+            terms.append((StateCost(StateCostConfig(slice_name="joint_vel", target=(0.0,) * 7, l1=0.0,
+                                                    l2=config.joint_velocity_weight)), 1.0))
+        self.cost = WeightedSumCost(terms=tuple(terms))
+
+    def metrics(self, samples: SampleBatch) -> dict[str, np.ndarray]:
+        """At the last step: ``block_distance`` from the block's centre to the goal and ``pusher_distance``
+        from the pusher's tip to the block's centre, metres, (N,)."""
+        return {"block_distance": np.linalg.norm(block_offset(samples), axis=1),
+                "pusher_distance": np.linalg.norm(samples.state("pusher_points")[:, -1], axis=1)}
+
+    def success(self, samples: SampleBatch) -> np.ndarray:
+        """The block's centre ends within ``success_distance`` of the goal, bool (N,)."""
+        return np.linalg.norm(block_offset(samples), axis=1) < self.config.success_distance
+
+    def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
+        """World positions of the block's centre, (N, T, 3), metres."""
+        return samples.state("block_points")[..., 0:3] + self.plotted_goal(condition)
+
+    def plotted_goal(self, condition: int) -> np.ndarray:
+        """The goal, (3,), metres."""
+        return self.agent.config.conditions[condition].goal_position

@@ -1,0 +1,30 @@
+"""Hyperparameters of push_block: the Panda pushes a 5 cm block across a table to a goal with a rod.
+
+4 training conditions (12 cm pushes, straight ahead, diagonal and sideways; the pusher starting 3 cm
+behind the block at its centre's height), 6 held-out pushes for a policy. The algorithm is
+peg_insert's TrajOpt (arm_reach's with restarts off): the block enters the state only through its
+points, and its contacts with the pusher (it slides, turns, and the pusher slips along its face)
+make the dynamics the fitted models see piecewise and poorly linear.
+
+Cost: the torque cost, a light pusher-to-block term (l1 + l2 on the tip minus the block's centre, the
+same weight at every step) and a heavier block-to-goal term on the block's centre (4 times the
+pusher's weights, ramped quadratically over the horizon and 10 times heavier at the last step).
+"""
+
+from agents.panda.push import PandaPushConfig, PushTaskConfig, default_push_conditions
+from gps.costs import StateCostConfig
+from hyperparams import peg_insert
+
+task = PushTaskConfig(
+    agent=PandaPushConfig(conditions=default_push_conditions(), T=100, control_period=0.05, physics_timestep=0.005,
+                          noise_smoothing=1.5, block_mass=0.4, friction=0.4),
+    samples_per_condition=5,
+    action_weight=1.0,
+    pusher_cost=StateCostConfig(slice_name="pusher_points", target=(0.0,) * 3, l1=0.5, l2=5.0, alpha=1e-5,
+                                ramp="constant"),
+    block_cost=StateCostConfig(slice_name="block_points", target=(0.0,) * 6, weights=(1.0,) * 3 + (0.0,) * 3,
+                               l1=2.0, l2=20.0, alpha=1e-5, ramp="quadratic", final_weight=10.0),
+    joint_velocity_weight=0.5,
+)
+
+algorithms = {"traj_opt": peg_insert.algorithms["traj_opt"]}
