@@ -225,3 +225,20 @@ def test_push_conditions_are_solved_once_per_process():
     with pytest.raises(ValueError, match="is where the block"):
         push_conditions([(0.5, 0.0)], [(0.5, 0.0)])
     assert dataclasses.is_dataclass(first[0])
+
+
+def test_video_frames_show_the_block_where_the_state_puts_it(task):
+    from agents.rendering import RenderingUnavailableError
+
+    agent = task.agent
+    x0 = agent.initial_state(0)
+    moved = x0.copy()
+    moved[agent.layout["block_points"]] -= np.tile([-0.1, 0.0, 0.0], 2)  # the block 10 cm along +x
+    try:
+        frames = agent.render_frames(np.stack([x0, x0, moved]), 0, height=120, width=160)
+    except RenderingUnavailableError as error:
+        pytest.skip(f"no OpenGL backend: {error}")
+    assert frames.shape == (3, 120, 160, 3)
+    np.testing.assert_array_equal(frames[0], frames[1])
+    assert np.abs(frames[2].astype(int) - frames[0]).sum(axis=-1).astype(bool).sum() > 50  # the block moved
+    np.testing.assert_allclose(agent.replay_qpos(moved[None], 0)[0, 7:10], np.r_[0.55, -0.1, BLOCK_Z], atol=1e-9)
