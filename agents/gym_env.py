@@ -42,6 +42,7 @@ ENVIRONMENTS = {
     "gps/PegInsert-v0": "peg_insert",
     "gps/PandaReachVision-v0": "arm_reach_vision",
     "gps/PegInsertVision-v0": "peg_insert_vision",
+    "gps/PushBlock-v0": "push_block",
 }
 
 

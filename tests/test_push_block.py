@@ -242,3 +242,21 @@ def test_video_frames_show_the_block_where_the_state_puts_it(task):
     np.testing.assert_array_equal(frames[0], frames[1])
     assert np.abs(frames[2].astype(int) - frames[0]).sum(axis=-1).astype(bool).sum() > 50  # the block moved
     np.testing.assert_allclose(agent.replay_qpos(moved[None], 0)[0, 7:10], np.r_[0.55, -0.1, BLOCK_Z], atol=1e-9)
+
+
+def test_the_gym_environment_visits_the_gps_rollouts_states_and_earns_minus_its_cost():
+    import gymnasium
+
+    import agents.gym_env  # noqa: F401  (registers the environments)
+    import hyperparams.push_block
+    from tests.test_gym_env import FixedActions
+
+    env = gymnasium.make("gps/PushBlock-v0").unwrapped
+    task = hyperparams.push_block.task.build()
+    agent = task.agent
+    actions = 0.3 * np.random.default_rng(0).uniform(-1.0, 1.0, (agent.T, agent.dU))
+    batch = agent.sample(FixedActions(actions * agent.action_limits), 2, np.zeros((1, agent.T, agent.dU)))
+    env.reset(seed=1, options={"condition": 2})
+    rewards = [env.step(a)[1] for a in actions]
+    np.testing.assert_allclose(env.episode.X, batch.X, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(-np.array(rewards), task.cost.evaluate(batch).l[0], rtol=1e-12, atol=1e-12)
