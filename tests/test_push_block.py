@@ -260,3 +260,22 @@ def test_the_gym_environment_visits_the_gps_rollouts_states_and_earns_minus_its_
     rewards = [env.step(a)[1] for a in actions]
     np.testing.assert_allclose(env.episode.X, batch.X, rtol=0, atol=1e-12)
     np.testing.assert_allclose(-np.array(rewards), task.cost.evaluate(batch).l[0], rtol=1e-12, atol=1e-12)
+
+
+def test_an_interrupted_push_run_resumes_bit_identically(tmp_path):
+    exp = tmp_path / "exp"
+    exp.mkdir()
+    (exp / "experiment.toml").write_text('task = "push_block"\nalgorithm = "traj_opt"\niterations = 2\n'
+                                         '[set]\n"task.samples_per_condition" = 2\n"task.agent.T" = 20\n'
+                                         '"task.agent.block_mass" = 0.3\n')
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    assert main(["--quiet", "run", str(exp), "--out", str(straight)]) == 0
+    assert main(["--quiet", "run", str(exp), "--out", str(resumed), "--iterations", "1"]) == 0
+    assert main(["--quiet", "resume", str(resumed), "--iterations", "2"]) == 0
+
+    def records(run_dir):
+        return [{k: v for k, v in json.loads(line).items() if k != "seconds"}
+                for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+    assert len(records(straight)) == 2 and records(resumed) == records(straight)
+    assert json.loads((resumed / "config.json").read_text())["task"]["agent"]["block_mass"] == 0.3
