@@ -10,8 +10,14 @@ action cost. Training rollouts are T = 100 steps (2 s of the suite's 20 s episod
 to reach); ``gps eval`` reports the suite's return over its whole 1000-step episode.
 
 ``algorithms`` holds ``traj_opt`` (experiments/dmc_reacher_hard, 8 training seeds) and ``mdgps``
-(experiments/dmc_reacher_hard_mdgps: a state MLP over the 16 seeds of ``MDGPS_SEEDS``, tested on
-held-out seeds).
+(experiments/dmc_reacher_hard_mdgps: a state MLP over 48 training seeds, tested on the 32 held-out
+``test_seeds``). One policy must reach any target from any start, a 4-dimensional space of
+conditions: on held-out seeds (seed 0) 16 training seeds gave 50 % success, 32 gave 75 %, 48 give 88 %.
+
+The cost's weights were chosen on experiments/dmc_reacher_hard seed 0: with an action weight of
+0.01–0.1 the local controllers saturate the actions (the clipped actions carry no exploration, and
+the models fitted through them steer poorly) and one condition (a 200° swing of the shoulder) wobbled
+3–4 cm around its target; without the wrist bound it stalled against the wrist's limit.
 """
 
 from agents.dmc import SuiteAgentConfig, SuiteTaskConfig
@@ -30,9 +36,6 @@ from gps.traj_opt.step_size import StepSizeConfig
 
 #: reacher's wrist range, ±160°, rad (the shoulder turns freely).
 WRIST_LIMIT = 2.7925268
-
-#: Training seeds of the MDGPS experiment (its experiment.toml sets them); held-out seeds are the task's test_seeds.
-MDGPS_SEEDS = tuple(range(16))
 
 task = SuiteTaskConfig(
     agent=SuiteAgentConfig(domain="reacher", task="hard", seeds=tuple(range(8)), T=100, noise_smoothing=1.0,
