@@ -122,6 +122,9 @@ class SuiteAgent:
 
     def __init__(self, config: SuiteAgentConfig) -> None:
         suite = _load_suite()
+        from dm_control.rl.control import PhysicsError
+
+        self._physics_error = PhysicsError  # what the suite's physics raises on an invalid state
         if (config.domain, config.task) not in suite.ALL_TASKS:
             raise ValueError(f"dm_control suite has no task {config.domain}-{config.task}")
         self.config = config
@@ -218,8 +221,6 @@ class SuiteAgent:
         Raises:
             SimulationError: a non-finite action, or the suite's physics reports an invalid state.
         """
-        from dm_control.rl.control import PhysicsError
-
         np.clip(u, self.action_low, self.action_high, out=out)
         if not np.isfinite(out).all():
             raise SimulationError(f"condition {condition}, sample {n}, step {t}: the policy returned a non-finite action {u}")
@@ -228,7 +229,7 @@ class SuiteAgent:
             env.task.before_step(out, physics)
             physics.step(self._substeps)
             env.task.after_step(physics)
-        except PhysicsError as error:
+        except self._physics_error as error:
             raise SimulationError(f"condition {condition}, sample {n}, step {t}: simulation blew up ({error})") from None
 
     def sample(self, policy: Policy, condition: int, noise: np.ndarray) -> SampleBatch:

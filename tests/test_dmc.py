@@ -170,3 +170,12 @@ def test_experiment_runs_and_eval_reports_the_suite_return(tmp_path, experiment,
     assert len(record["per_condition"]) == (2 if conditions == "train" else 1)
     for summary in record["per_condition"] + [record["overall"]]:
         assert 0.0 <= summary["mean_suite_return"] <= 1000.0
+
+
+def test_a_non_finite_action_is_a_simulation_error(task):
+    from agents.errors import SimulationError
+
+    actions = np.zeros((task.agent.T, task.agent.dU))
+    actions[3, 1] = np.nan
+    with pytest.raises(SimulationError, match="condition 1, sample 0, step 3: the policy returned a non-finite action"):
+        task.agent.sample(FixedActions(actions), 1, np.zeros((1, task.agent.T, task.agent.dU)))
