@@ -137,6 +137,8 @@ class SuiteAgent:
         if not model.nq == model.nv == model.nu:
             raise ValueError(f"{config.domain}-{config.task}: the initial controllers need one joint per action "
                              f"(nq = nv = nu), got nq={model.nq}, nv={model.nv}, nu={model.nu}")
+        if any(len(offset) != model.nq for offset in config.qpos_offsets):
+            raise ValueError(f"qpos_offsets must each have nq = {model.nq} entries")
         dofs = model.jnt_dofadr[model.actuator_trnid[:, 0]]
         if (model.actuator_trntype != mujoco.mjtTrn.mjTRN_JOINT).any() or (dofs != np.arange(model.nu)).any():
             raise ValueError(f"{config.domain}-{config.task}: actuator i must drive joint i")
