@@ -1,36 +1,47 @@
 """Hyperparameters of peg_insert_vision: MDGPS distils the peg insertion into a visuomotor (image) policy.
 
-The arm, the costs, the 8 training holes and the local controllers are peg_insert_mdgps's; the 8
-held-out holes (``gps eval --conditions test``) are peg_insert's. Every hole stands on the table
-plane (its bottom at z = 0.2 m), so its position in the image of the one fixed camera determines it.
+The arm, the costs, the 8 training holes and the local controllers are peg_insert_mdgps's; each hole
+is trained from two starts (its own and one perturbed, so 16 conditions); the 8 held-out holes
+(``gps eval --conditions test``) are peg_insert's. Every hole stands on the table plane (its bottom
+at z = 0.2 m), so its position in the image of the one fixed camera determines it.
 
 What each part sees: the local controllers (C-step) use the full state — joint angles and velocities
 and the two peg points relative to the hole's bottom, and their velocities. The global policy sees
 ONLY the 48×48 RGB image of the fixed ``workspace`` camera and the joint angles and velocities; the
-hole reaches it only through the image (a conv net with a spatial-softmax layer, whose keypoints
-must find the green blocks around the bore on the brown table). At 48×48 the blocks are a 3–4 pixel
-green patch in every training and held-out condition, and neither the hand nor the peg covers it at
-the start (the peg is upright above the hole and the camera looks down 40° from the front right).
+hole reaches it only through the image. At 48×48 the hole's green blocks are a 3–4 pixel patch, and
+neither the hand nor the peg covers it at the start (the camera looks down 40° from the front right).
 
-The network and S-step are arm_reach_vision's (three 16-channel 3×3 convolutions, the first with
-stride 2, 16 keypoints, a (128, 128) head, batch 64, 1000 gradient steps per iteration on one torch
-thread); the rest of MDGPS is peg_insert_mdgps's.
-Measured (seed 0, 20 iterations, 29 min on a shared 2-core machine, S-step 82 % of it): the noiseless
-policy inserts the peg at all 8 training holes from iteration 14 on; ``gps eval --episodes 3``: 62 %
-of training and 54 % of held-out episodes, most misses from the perturbed starts, on the rim.
+The network is arm_reach_vision's conv net with a spatial-softmax layer (three 16-channel 3×3
+convolutions, the first with stride 2, 16 keypoints, (128, 128) layers), with one change: it first
+estimates the peg points and their velocities relative to the hole (``predicted_state``) from the
+keypoints and the joints, and its head acts on that estimate and the joints only. Trained on the 8
+holes alone, a head on the keypoints tells the training holes apart rather than locating the hole: an
+offline regression of the hole's position from such images misses held-out holes by 3–5 cm, and by
+6 mm once 192 random hole positions are in its training set. So the estimate is also regressed, at
+every S-step, on 2000 scenes with the hole anywhere on the table and the peg above or in it
+(``PegTask.random_scenes``: images and states, no rollouts — the simulated counterpart of the
+labelled pose images with which Levine et al. (2016) pretrain their visual features), after 2000
+steps of pretraining on them at the first S-step.
 """
 
 import dataclasses
 
 from agents.camera import CameraConfig
+from agents.panda.agent import choose_conditions
 from gps.algorithms.global_policy import GlobalPolicyConfig
 from gps.policy_opt.networks import NetworkConfig
 from gps.policy_opt.trainer import SStepConfig
 from hyperparams import peg_insert_mdgps
 
+#: Each hole is trained from two starts: peg_insert_mdgps's, and one with the joints perturbed by
+#: N(0, 0.02²) rad (seeded), as ``gps eval`` perturbs its second and later episodes.
+CONDITIONS = choose_conditions(peg_insert_mdgps.task.agent.conditions, (), "train", episodes=2, seed=1,
+                               initial_joint_noise=0.02)
+
 task = dataclasses.replace(
     peg_insert_mdgps.task,
-    agent=dataclasses.replace(peg_insert_mdgps.task.agent, camera=CameraConfig(height=48, width=48)),
+    agent=dataclasses.replace(peg_insert_mdgps.task.agent, conditions=CONDITIONS,
+                              camera=CameraConfig(height=48, width=48)),
 )
 
 algorithms = {
