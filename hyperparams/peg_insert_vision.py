@@ -16,8 +16,8 @@ convolutions, the first with stride 2, 16 keypoints, (128, 128) layers), with on
 estimates the peg points and their velocities relative to the hole (``predicted_state``) from the
 keypoints and the joints, and its head acts on that estimate and the joints only. Trained on the 8
 holes alone, a head on the keypoints tells the training holes apart rather than locating the hole: an
-offline regression of the hole's position from such images misses held-out holes by 3–5 cm, and by
-6 mm once 192 random hole positions are in its training set. So the estimate is also regressed, at
+offline regression of the hole's position from such images misses held-out holes by 39 mm (median),
+and by 7 mm once 192 random hole positions are in its training set (benchmarks/bench_hole_localisation.py). So the estimate is also regressed, at
 every S-step, on 2000 scenes with the hole anywhere on the table and the peg above or in it
 (``PegTask.random_scenes``: images and states, no rollouts — the simulated counterpart of the
 labelled pose images with which Levine et al. (2016) pretrain their visual features), after 2000
