@@ -44,10 +44,11 @@ def test_the_policy_sees_the_image_and_the_joints_only(vision):
     assert vision.task.agent.camera is not None and vision.task.agent.camera.image_shape == (3, 48, 48)
     train = np.array([c.hole for c in vision.task.agent.conditions])
     test = np.array([c.hole for c in vision.task.test_conditions])
-    # 8 holes, each from its start and from one perturbed start; 8 held-out holes.
-    assert len(train) == 16 and len(np.unique(train, axis=0)) == 8 and len(test) == 8
-    starts = np.array([c.initial_qpos for c in vision.task.agent.conditions])
-    assert 0.0 < np.abs(starts[1::2] - starts[0::2]).max() < 0.1
+    # 8 holes, each from its start and from perturbed ones; 8 held-out holes.
+    per_hole = len(train) // 8
+    assert per_hole >= 2 and len(train) == 8 * per_hole and len(np.unique(train, axis=0)) == 8 and len(test) == 8
+    starts = np.array([c.initial_qpos for c in vision.task.agent.conditions]).reshape(8, per_hole, 7)
+    assert 0.0 < np.abs(starts[:, 1:] - starts[:, :1]).max() < 0.1
     assert np.linalg.norm(test[:, None] - train[None], axis=-1).min() >= 0.03
 
 
