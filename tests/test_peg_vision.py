@@ -151,3 +151,30 @@ def test_a_short_vision_run_trains_and_is_evaluated_on_held_out_holes(vision, tm
     evaluation = json.loads((run_dir / "eval.json").read_text())
     assert evaluation["conditions"] == "test" and len(evaluation["per_condition"]) == 2
     assert 0.0 <= evaluation["overall"]["success_rate"] <= 1.0
+
+
+def test_an_interrupted_vision_run_resumes_bit_identically(vision, tmp_path):
+    """The scenes are drawn again from the run's seed on resume and the estimate is not pretrained
+    again: a run stopped after one iteration and resumed matches the uninterrupted one exactly."""
+    overrides = [f"task.agent.conditions={_peg_conditions_literal(vision.task.agent.conditions[:2])}",
+                 "task.agent.T=10", "task.agent.camera.height=24", "task.agent.camera.width=24",
+                 "task.samples_per_condition=2", "algorithm.policy.sstep.iterations=10",
+                 "algorithm.policy.sstep.batch_size=16", "algorithm.policy.scenes=8",
+                 "algorithm.policy.sstep.pretrain_iterations=3"]
+    sets = [arg for override in overrides for arg in ("--set", override)]
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    try:
+        assert main(["--quiet", "run", str(EXPERIMENT), "--iterations", "3", "--out", str(straight), *sets]) == 0
+    except RenderingUnavailableError as error:
+        pytest.skip(f"no OpenGL backend: {error}")
+    assert main(["--quiet", "run", str(EXPERIMENT), "--iterations", "1", "--out", str(resumed), *sets]) == 0
+    assert main(["--quiet", "resume", str(resumed), "--iterations", "3"]) == 0
+
+    def records(run_dir):
+        return [{k: v for k, v in json.loads(line).items() if k != "seconds"}
+                for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+    assert records(resumed) == records(straight)
+    assert all("policy_prediction_rms" in record for record in records(straight))
+    policy = "checkpoints/iteration_0002/policy.safetensors"
+    assert (straight / policy).read_bytes() == (resumed / policy).read_bytes()
