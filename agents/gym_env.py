@@ -9,9 +9,10 @@ and the same success test.
   the hyperparameter file's policy config names (``observed_state``); for a task with a camera a
   ``Dict`` of ``image`` (uint8 (3, H, W), the image the policy sees) and ``state`` (the camera state).
 * Action: a ∈ [−1, 1]^dU, the torque u = a · torque limits (N·m); a outside the box is clipped.
-* Reward at step t: −l_t(x_t, u_t), the task's cost at that step — ``task.cost`` evaluated on the
-  episode so far, so its final-step terms land on the last step and the rewards of an episode sum
-  to minus the cost GPS assigns the same rollout.
+* Reward at step t: −l_t(x_t, u_t), the task's cost at that step — ``task.cost``'s value
+  (:func:`gps.costs.cost_value`, without the derivatives GPS's C-step needs) on the episode so
+  far, so its final-step terms land on the last step and the rewards of an episode sum to minus
+  the cost GPS assigns the same rollout.
 * Episodes: exactly T steps (``truncated`` at T, never ``terminated``); the last step's ``info``
   holds ``is_success`` (the task's success test) and the task's metrics. The observation a step
   returns is the state after its action; x_0…x_{T−1}, the states the actions were chosen at, are
@@ -34,6 +35,7 @@ from gymnasium import spaces
 from agents.camera import DEFAULT_CAMERA
 from agents.rollout import MujocoAgent
 from gps.algorithms.global_policy import observed_indices
+from gps.costs import cost_value
 from gps.samples import SampleBatch
 
 #: Registered environment ids and the hyperparameter file (``hyperparams/<name>.py``) each is built from.
@@ -182,7 +184,7 @@ class GPSTaskEnv(gymnasium.Env):
         t_steps = self.agent.T
         batch = SampleBatch(X=self._X, U=self._U, noise=np.zeros_like(self._U), layout=self.agent.layout,
                             ee_jacobians=self._jacobians if self.agent.jacobian_rows else None)
-        cost = float(self.task.cost.evaluate(batch).l[0, t])
+        cost = float(cost_value(self.task.cost, batch)[0, t])  # the value alone: no derivatives
         truncated = self._t == t_steps
         info: dict[str, Any] = {}
         if truncated:

@@ -7,7 +7,8 @@ import pytest
 
 from gps.costs import (
     ActionCost, ActionCostConfig, EndEffectorCost, EndEffectorCostConfig, QuadraticCost, StateBoundsCost,
-    StateBoundsCostConfig, StateCost, StateCostConfig, WeightedSumCost, penalty_expansion, ramp_weights,
+    StateBoundsCostConfig, StateCost, StateCostConfig, WeightedSumCost, cost_value, penalty_expansion, penalty_value,
+    ramp_weights,
 )
 from gps.samples import SampleBatch, StateLayout
 
@@ -336,3 +337,56 @@ def test_quadratic_cost_averages_an_exactly_quadratic_cost():
     for Xs, Us in ((X, U), (X2, U2)):
         value, _ = _quadratic_at(q, np.concatenate([Xs, Us], axis=-1))
         np.testing.assert_allclose(value, cost.evaluate(make_batch(Xs, Us)).l, rtol=1e-10, atol=1e-10)
+
+
+# --- the value-only path ---------------------------------------------------------------------------
+
+def _every_cost(rng):
+    """One cost of every kind (every penalty, ramp and the velocity term), and a sum of them all."""
+    action, state, ee = _costs(rng)
+    costs = [action, state, ee,
+             StateCost(StateCostConfig(slice_name="joint_vel", target=(0.1,) * 7, penalty="log", l1=0.4,
+                                       ramp="quadratic", final_weight=3.0)),
+             EndEffectorCost(EndEffectorCostConfig(point_weights=tuple(rng.uniform(0.0, 2.0, size=9)), penalty="log",
+                                                   l1=1.0, ramp="final_only", final_weight=10.0)),
+             StateBoundsCost(StateBoundsCostConfig(slice_name="joint_pos", lower=(-0.5,) * 7, upper=(0.5,) * 7,
+                                                   margin=0.1, weight=4.0))]
+    return costs + [WeightedSumCost(terms=tuple((cost, w) for cost, w in zip(costs, rng.uniform(0.1, 3.0, 6))))]
+
+
+def test_value_equals_the_full_evaluation():
+    """Each cost's ``value`` (and ``cost_value``) is ``evaluate(...).l``, bit for bit."""
+    rng = np.random.default_rng(8)
+    arm = LinearArm(rng)
+    batch = arm.batch(*random_xu(rng, N=3, T=6))
+    for cost in _every_cost(rng):
+        expected = cost.evaluate(batch).l
+        assert cost.value(batch).shape == (3, 6)
+        np.testing.assert_array_equal(cost.value(batch), expected, err_msg=type(cost).__name__)
+        np.testing.assert_array_equal(cost_value(cost, batch), expected)
+
+
+def test_cost_value_of_a_cost_without_value_uses_its_expansion():
+    rng = np.random.default_rng(9)
+    batch = make_batch(*random_xu(rng))
+    action = ActionCost(ActionCostConfig(weights=(2.0,) * DU))
+
+    class ExpansionOnly:  # a user's cost with only the Cost protocol's evaluate
+        def evaluate(self, samples):
+            return action.evaluate(samples)
+
+    np.testing.assert_array_equal(cost_value(ExpansionOnly(), batch), np.sum(batch.U**2, axis=-1))
+    total = WeightedSumCost(terms=((ExpansionOnly(), 0.5), (action, 1.0)))
+    np.testing.assert_array_equal(total.value(batch), total.evaluate(batch).l)
+
+
+def test_value_checks_the_batch_as_evaluate_does():
+    batch = make_batch(*random_xu(np.random.default_rng(0)))
+    with pytest.raises(ValueError, match="ee_jacobians"):
+        EndEffectorCost(EndEffectorCostConfig()).value(batch)
+    with pytest.raises(ValueError, match="dU"):
+        ActionCost(ActionCostConfig(weights=(1.0,) * 3)).value(batch)
+    with pytest.raises(ValueError, match="target"):
+        StateCost(StateCostConfig(slice_name="joint_pos", target=(0.0,) * 3)).value(batch)
+    with pytest.raises(ValueError, match="penalty"):
+        penalty_value("l3", batch.X[..., :3], np.ones(3), 1.0, 1.0, 1.0)

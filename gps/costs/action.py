@@ -37,12 +37,17 @@ class ActionCost:
     def evaluate(self, samples: SampleBatch) -> CostExpansion:
         """Value and derivatives at every (n, t) of ``samples``."""
         N, T, dX, dU = samples.N, samples.T, samples.dX, samples.dU
-        if dU != self._weights.size:
-            raise ValueError(f"weights has {self._weights.size} entries but the samples have dU={dU}")
         w = self._weights
         U = samples.U
         out = _checks.zero_expansion(N, T, dX, dU)
-        out.l[:] = 0.5 * np.einsum("i,nti,nti->nt", w, U, U)
+        out.l[:] = self.value(samples)
         out.lu[:] = w * U
         out.luu[:] = np.diag(w)
         return out
+
+    def value(self, samples: SampleBatch) -> np.ndarray:
+        """The value alone at every (n, t) of ``samples``, (N, T): ``evaluate(samples).l``."""
+        if samples.dU != self._weights.size:
+            raise ValueError(f"weights has {self._weights.size} entries but the samples have dU={samples.dU}")
+        U = samples.U
+        return 0.5 * np.einsum("i,nti,nti->nt", self._weights, U, U)

@@ -78,8 +78,19 @@ class QuadraticCost:
 
 
 class Cost(Protocol):
-    """Anything that evaluates a cost and its expansion on a batch of samples."""
+    """Anything that evaluates a cost and its expansion on a batch of samples.
+
+    A cost may also have ``value(samples) -> (N, T)``, the ``l`` of ``evaluate`` without the
+    derivatives (every cost of this package has one); :func:`cost_value` uses it when it is there.
+    """
 
     def evaluate(self, samples: SampleBatch) -> CostExpansion:
         """Value and derivatives at every (n, t) of ``samples``."""
         ...
+
+
+def cost_value(cost: Cost, samples: SampleBatch) -> np.ndarray:
+    """The cost's value at every (n, t) of ``samples``, (N, T): ``cost.value`` if the cost has one,
+    else ``cost.evaluate(samples).l``."""
+    value = getattr(cost, "value", None)
+    return value(samples) if callable(value) else cost.evaluate(samples).l

@@ -61,11 +61,7 @@ class StateBoundsCost:
     def evaluate(self, samples: SampleBatch) -> CostExpansion:
         """Value and derivatives at every (n, t) of ``samples``."""
         c = self.config
-        sl = _checks.slice_size(samples.layout, c.slice_name, self._low.size, "lower")
-        x = samples.X[..., sl]
-        # Margins wider than half the box overlap; then both sides pull towards the middle.
-        below = np.minimum(x - self._low, 0.0)
-        above = np.maximum(x - self._high, 0.0)
+        sl, below, above = self._beyond(samples)
         excess = below + above  # signed distance beyond the margins, (N, T, d)
         out = _checks.zero_expansion(samples.N, samples.T, samples.dX, samples.dU)
         out.l[:] = 0.5 * c.weight * ((below ** 2) + (above ** 2)).sum(axis=-1)
@@ -74,3 +70,15 @@ class StateBoundsCost:
         index = np.arange(sl.start, sl.stop)
         out.lxx[..., index, index] = active
         return out
+
+    def value(self, samples: SampleBatch) -> np.ndarray:
+        """The value alone at every (n, t) of ``samples``, (N, T): ``evaluate(samples).l``."""
+        _, below, above = self._beyond(samples)
+        return 0.5 * self.config.weight * ((below ** 2) + (above ** 2)).sum(axis=-1)
+
+    def _beyond(self, samples: SampleBatch) -> tuple[slice, np.ndarray, np.ndarray]:
+        """The bounded slice, and how far each entry lies below / above its margin (≤ 0 / ≥ 0), (N, T, d)."""
+        sl = _checks.slice_size(samples.layout, self.config.slice_name, self._low.size, "lower")
+        x = samples.X[..., sl]
+        # Margins wider than half the box overlap; then both sides pull towards the middle.
+        return sl, np.minimum(x - self._low, 0.0), np.maximum(x - self._high, 0.0)

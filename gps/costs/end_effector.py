@@ -8,7 +8,7 @@ import numpy as np
 
 from gps.costs import _checks
 from gps.costs.base import CostExpansion
-from gps.costs.penalty import PENALTIES, penalty_expansion
+from gps.costs.penalty import PENALTIES, penalty_expansion, penalty_value
 from gps.costs.ramps import RAMP_MODES, ramp_weights
 from gps.samples import SampleBatch
 
@@ -76,16 +76,7 @@ class EndEffectorCost:
         c = self.config
         N, T, dX, dU = samples.N, samples.T, samples.dX, samples.dU
         J = samples.ee_jacobians
-        if J is None:
-            raise ValueError("EndEffectorCost needs samples.ee_jacobians; this batch has none")
-        points = samples.layout[POINTS_SLICE]
-        n_points = points.stop - points.start
-        weights = np.ones(n_points) if c.point_weights is None else np.asarray(c.point_weights)
-        _checks.slice_size(samples.layout, POINTS_SLICE, weights.size, "point_weights")
-        joints = _checks.slice_size(samples.layout, JOINTS_SLICE, J.shape[-1], "ee_jacobians' last axis")
-        if J.shape[2] != n_points:
-            raise ValueError(f"ee_jacobians has {J.shape[2]} rows but state slice {POINTS_SLICE!r} has {n_points}")
-
+        points, joints, weights = self._slices(samples)
         d = samples.X[..., points]
         value, grad, hess = penalty_expansion(c.penalty, d, weights, c.l1, c.l2, c.alpha)
         ramp = ramp_weights(c.ramp, T, c.final_weight)
@@ -95,7 +86,7 @@ class EndEffectorCost:
         out.lxx[..., joints, joints] = np.einsum("t,ntpi,ntpr,ntrj->ntij", ramp, J, hess, J, optimize=True)
 
         if c.velocity_weight > 0.0:
-            vel = _checks.slice_size(samples.layout, VELOCITY_SLICE, n_points, f"{POINTS_SLICE!r}")
+            vel = _checks.slice_size(samples.layout, VELOCITY_SLICE, weights.size, f"{POINTS_SLICE!r}")
             v = samples.X[..., vel]
             rw = c.velocity_weight * ramp
             out.l[:] += 0.5 * np.einsum("t,nti,nti->nt", rw, v, v)
@@ -103,3 +94,31 @@ class EndEffectorCost:
             idx = np.arange(vel.start, vel.stop)
             out.lxx[:, :, idx, idx] = rw[None, :, None]
         return out
+
+    def value(self, samples: SampleBatch) -> np.ndarray:
+        """The value alone at every (n, t) of ``samples``, (N, T): ``evaluate(samples).l`` (the same
+        arithmetic; the Jacobians are checked but not used)."""
+        c = self.config
+        points, _, weights = self._slices(samples)
+        ramp = ramp_weights(c.ramp, samples.T, c.final_weight)
+        value = ramp * penalty_value(c.penalty, samples.X[..., points], weights, c.l1, c.l2, c.alpha)
+        if c.velocity_weight > 0.0:
+            vel = _checks.slice_size(samples.layout, VELOCITY_SLICE, weights.size, f"{POINTS_SLICE!r}")
+            v = samples.X[..., vel]
+            value += 0.5 * np.einsum("t,nti,nti->nt", c.velocity_weight * ramp, v, v)
+        return value
+
+    def _slices(self, samples: SampleBatch) -> tuple[slice, slice, np.ndarray]:
+        """The ``ee_points`` and ``joint_pos`` slices and the point weights (3P,), checked against the batch."""
+        c = self.config
+        J = samples.ee_jacobians
+        if J is None:
+            raise ValueError("EndEffectorCost needs samples.ee_jacobians; this batch has none")
+        points = samples.layout[POINTS_SLICE]
+        n_points = points.stop - points.start
+        weights = np.ones(n_points) if c.point_weights is None else np.asarray(c.point_weights)
+        _checks.slice_size(samples.layout, POINTS_SLICE, weights.size, "point_weights")
+        joints = _checks.slice_size(samples.layout, JOINTS_SLICE, J.shape[-1], "ee_jacobians' last axis")
+        if J.shape[2] != n_points:
+            raise ValueError(f"ee_jacobians has {J.shape[2]} rows but state slice {POINTS_SLICE!r} has {n_points}")
+        return points, joints, weights

@@ -29,8 +29,7 @@ def penalty_expansion(kind: str, d: np.ndarray, weights: np.ndarray, l1: float, 
     Returns:
         value (...), gradient (..., k), Hessian (..., k, k).
     """
-    if kind not in PENALTIES:
-        raise ValueError(f"penalty must be one of {list(PENALTIES)}, got {kind!r}")
+    _check_kind(kind)
     k = d.shape[-1]
     wd = weights * d  # ∂s/∂d / 2
     s = np.einsum("...i,...i->...", wd, d)
@@ -50,3 +49,27 @@ def penalty_expansion(kind: str, d: np.ndarray, weights: np.ndarray, l1: float, 
         grad = grad + 2.0 * l1 * wd / q[..., None]
         hess += l1 * (2.0 * W / q[..., None, None] - 4.0 * outer / (q**2)[..., None, None])
     return value, grad, hess
+
+
+def penalty_value(kind: str, d: np.ndarray, weights: np.ndarray, l1: float, l2: float,
+                  alpha: float) -> np.ndarray:
+    """The value of :func:`penalty_expansion` alone (the same arithmetic, without the derivatives).
+
+    Args:
+        as :func:`penalty_expansion`.
+
+    Returns:
+        value (...).
+    """
+    _check_kind(kind)
+    wd = weights * d
+    s = np.einsum("...i,...i->...", wd, d)
+    value = 0.5 * l2 * s
+    if kind == "l2_l1":
+        return value + l1 * np.sqrt(alpha + s)
+    return value + l1 * np.log(alpha + s)
+
+
+def _check_kind(kind: str) -> None:
+    if kind not in PENALTIES:
+        raise ValueError(f"penalty must be one of {list(PENALTIES)}, got {kind!r}")

@@ -8,7 +8,7 @@ import numpy as np
 
 from gps.costs import _checks
 from gps.costs.base import CostExpansion
-from gps.costs.penalty import PENALTIES, penalty_expansion
+from gps.costs.penalty import PENALTIES, penalty_expansion, penalty_value
 from gps.costs.ramps import RAMP_MODES, ramp_weights
 from gps.samples import SampleBatch
 
@@ -77,3 +77,11 @@ class StateCost:
         out.lx[..., sl] = np.einsum("t,nti->nti", ramp, grad)
         out.lxx[..., sl, sl] = np.einsum("t,ntij->ntij", ramp, hess)
         return out
+
+    def value(self, samples: SampleBatch) -> np.ndarray:
+        """The value alone at every (n, t) of ``samples``, (N, T): ``evaluate(samples).l``."""
+        c = self.config
+        sl = _checks.slice_size(samples.layout, c.slice_name, self._target.size, "target")
+        d = samples.X[..., sl] - self._target
+        return ramp_weights(c.ramp, samples.T, c.final_weight) * penalty_value(
+            c.penalty, d, self._weights, c.l1, c.l2, c.alpha)

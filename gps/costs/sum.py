@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from gps.costs import _checks
-from gps.costs.base import Cost, CostExpansion
+from gps.costs.base import Cost, CostExpansion, cost_value
 from gps.samples import SampleBatch
 
 
@@ -37,5 +39,14 @@ class WeightedSumCost:
         total = None
         for cost, weight in self.terms:  # a handful of terms, not samples or steps
             term = cost.evaluate(samples).scaled(weight)
+            total = term if total is None else total + term
+        return total
+
+    def value(self, samples: SampleBatch) -> np.ndarray:
+        """The value alone at every (n, t) of ``samples``, (N, T): ``evaluate(samples).l``, summed in the
+        same order (a term without ``value`` is evaluated in full, see :func:`gps.costs.base.cost_value`)."""
+        total = None
+        for cost, weight in self.terms:
+            term = weight * cost_value(cost, samples)
             total = term if total is None else total + term
         return total
