@@ -313,10 +313,12 @@ def plot(curves: dict[str, list[Evaluation]], path: Path) -> None:
 
     figure, axes = plt.subplots(figsize=(8, 4.5))
     for name, curve in curves.items():
-        if curve:
-            steps = np.maximum([e.env_steps for e in curve], 1)  # the untrained evaluation at 0 on a log axis
-            axes.step(steps, [e.fraction for e in curve], where="post", marker=".", label=LABELS[name])
+        trained = [e for e in curve if e.env_steps > 0]  # the untrained evaluation has no place on a log axis
+        if trained:
+            axes.step([e.env_steps for e in trained], [e.fraction for e in trained], where="post", marker=".",
+                      label=LABELS[name])
     axes.set_xscale("log")
+    axes.set_xlim(left=1e3)
     axes.set_xlabel("env steps (training rollouts)")
     axes.set_ylabel("fraction of conditions within 5 cm")
     axes.set_ylim(-0.03, 1.03)
