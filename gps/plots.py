@@ -9,6 +9,10 @@ import numpy as np
 
 from gps.task import Metric
 
+#: Up to this many conditions, each is drawn in its own colour with its own legend entry; beyond it
+#: (a 100-condition task) they are thin grey lines under one entry, with their mean on top.
+MAX_LEGEND_CONDITIONS = 10
+
 
 def _pyplot():
     import matplotlib
@@ -41,8 +45,13 @@ def plot_curves(records: Sequence[dict], plots_dir: Path, metrics: Sequence[Metr
             continue
         values = np.array([r[key] for r in records], dtype=float)  # (iterations, M)
         fig, ax = plt.subplots(figsize=(6, 4))
-        for m in range(values.shape[1]):
-            ax.plot(iterations, values[:, m], marker="o", label=f"condition {m}")
+        if values.shape[1] <= MAX_LEGEND_CONDITIONS:
+            for m in range(values.shape[1]):
+                ax.plot(iterations, values[:, m], marker="o", label=f"condition {m}")
+        else:
+            lines = ax.plot(iterations, values, color="grey", alpha=0.3, linewidth=0.8)
+            lines[0].set_label(f"{values.shape[1]} conditions")
+            ax.plot(iterations, values.mean(axis=1), color="C0", marker="o", label="mean over conditions")
         policy_key = f"policy_{key}"
         if all(policy_key in r for r in records):
             policy = np.array([r[policy_key] for r in records], dtype=float)
@@ -70,23 +79,31 @@ def plot_task_paths(paths: Sequence[np.ndarray], goals: Sequence[np.ndarray], pl
         label: what the point is, for the title (e.g. ``"end-effector"``).
     """
     plt = _pyplot()
+    from matplotlib.collections import LineCollection
+
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for m, (path, goal) in enumerate(zip(paths, goals)):
-        colour = colours[m % len(colours)]
-        for view, (i, j) in zip(axes, ((0, 1), (0, 2))):
-            for n in range(path.shape[0]):
-                view.plot(path[n, :, i], path[n, :, j], color=colour, alpha=0.6, linewidth=1,
-                          label=f"condition {m}" if n == 0 else None)
-            view.plot(path[:, 0, i], path[:, 0, j], "o", color=colour, markersize=4)
-            view.plot(goal[i], goal[j], "*", color=colour, markersize=14, markeredgecolor="k")
+    labelled = len(paths) <= MAX_LEGEND_CONDITIONS
+    for view, (i, j) in zip(axes, ((0, 1), (0, 2))):
+        # One collection per view: a 100-condition task draws 500 paths without 500 artists.
+        segments = [path[n][:, [i, j]] for path in paths for n in range(path.shape[0])]
+        segment_colours = [colours[m % len(colours)] for m, path in enumerate(paths) for _ in range(path.shape[0])]
+        view.add_collection(LineCollection(segments, colors=segment_colours, alpha=0.6, linewidths=1))
+        starts = np.concatenate([path[:, 0] for path in paths])
+        view.scatter(starts[:, i], starts[:, j], c=[c for c in segment_colours], s=16, zorder=2)
+        for m, goal in enumerate(goals):
+            view.plot(goal[i], goal[j], "*", color=colours[m % len(colours)], markersize=14 if labelled else 8,
+                      markeredgecolor="k", label=f"condition {m}" if labelled else None)
+        view.autoscale_view()
     for view, (xlabel, ylabel) in zip(axes, (("x [m]", "y [m]"), ("x [m]", "z [m]"))):
         view.set_xlabel(xlabel)
         view.set_ylabel(ylabel)
         view.set_aspect("equal", adjustable="datalim")
         view.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(f"{label} paths, iteration {iteration} (o start, * goal)")
+    if labelled:
+        axes[0].legend(fontsize=8)
+    fig.suptitle(f"{label} paths, iteration {iteration} (o start, * goal"
+                 + ("" if labelled else f"; {len(paths)} conditions") + ")")
     fig.tight_layout()
     _save(fig, plots_dir / "paths.png")
     plt.close(fig)

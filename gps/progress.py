@@ -6,11 +6,17 @@ import contextlib
 import sys
 from typing import Iterator, Sequence
 
+import numpy as np
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
 from gps.task import Metric
+
+#: Up to this many conditions the iteration table has a row per condition; beyond it (a
+#: 100-condition task) the costliest few and the mean, min and max over all.
+MAX_TABLE_CONDITIONS = 20
+WORST_CONDITIONS = 5
 
 
 class ProgressDisplay:
@@ -46,24 +52,40 @@ class ProgressDisplay:
 
     def _iteration_table(self, record: dict, metrics: Sequence[Metric]) -> Table:
         seconds = record["seconds"]
+        M = len(record["cost"])
         title = (f"iteration {record['iteration']} · {record['episodes_total']} episodes · "
                  + " ".join(f"{name} {value:.2f}s" for name, value in seconds.items()))
+        if M > MAX_TABLE_CONDITIONS:
+            title += (f"\n{M} conditions: the {WORST_CONDITIONS} costliest, then the mean, min and max "
+                      "over all")
         table = Table(title=title, title_justify="left", show_edge=False, pad_edge=False)
         shown = [m for m in metrics if m.name in record]
         policy = [m for m in shown if f"policy_{m.name}" in record]
-        columns = ["cond", "cost", *(_header(m) for m in shown)]
-        columns += ["success"] if "success_rate" in record else []
-        columns += ["kl/target", "eta", "step", *(f"policy {_header(m)}" for m in policy)]
-        for column in columns:
-            table.add_column(column, justify="right")
-        for m, cost in enumerate(record["cost"]):
-            row = [str(m), f"{cost:.2f}", *(f"{record[metric.name][m]:.4f}" for metric in shown)]
-            if "success_rate" in record:
-                row.append(f"{100 * record['success_rate'][m]:.0f} %")
-            row += [f"{record['kl'][m]:.1f}/{record['kl_target'][m]:.1f}", f"{record['eta'][m]:.2g}",
-                    f"{record['step_mult'][m]:.2g}"]
-            row += [f"{record[f'policy_{metric.name}'][m]:.4f}" for metric in policy]
-            table.add_row(*row)
+        # (header, record key, format of one value); kl/target is two keys in one cell.
+        columns = [("cost", "cost", "{:.2f}"), *((_header(m), m.name, "{:.4f}") for m in shown)]
+        columns += [("success", "success_rate", "{:.0%}")] if "success_rate" in record else []
+        columns += [("kl/target", ("kl", "kl_target"), "{:.1f}/{:.1f}"), ("eta", "eta", "{:.2g}"),
+                    ("step", "step_mult", "{:.2g}")]
+        columns += [(f"policy {_header(m)}", f"policy_{m.name}", "{:.4f}") for m in policy]
+        table.add_column("cond", justify="right")
+        for header, _, _ in columns:
+            table.add_column(header, justify="right")
+        values = {key: np.asarray(record[key], dtype=float) for _, keys, _ in columns
+                  for key in (keys if isinstance(keys, tuple) else (keys,))}
+
+        def cells(pick) -> list[str]:
+            """One row: ``pick`` reduces each key's (M,) values to the one shown."""
+            return [form.format(*(pick(values[k]) for k in (keys if isinstance(keys, tuple) else (keys,))))
+                    .replace("%", " %") for _, keys, form in columns]
+
+        if M <= MAX_TABLE_CONDITIONS:
+            for m in range(M):
+                table.add_row(str(m), *cells(lambda v: v[m]))
+            return table
+        for m in np.argsort(-values["cost"], kind="stable")[:WORST_CONDITIONS]:
+            table.add_row(str(m), *cells(lambda v: v[m]))
+        for name, reduce in (("mean", np.mean), ("min", np.min), ("max", np.max)):
+            table.add_row(name, *cells(reduce))
         return table
 
     def warning(self, text: str) -> None:

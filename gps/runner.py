@@ -144,7 +144,9 @@ class Run:
             if bad is not None:
                 raise RunError(f"iteration {iteration} produced a non-finite {bad!r} (NaN or inf); "
                                "it was not recorded")
+            clock = time.perf_counter()
             self.save_checkpoint(state, iteration)
+            seconds["checkpoint"] = time.perf_counter() - clock
             seconds["total"] = time.perf_counter() - started
             record["seconds"] = {k: round(float(v), 4) for k, v in seconds.items()}
             append_jsonl(self.run_dir / METRICS_FILE, record)

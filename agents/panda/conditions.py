@@ -71,31 +71,52 @@ def default_test_conditions(n: int = 8, seed: int = 1234) -> tuple[ReachConditio
     return random_reach_conditions(n, seed)
 
 
-@functools.cache
-def random_reach_conditions(n: int, seed: int) -> tuple[ReachCondition, ...]:
+def random_reach_conditions(n: int, seed: int, min_separation: float = 0.0,
+                            exclude: tuple[ReachCondition, ...] = ()) -> tuple[ReachCondition, ...]:
     """``n`` conditions: the training initial configurations in turn, each with a random target.
 
     Targets are FK of random goal configurations, kept if 0.3–0.5 m from the
     start TCP, in front of the robot (x > 0.3 m), 0.12–0.5 m above the floor and
-    |y| < 0.4 m. Deterministic given ``seed``.
+    |y| < 0.4 m; a target closer than ``min_separation`` (metres) to the target of one of
+    ``exclude`` is redrawn (held-out targets kept away from the training ones). Deterministic
+    given the arguments; without ``exclude`` the conditions do not depend on ``min_separation``.
     """
+    return _random_reach_conditions(int(n), int(seed), float(min_separation), tuple(exclude))
+
+
+@functools.cache
+def _random_reach_conditions(n: int, seed: int, min_separation: float,
+                             exclude: tuple[ReachCondition, ...]) -> tuple[ReachCondition, ...]:
+    """:func:`random_reach_conditions`, memoised on its arguments made hashable."""
     from agents.panda.kinematics import PandaKinematics
 
     if n <= 0:
         raise ValueError(f"random_reach_conditions: n must be positive, got {n}")
+    if not (math.isfinite(min_separation) and min_separation >= 0):
+        raise ValueError(f"random_reach_conditions: min_separation must be a finite number >= 0, got {min_separation}")
     kinematics = PandaKinematics()
     rng = np.random.default_rng(seed)
     ready = np.array(READY_QPOS)
     scale = np.array([0.8, 1.0, 0.3, 0.6, 0.3, 0.8, 0.0])
+    excluded = np.array([c.target for c in exclude]).reshape(-1, 3)
     conditions: list[ReachCondition] = []
+    attempts = 0
     while len(conditions) < n:
+        attempts += 1
+        if attempts > 10000 * n:
+            raise ValueError(f"random_reach_conditions: could not place {n} targets "
+                             f"(min_separation {min_separation} m too large?)")
         initial = ready + np.array(_TRAINING_OFFSETS[len(conditions) % len(_TRAINING_OFFSETS)][0])
         goal = initial + rng.uniform(-1.0, 1.0, 7) * scale
         if np.any(goal < kinematics.lower_limits) or np.any(goal > kinematics.upper_limits):
             continue
         start, target = kinematics.ee_points(initial)[0], kinematics.ee_points(goal)[0]
-        if 0.3 < np.linalg.norm(target - start) < 0.5 and target[0] > 0.3 and 0.12 < target[2] < 0.5 and abs(target[1]) < 0.4:
-            conditions.append(_condition_from_configurations(kinematics, initial, goal))
+        if not (0.3 < np.linalg.norm(target - start) < 0.5 and target[0] > 0.3 and 0.12 < target[2] < 0.5
+                and abs(target[1]) < 0.4):
+            continue
+        if len(excluded) and np.min(np.linalg.norm(excluded - target, axis=1)) < min_separation:
+            continue
+        conditions.append(_condition_from_configurations(kinematics, initial, goal))
     return tuple(conditions)
 
 

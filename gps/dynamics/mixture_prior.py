@@ -35,6 +35,11 @@ class MixturePriorConfig:
             step costs ~50 ms at T=100, D=71, K=20 (see benchmarks/bench_dynamics.py).
         mixture_tolerance: EM stops when the mean log-likelihood per point improves by less.
         mixture_reg_covar: added to each cluster covariance's diagonal (normalised units).
+        max_points: fit the mixture (normalisation, K and EM) on at most this many points, drawn
+            without replacement from the fit's seed; None: on all. An EM step costs time in
+            proportion to the points, and pooling many conditions' samples (the policy prior of a
+            100-condition task: 50,000 points) gives far more than ``max_clusters`` clusters need.
+            The NIW prior is still evaluated on every step's points.
     """
 
     max_clusters: int = 20
@@ -46,6 +51,7 @@ class MixturePriorConfig:
     mixture_warm_max_iterations: int = 5
     mixture_tolerance: float = 1e-3
     mixture_reg_covar: float = 1e-6
+    max_points: int | None = None
 
     #: integer fields that must be ≥ 1
     _COUNTS: ClassVar[tuple[str, ...]] = ("max_clusters", "min_points_per_cluster", "mixture_max_iterations", "mixture_warm_max_iterations")
@@ -56,6 +62,8 @@ class MixturePriorConfig:
     def __post_init__(self) -> None:
         self._check_counts(self._COUNTS)
         name_of = type(self).__name__
+        if self.max_points is not None:
+            self._check_counts(("max_points",))
         for name, allow_zero in self._REALS:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
@@ -106,8 +114,13 @@ def fit_normalised_mixture(points: np.ndarray, seed: int, previous: NormalisedMi
 
     K = clip(P // min_points_per_cluster, 1, max_clusters). When ``previous`` has the same K, its
     clusters are re-expressed in the new normalisation and EM continues from them for at most
-    ``mixture_warm_max_iterations``; otherwise EM starts from k-means.
+    ``mixture_warm_max_iterations``; otherwise EM starts from k-means. With ``config.max_points``
+    below P, all of this is done on that many points drawn without replacement (from ``seed``; kept
+    in their order), and P is their number.
     """
+    if config.max_points is not None and points.shape[0] > config.max_points:
+        rng = np.random.default_rng([seed, points.shape[0]])
+        points = points[np.sort(rng.choice(points.shape[0], size=config.max_points, replace=False))]
     mean = points.mean(axis=0)
     std = np.maximum(points.std(axis=0), config.std_floor)
     n_clusters = int(np.clip(points.shape[0] // config.min_points_per_cluster, 1, config.max_clusters))

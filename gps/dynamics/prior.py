@@ -217,8 +217,9 @@ class DynamicsPrior:
 
     def to_arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
         """A dict of plain arrays (config included) for np.savez(allow_pickle=False)."""
+        # A field left None (max_points) is not written: read back, it takes its default, None.
         arrays = {f"{prefix}config_{field.name}": np.asarray(getattr(self.config, field.name))
-                  for field in fields(DynamicsPriorConfig)}
+                  for field in fields(DynamicsPriorConfig) if getattr(self.config, field.name) is not None}
         arrays[f"{prefix}is_fitted"] = np.asarray(self.is_fitted)
         if self.is_fitted:
             arrays.update({f"{prefix}X": self.X, f"{prefix}U": self.U, f"{prefix}tuple_mean": self.tuple_mean,
