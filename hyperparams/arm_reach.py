@@ -9,10 +9,12 @@ from agents.panda.conditions import default_reach_conditions
 from agents.panda.reach import PandaReachConfig, ReachTaskConfig
 from gps.algorithms.initial import InitialControllerConfig
 from gps.algorithms.local_controllers import LocalControllerConfig
+from gps.algorithms.pilqr import PILQRConfig, ResidualStepConfig
 from gps.algorithms.traj_opt import TrajOptConfig
 from gps.costs import EndEffectorCostConfig
 from gps.dynamics.prior import DynamicsPriorConfig
 from gps.traj_opt.dual import KLConstrainedLQR
+from gps.traj_opt.path_integral import PathIntegralConfig
 from gps.traj_opt.step_size import StepSizeConfig
 
 CENTRE_POINT_ONLY = (1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -54,3 +56,7 @@ algorithms = {
         ),
     ),
 }
+# PILQR on the same local controllers (experiments/arm_reach_pilqr): the LQR step of TrajOpt plus a
+# PI² correction on the cost the fitted model mispredicts (the reference's residual thresholds).
+algorithms["pilqr"] = PILQRConfig(local=algorithms["traj_opt"].local, pi2=PathIntegralConfig(kl_bound=1.0),
+                                  step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05))

@@ -29,7 +29,9 @@ pegs settled beside the hole, against the blocks' outer face).
 import dataclasses
 
 from agents.panda.peg import PandaPegConfig, PegTaskConfig, default_peg_conditions
+from gps.algorithms.pilqr import PILQRConfig, ResidualStepConfig
 from gps.costs import EndEffectorCostConfig
+from gps.traj_opt.path_integral import PathIntegralConfig
 from hyperparams import arm_reach
 
 task = PegTaskConfig(
@@ -50,4 +52,9 @@ _local = dataclasses.replace(
                                   restart_step_mult=0.5 * _traj_opt.local.step_size.min_step_mult),  # never
 )
 
-algorithms = {"traj_opt": dataclasses.replace(_traj_opt, local=_local)}
+algorithms = {
+    "traj_opt": dataclasses.replace(_traj_opt, local=_local),
+    # experiments/peg_insert_pilqr: the same local controllers, with PILQR's PI² correction on the residual.
+    "pilqr": PILQRConfig(local=_local, pi2=PathIntegralConfig(kl_bound=1.0),
+                         step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05)),
+}

@@ -6,6 +6,9 @@ from gps.algorithms.global_policy import GlobalPolicyConfig
 from gps.algorithms.initial import InitialControllerConfig
 from gps.algorithms.local_controllers import LocalControllerConfig
 from gps.algorithms.mdgps import MDGPSConfig
+from gps.algorithms.pi2 import PI2Config
+from gps.algorithms.pilqr import PILQRConfig
+from gps.algorithms.pilqr_mdgps import PILQRMDGPSConfig
 from gps.algorithms.traj_opt import TrajOptConfig
 from gps.dynamics.prior import DynamicsPriorConfig
 from gps.policy_opt.networks import NetworkConfig
@@ -32,4 +35,7 @@ algorithms = {
     "traj_opt": TrajOptConfig(local=_local),
     "mdgps": MDGPSConfig(local=_local, policy=_policy),
     "badmm": BADMMConfig(local=_local, policy=_policy, inner_iterations=2),
+    "pi2": PI2Config(local=_local),
+    "pilqr": PILQRConfig(local=_local),
+    "pilqr_mdgps": PILQRMDGPSConfig(local=_local, policy=_policy),
 }

@@ -12,7 +12,15 @@ pusher's weights, ramped quadratically over the horizon and 10 times heavier at 
 """
 
 from agents.panda.push import PandaPushConfig, PushTaskConfig, default_push_conditions
+from gps.algorithms.global_policy import GlobalPolicyConfig
+from gps.algorithms.pi2 import PI2Config
+from gps.algorithms.pilqr import PILQRConfig, ResidualStepConfig
+from gps.algorithms.pilqr_mdgps import PILQRMDGPSConfig
 from gps.costs import StateCostConfig
+from gps.policy_opt.linearization import PolicyLinearizationConfig
+from gps.policy_opt.networks import NetworkConfig
+from gps.policy_opt.trainer import SStepConfig
+from gps.traj_opt.path_integral import PathIntegralConfig
 from hyperparams import peg_insert
 
 task = PushTaskConfig(
@@ -27,4 +35,20 @@ task = PushTaskConfig(
     joint_velocity_weight=0.5,
 )
 
-algorithms = {"traj_opt": peg_insert.algorithms["traj_opt"]}
+_traj_opt = peg_insert.algorithms["traj_opt"]
+_local = _traj_opt.local
+_pi2 = PathIntegralConfig(kl_bound=1.0, covariance_damping=2.0, min_covariance_scale=0.5)
+
+algorithms = {
+    "traj_opt": _traj_opt,
+    "pi2": PI2Config(local=_local, pi2=_pi2),
+    "pilqr": PILQRConfig(local=_local, pi2=_pi2, step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05)),
+    "pilqr_mdgps": PILQRMDGPSConfig(
+        local=_local,
+        policy=GlobalPolicyConfig(network=NetworkConfig(kind="mlp", hidden=(128, 128)),
+                                  sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=1500, num_threads=1)),
+        policy_linearization=PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0),
+        pi2=_pi2,
+        step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05),
+    ),
+}

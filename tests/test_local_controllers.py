@@ -75,7 +75,7 @@ def test_every_algorithm_config_nests_it_under_local(point_mass):
 
 
 def test_the_registry_builds_each_algorithm_on_the_layer(point_mass, task):
-    assert set(ALGORITHMS) == {"traj_opt", "mdgps", "badmm"}
+    assert set(ALGORITHMS) == {"traj_opt", "mdgps", "badmm", "pi2", "pilqr", "pilqr_mdgps"}
     for name in ALGORITHMS:
         algorithm = build_algorithm(name, point_mass.algorithms[name], task)
         assert isinstance(algorithm.local, LocalControllers) and algorithm.local.config is algorithm.config.local
@@ -144,10 +144,11 @@ def test_checkpoint_for_another_task_or_prior_layout_is_refused(point_mass, task
         local.from_arrays({**arrays, "local/step_mult": np.ones(3)}, meta)
 
 
-def test_all_three_algorithms_checkpoint_the_local_controllers_alike(point_mass, task, tmp_path):
+def test_every_algorithm_checkpoints_the_local_controllers_alike(point_mass, task, tmp_path):
     """The same local arrays, under the same names, whatever the algorithm; the rest is the algorithm's own."""
     own = {"traj_opt": {"reference_samples"}, "mdgps": {"policy_prior"},
-           "badmm": {"policy_prior", "dual", "policy_weight"}}
+           "badmm": {"policy_prior", "dual", "policy_weight"}, "pi2": set(), "pilqr": set(),
+           "pilqr_mdgps": {"policy_prior"}}
     for name in ALGORITHMS:
         algorithm = build_algorithm(name, point_mass.algorithms[name], task)
         state = algorithm.initial_state()
@@ -161,7 +162,8 @@ def test_all_three_algorithms_checkpoint_the_local_controllers_alike(point_mass,
         assert local_keys == set(algorithm.local.to_arrays(state.local)[0])
         assert {key.split("/")[0] for key in keys - local_keys} == own[name]
         meta = json.loads((folder / "state.json").read_text())
-        assert meta["format"] == 2 and meta["algorithm"] == name and meta["local"]["has_last"]
+        # PI² solves no C-step on a model: it keeps no last models
+        assert meta["format"] == 2 and meta["algorithm"] == name and meta["local"]["has_last"] == (name != "pi2")
         assert_same_local_state(algorithm.load_checkpoint(folder).local, state.local)
 
 

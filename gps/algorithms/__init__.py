@@ -17,6 +17,9 @@ ALGORITHMS = {
     "traj_opt": "gps.algorithms.traj_opt:TrajOpt",
     "mdgps": "gps.algorithms.mdgps:MDGPS",
     "badmm": "gps.algorithms.badmm:BADMM",
+    "pi2": "gps.algorithms.pi2:PI2",
+    "pilqr": "gps.algorithms.pilqr:PILQR",
+    "pilqr_mdgps": "gps.algorithms.pilqr_mdgps:PILQRMDGPS",
 }
 
 

@@ -1,7 +1,7 @@
 """The local-controller layer every algorithm nests: per-condition linear-Gaussian controllers, their
 dynamics models and the KL step they may take.
 
-TrajOpt, MDGPS and BADMM all keep, per condition i of M, a time-varying linear-Gaussian controller
+TrajOpt, MDGPS, BADMM, PI² and PILQR all keep, per condition i of M, a time-varying linear-Gaussian controller
 p_i(u | x) (K: (T, dU, dX)), a GMM dynamics prior, the last C-step's multiplier η_i and a step
 multiplier s_i; each iteration they fit local models to the samples and solve a KL-constrained LQR
 with bound Σ_t KL ≤ base_kl_step · s_i · T against a reference controller. This module holds what
@@ -34,7 +34,7 @@ from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_a
                                        quadratic_costs_from_arrays, quadratic_costs_to_arrays, require)
 from gps.algorithms.initial import InitialControllerConfig, initial_controllers
 from gps.controllers.linear_gaussian import LinearGaussianController
-from gps.costs.base import QuadraticCost
+from gps.costs.base import QuadraticCost, cost_value
 from gps.dynamics.fit import fit_joint
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
 from gps.dynamics.physics_prior import PhysicsLinearisation
@@ -242,22 +242,38 @@ class LocalModels:
         costs: the quadratic cost expansion of each condition's samples.
         sample_cost: (M,) mean total cost of each condition's samples.
         sample_cost_se: (M,) its standard error.
+        step_costs: per condition, the cost of each sample at each step, (N, T) (what PI² weighs).
     """
 
     fit: ModelFit
     costs: tuple[QuadraticCost, ...]
     sample_cost: np.ndarray
     sample_cost_se: np.ndarray
+    step_costs: tuple[np.ndarray, ...] = ()
+
+
+def sample_costs(task: Task, samples: list[SampleBatch], expand: bool = True
+                 ) -> tuple[list[QuadraticCost] | None, list[np.ndarray]]:
+    """Per condition: the quadratic cost expansion and the cost l of each sample at each step, (N, T).
+
+    Args:
+        expand: False skips the derivatives (a model-free update needs the values alone); the
+            expansions are then None.
+    """
+    if not expand:
+        return None, [cost_value(task.cost, batch) for batch in samples]
+    quadratic, per_step = [], []
+    for batch in samples:
+        expansion = task.cost.evaluate(batch)
+        quadratic.append(QuadraticCost.from_expansion(expansion, batch.X, batch.U))
+        per_step.append(expansion.l)
+    return quadratic, per_step
 
 
 def sample_cost_totals(task: Task, samples: list[SampleBatch]) -> tuple[list[QuadraticCost], list[np.ndarray]]:
     """Per condition: the quadratic cost expansion and the total cost of each sample, (N,)."""
-    quadratic, totals = [], []
-    for batch in samples:
-        expansion = task.cost.evaluate(batch)
-        quadratic.append(QuadraticCost.from_expansion(expansion, batch.X, batch.U))
-        totals.append(expansion.l.sum(axis=1))
-    return quadratic, totals
+    quadratic, per_step = sample_costs(task, samples)
+    return quadratic, [l.sum(axis=1) for l in per_step]
 
 
 def standard_errors(totals: Sequence[np.ndarray]) -> np.ndarray:
@@ -367,10 +383,11 @@ class LocalControllers:
         fit = self.fitter.fit(state.priors, samples, seed, iteration, sampled)
         seconds["dynamics"] = time.perf_counter() - started
         started = time.perf_counter()
-        costs, totals = sample_cost_totals(self.task, samples)
+        costs, per_step = sample_costs(self.task, samples)
+        totals = [l.sum(axis=1) for l in per_step]
         seconds["cost"] = time.perf_counter() - started
         return LocalModels(fit=fit, costs=tuple(costs), sample_cost=np.array([float(t.mean()) for t in totals]),
-                           sample_cost_se=standard_errors(totals))
+                           sample_cost_se=standard_errors(totals), step_costs=tuple(per_step))
 
     def kl_targets(self, step_mult: np.ndarray) -> np.ndarray:
         """(M,) the C-step's bounds on Σ_t KL, nats: base_kl_step · step_mult · T."""

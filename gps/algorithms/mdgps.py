@@ -20,14 +20,16 @@ from gps.algorithms.base import IterationReport
 from gps.algorithms.global_policy import (POLICY_FILE, GlobalPolicyAlgorithm, GlobalPolicyConfig,
                                           controller_targets, linearize_global_policy, load_policy_into,
                                           policy_inputs, row_time_steps, stream_seed)
-from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig, LocalControllerState,
+from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig, LocalControllerState, LocalModels,
                                               cost_estimates, model_and_cstep_metrics)
+from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.dynamics.mixture_prior import NormalisedMixture
 from gps.policy_opt.linearization import PolicyLinearizationConfig
 from gps.policy_opt.policy import GlobalPolicy
 from gps.policy_opt.trainer import PolicyTrainer
 from gps.samples import SampleBatch
 from gps.traj_opt.batch import ControllerBatch
+from gps.traj_opt.dual import TrajOptResult
 from gps.traj_opt.kl import trajectory_kl
 from gps.traj_opt.step_size import adapt_step_mult
 
@@ -117,12 +119,8 @@ class MDGPS(GlobalPolicyAlgorithm):
         seconds["policy_fit"] = time.perf_counter() - clock
 
         clock = time.perf_counter()
-        step_mult = local.step_mult
-        if local.last is not None:
-            step_mult = self.adapted_step_mult(local, linearizations, dynamics, costs)
+        step_mult, result, controllers, cstep_metrics = self.cstep(local, models, linearizations, samples)
         targets = self.local.kl_targets(step_mult)
-        result = self.config.local.lqr.solve(dynamics, costs, linearizations, targets, local.eta)
-        controllers = tuple(result.controllers)
         seconds["cstep"] = time.perf_counter() - clock
 
         clock = time.perf_counter()
@@ -144,11 +142,26 @@ class MDGPS(GlobalPolicyAlgorithm):
         metrics = {"kl": result.kl.tolist(), "kl_target": targets.tolist(), "eta": result.eta.tolist(),
                    "step_mult": np.asarray(step_mult).tolist(),
                    "cstep_backward_passes": np.asarray(result.backward_passes).tolist(),
-                   "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.tolist(),
+                   "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.tolist(), **cstep_metrics,
                    **model_and_cstep_metrics(models.fit, result.kept_reference)}
         if sstep.prediction_error is not None:  # RMS of the image policy's state estimate, normalised units
             metrics["policy_prediction_rms"] = sstep.prediction_error
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
+
+    def cstep(self, local: LocalControllerState, models: LocalModels, linearizations, samples: list[SampleBatch]
+              ) -> tuple[np.ndarray, TrajOptResult, tuple[LinearGaussianController, ...], dict]:
+        """The step multipliers, then KL-constrained LQR with the linearised policies as reference.
+
+        Returns:
+            (M,) step multipliers; the LQR's result (its ``marginals`` those of the new controllers);
+            the new controllers; further metrics (none here).
+        """
+        step_mult = local.step_mult
+        if local.last is not None:
+            step_mult = self.adapted_step_mult(local, linearizations, models.fit.dynamics, models.costs)
+        targets = self.local.kl_targets(step_mult)
+        result = self.config.local.lqr.solve(models.fit.dynamics, models.costs, linearizations, targets, local.eta)
+        return step_mult, result, tuple(result.controllers), {}
 
     def sstep(self, trainer: PolicyTrainer, policy: GlobalPolicy, inputs, samples, controllers, iteration: int,
               stream: int, seed: int):

@@ -1,0 +1,107 @@
+"""PI²: model-free local controllers, each step's open-loop term and covariance re-estimated from the
+iteration's samples weighted by their costs-to-go (:mod:`gps.traj_opt.path_integral`).
+
+PI² keeps the local-controller layer's controllers and checkpoint scheme but fits no dynamics: the
+feedback gains K of the initial controllers are kept, and only k and Σ learn, per time step, from the
+softmax of the samples' negative costs-to-go at the temperature whose weights are ``kl_bound`` nats
+from uniform (the reference code's ``traj_opt_pi2``). Of ``local`` only ``initial_controller`` is used.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gps.algorithms.base import IterationReport
+from gps.algorithms.checkpoint import read_state, write_state
+from gps.algorithms.local_controllers import (LocalControllerConfig, LocalControllers, LocalControllerState,
+                                              sample_costs)
+from gps.controllers.linear_gaussian import LinearGaussianController
+from gps.samples import SampleBatch
+from gps.task import Task
+from gps.traj_opt.path_integral import PathIntegralConfig, PathIntegralResult, costs_to_go, open_loop_samples, pi2_update
+
+
+@dataclass(frozen=True)
+class PI2Config:
+    """Settings of PI².
+
+    Args:
+        local: the local controllers; PI² uses their ``initial_controller`` (its K is kept for good).
+        pi2: the KL bound on the sample weights and the covariance rule.
+    """
+
+    local: LocalControllerConfig = field(default_factory=LocalControllerConfig)
+    pi2: PathIntegralConfig = field(default_factory=PathIntegralConfig)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.local, LocalControllerConfig):
+            raise TypeError(f"local must be a LocalControllerConfig, got {self.local!r}")
+        if not isinstance(self.pi2, PathIntegralConfig):
+            raise TypeError(f"pi2 must be a PathIntegralConfig, got {self.pi2!r}")
+
+
+@dataclass(frozen=True)
+class PI2State:
+    """The algorithm's state between iterations: the local controllers (their priors stay empty)."""
+
+    local: LocalControllerState
+
+
+def pi2_metrics(results: list[PathIntegralResult]) -> dict:
+    """Per condition: the weights' mean KL from uniform (nats), mean effective sample count, median η."""
+    return {"pi2_weight_kl": [float(r.weight_kl.mean()) for r in results],
+            "pi2_effective_samples": [float(r.effective_samples.mean()) for r in results],
+            "pi2_temperature": [float(np.median(r.temperature)) for r in results]}
+
+
+class PI2:
+    """PI² on each condition's time-varying linear-Gaussian controller, K fixed."""
+
+    name = "pi2"
+    config_class = PI2Config
+
+    def __init__(self, config: PI2Config, task: Task) -> None:
+        self.config = config
+        self.task = task
+        self.local = LocalControllers(config.local, task)
+
+    def initial_state(self) -> PI2State:
+        return PI2State(local=self.local.initial_state())
+
+    def sampling_policies(self, state: PI2State):
+        return list(state.local.controllers)
+
+    def iterate(self, state: PI2State, samples: list[SampleBatch], iteration: int,
+                seed: int) -> tuple[PI2State, IterationReport]:
+        """Reweight each condition's samples by their costs-to-go and re-estimate k and Σ."""
+        seconds: dict[str, float] = {}
+        started = time.perf_counter()
+        _, step_costs = sample_costs(self.task, samples, expand=False)
+        seconds["cost"] = time.perf_counter() - started
+        started = time.perf_counter()
+        controllers, results = [], []
+        for controller, batch, costs in zip(state.local.controllers, samples, step_costs):  # M small updates
+            result = pi2_update(open_loop_samples(controller.k, controller.chol, batch.noise), costs_to_go(costs),
+                                controller.k, controller.cov, self.config.pi2)
+            controllers.append(LinearGaussianController.from_covariance(controller.K, result.k, result.cov))
+            results.append(result)
+        seconds["cstep"] = time.perf_counter() - started
+        local = state.local
+        new_state = PI2State(local=LocalControllerState(controllers=tuple(controllers), eta=local.eta,
+                                                        step_mult=local.step_mult, priors=local.priors))
+        sample_cost = np.array([float(c.sum(axis=1).mean()) for c in step_costs])
+        return new_state, IterationReport(sample_cost=sample_cost, metrics=pi2_metrics(results), seconds=seconds)
+
+    # -- checkpoints -------------------------------------------------------------------------------------
+
+    def save_checkpoint(self, state: PI2State, folder: Path) -> None:
+        arrays, meta = self.local.to_arrays(state.local)
+        write_state(folder, self.name, arrays, {"local": meta})
+
+    def load_checkpoint(self, folder: Path) -> PI2State:
+        arrays, meta = read_state(folder, self.name)
+        return PI2State(local=self.local.from_arrays(arrays, meta.get("local")))

@@ -1,0 +1,223 @@
+"""PILQR (Chebotar et al., ICML 2017): an LQR step on the fitted model for the cost it predicts, and a
+PI² correction on the residual it misses, so that the local controllers stay right where the model
+is wrong.
+
+Each iteration, per condition:
+
+1. Fit dynamics and expand the cost (the local-controller layer), and replay every sample through the
+   fitted model with its own noise (:func:`gps.traj_opt.predicted_costs.predicted_step_costs`): the
+   residual r_it = l_it − l̂_it is what the model gets wrong about the sample.
+2. Step split (the reference's ``res_percent`` rule): the residual's share of the sampled cost,
+   mean_i Σ_t |r_it| / mean_i Σ_t |l_it|, halves the LQR's step multiplier above
+   ``decrease_above`` and doubles it below ``increase_below`` (within the step-size bounds): the
+   worse the model, the less of the update it is trusted with.
+3. LQR: the KL-constrained C-step from the sampled controller (bound base_kl_step · step_mult · T).
+4. PI² on the residual: the sampled open-loop terms of the LQR controller, k̃_t + L̃_t ε_it (the LQR
+   controller's own reading of the samples' noise, the reference's ``use_lqr_actions``), weighted by
+   softmax(−R_it / η_t) with R the residual's cost-to-go, re-estimate k and Σ; K is the LQR's. The
+   temperature η_t is the PI² dual's for the full cost-to-go (as in the reference) — a residual that
+   varies little between samples then moves k little — but never below the residual's own, so that
+   the residual weights, too, are within the one bound ``pi2.kl_bound`` of uniform.
+
+The combined step's KL from the sampled controller under the model (``kl_total``) is recorded next to
+the LQR's (``kl``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from gps.algorithms.base import IterationReport
+from gps.algorithms.checkpoint import read_state, write_state
+from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig, LocalControllers,
+                                              LocalControllerState, LocalModels, model_and_cstep_metrics)
+from gps.algorithms.pi2 import pi2_metrics
+from gps.controllers.linear_gaussian import LinearGaussianController
+from gps.dynamics.linear_gaussian import LinearGaussianDynamics
+from gps.samples import SampleBatch
+from gps.task import Task
+from gps.traj_opt.batch import ControllerBatch, DynamicsBatch
+from gps.traj_opt.forward import forward_pass
+from gps.traj_opt.kl import trajectory_kl
+from gps.traj_opt.path_integral import (PathIntegralConfig, PathIntegralResult, costs_to_go, open_loop_samples,
+                                        pi2_update, temperatures)
+from gps.traj_opt.predicted_costs import predicted_step_costs, residual_share
+from gps.traj_opt.step_size import StepSizeConfig
+
+STEP_RULES = ("residual", "constant")
+
+
+@dataclass(frozen=True)
+class ResidualStepConfig:
+    """How the LQR's step multiplier follows the residual's share of the cost (the reference's
+    ``step_rule_res_ratio_dec`` / ``_inc``).
+
+    Args:
+        rule: ``"residual"``: adapt by the share; ``"constant"``: keep the multiplier.
+        decrease_above: share above which the multiplier is divided by ``factor``.
+        increase_below: share below which it is multiplied by ``factor``.
+        factor: > 1.
+    """
+
+    rule: str = "residual"
+    decrease_above: float = 0.2
+    increase_below: float = 0.05
+    factor: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.rule not in STEP_RULES:
+            raise ValueError(f"rule must be one of {', '.join(STEP_RULES)}, got {self.rule!r}")
+        for f in fields(self)[1:]:
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+                raise TypeError(f"ResidualStepConfig.{f.name} must be a finite number, got {value!r}")
+        if not 0 <= self.increase_below <= self.decrease_above:
+            raise ValueError(f"need 0 ≤ increase_below ≤ decrease_above, got {self.increase_below}, "
+                             f"{self.decrease_above}")
+        if not self.factor > 1:
+            raise ValueError(f"factor must be > 1, got {self.factor}")
+
+
+def residual_step_mult(step_mult: np.ndarray, shares: np.ndarray, config: ResidualStepConfig,
+                       bounds: StepSizeConfig) -> np.ndarray:
+    """(M,) the next multipliers: divided by ``factor`` where the residual share is above
+    ``decrease_above``, multiplied where below ``increase_below``, within [min_step_mult, max_step_mult]."""
+    step_mult = np.asarray(step_mult, dtype=np.float64)
+    if config.rule == "constant":
+        return step_mult.copy()
+    change = np.where(shares > config.decrease_above, 1.0 / config.factor,
+                      np.where(shares < config.increase_below, config.factor, 1.0))
+    return np.clip(change * step_mult, bounds.min_step_mult, bounds.max_step_mult)
+
+
+@dataclass(frozen=True)
+class PILQRConfig:
+    """Settings of PILQR.
+
+    Args:
+        local: the local controllers: dynamics prior, LQR, step-size bounds, initial controllers.
+        pi2: the PI² correction: the KL bound on its weights, the covariance rule.
+        step: how the LQR's step follows the residual.
+    """
+
+    local: LocalControllerConfig = field(default_factory=LocalControllerConfig)
+    pi2: PathIntegralConfig = field(default_factory=PathIntegralConfig)
+    step: ResidualStepConfig = field(default_factory=ResidualStepConfig)
+
+    def __post_init__(self) -> None:
+        for name, kind in (("local", LocalControllerConfig), ("pi2", PathIntegralConfig),
+                           ("step", ResidualStepConfig)):
+            if not isinstance(getattr(self, name), kind):
+                raise TypeError(f"{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class PILQRState:
+    """The algorithm's state between iterations: the local controllers (``local.last.reference``: the
+    controllers the last C-step started from)."""
+
+    local: LocalControllerState
+
+
+# -- the pieces PILQR and PILQR-MDGPS share ----------------------------------------------------------------------
+
+
+def sample_residuals(models: LocalModels, sampled: Sequence[LinearGaussianController],
+                     samples: Sequence[SampleBatch]) -> tuple[list[np.ndarray], np.ndarray]:
+    """Per condition the residual (N, T) of each sample's cost over the model's prediction along it,
+    and (M,) the residual's share of the cost (:func:`gps.traj_opt.predicted_costs.residual_share`)."""
+    residuals = [costs - predicted_step_costs(dynamics, controller, cost, batch.X[:, 0], batch.noise)
+                 for costs, dynamics, controller, cost, batch
+                 in zip(models.step_costs, models.fit.dynamics, sampled, models.costs, samples)]
+    shares = np.array([residual_share(costs, residual) for costs, residual in zip(models.step_costs, residuals)])
+    return residuals, shares
+
+
+def residual_correction(lqr: Sequence[LinearGaussianController], samples: Sequence[SampleBatch],
+                        step_costs: Sequence[np.ndarray], residuals: Sequence[np.ndarray],
+                        config: PathIntegralConfig) -> tuple[list[LinearGaussianController], list[PathIntegralResult]]:
+    """The PI² correction of each LQR controller on its samples' residual costs (K kept).
+
+    The temperature is the larger of the full cost's and the residual's dual solutions: the residual
+    weights are then within ``config.kl_bound`` of uniform whatever their spread.
+    """
+    controllers, results = [], []
+    for controller, batch, costs, residual in zip(lqr, samples, step_costs, residuals):  # M small updates
+        residual_to_go = costs_to_go(residual)
+        temperature = np.maximum(temperatures(costs_to_go(costs), config.kl_bound),
+                                 temperatures(residual_to_go, config.kl_bound))
+        result = pi2_update(open_loop_samples(controller.k, controller.chol, batch.noise), residual_to_go,
+                            controller.k, controller.cov, config, temperature=temperature)
+        controllers.append(LinearGaussianController.from_covariance(controller.K, result.k, result.cov))
+        results.append(result)
+    return controllers, results
+
+
+def step_kl(dynamics: Sequence[LinearGaussianDynamics], new: Sequence[LinearGaussianController],
+            reference: Sequence[LinearGaussianController]) -> np.ndarray:
+    """(M,) Σ_t KL(new ‖ reference) under the new controllers' marginals on the models."""
+    new_batch = ControllerBatch.stack(new)
+    marginals = forward_pass(DynamicsBatch.stack(dynamics), new_batch)
+    return trajectory_kl(marginals, new_batch, ControllerBatch.stack(reference))
+
+
+class PILQR:
+    """LQR on the fitted model plus PI² on its residual, under one KL bound per step."""
+
+    name = "pilqr"
+    config_class = PILQRConfig
+
+    def __init__(self, config: PILQRConfig, task: Task) -> None:
+        self.config = config
+        self.task = task
+        self.local = LocalControllers(config.local, task)
+
+    def initial_state(self) -> PILQRState:
+        return PILQRState(local=self.local.initial_state())
+
+    def sampling_policies(self, state: PILQRState):
+        return list(state.local.controllers)
+
+    def iterate(self, state: PILQRState, samples: list[SampleBatch], iteration: int,
+                seed: int) -> tuple[PILQRState, IterationReport]:
+        """Fit the models, split the step by the residual, take the LQR step, correct it with PI²."""
+        seconds: dict[str, float] = {}
+        local, config = state.local, self.config
+        models = self.local.fit(local, samples, seed, iteration, seconds, sampled=local.controllers)
+        dynamics, costs = models.fit.dynamics, models.costs
+        started = time.perf_counter()
+        residuals, shares = sample_residuals(models, local.controllers, samples)
+        step_mult = local.step_mult
+        if local.last is not None:  # the first C-step has nothing to adapt from
+            step_mult = residual_step_mult(step_mult, shares, config.step, config.local.step_size)
+        targets = self.local.kl_targets(step_mult)
+        result = config.local.lqr.solve(dynamics, costs, local.controllers, targets, local.eta)
+        controllers, pi2_results = residual_correction(result.controllers, samples, models.step_costs, residuals,
+                                                       config.pi2)
+        kl_total = step_kl(dynamics, controllers, local.controllers)
+        seconds["cstep"] = time.perf_counter() - started
+
+        new_state = PILQRState(local=LocalControllerState(
+            controllers=tuple(controllers), eta=result.eta, step_mult=step_mult, priors=models.fit.priors,
+            last=LastCStep(reference=local.controllers, dynamics=dynamics, costs=costs)))
+        metrics = {"kl": result.kl.tolist(), "kl_target": targets.tolist(), "kl_total": kl_total.tolist(),
+                   "eta": result.eta.tolist(), "step_mult": np.asarray(step_mult).tolist(),
+                   "residual_share": shares.tolist(),
+                   "cstep_backward_passes": np.asarray(result.backward_passes).tolist(),
+                   **pi2_metrics(pi2_results), **model_and_cstep_metrics(models.fit, result.kept_reference)}
+        return new_state, IterationReport(sample_cost=models.sample_cost, metrics=metrics, seconds=seconds)
+
+    # -- checkpoints -------------------------------------------------------------------------------------
+
+    def save_checkpoint(self, state: PILQRState, folder: Path) -> None:
+        arrays, meta = self.local.to_arrays(state.local)
+        write_state(folder, self.name, arrays, {"local": meta})
+
+    def load_checkpoint(self, folder: Path) -> PILQRState:
+        arrays, meta = read_state(folder, self.name)
+        return PILQRState(local=self.local.from_arrays(arrays, meta.get("local")))

@@ -1,0 +1,84 @@
+"""PILQR-MDGPS: MDGPS whose C-step is PILQR (the reference code's ``AlgorithmMDGPSPILQR``).
+
+As in MDGPS the LQR step is constrained to the global policy linearised around the samples and the
+S-step distils the new controllers into the policy; as in PILQR the LQR's step multiplier follows the
+residual's share of the sampled cost and a PI² step on that residual corrects the LQR controllers
+(:mod:`gps.algorithms.pilqr`). The PI² correction reweights the local controllers' own samples, so
+they are always what is sampled (``sample_on_policy`` is refused).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gps.algorithms.global_policy import GlobalPolicyConfig
+from gps.algorithms.local_controllers import LocalControllerConfig, LocalControllerState, LocalModels
+from gps.algorithms.mdgps import MDGPS
+from gps.algorithms.pi2 import pi2_metrics
+from gps.algorithms.pilqr import ResidualStepConfig, residual_correction, residual_step_mult, sample_residuals, step_kl
+from gps.policy_opt.linearization import PolicyLinearizationConfig
+from gps.samples import SampleBatch
+from gps.traj_opt.batch import ControllerBatch, DynamicsBatch
+from gps.traj_opt.forward import forward_pass
+from gps.traj_opt.path_integral import PathIntegralConfig
+
+
+@dataclass(frozen=True)
+class PILQRMDGPSConfig:
+    """Settings of PILQR-MDGPS.
+
+    Args:
+        local: the local controllers: dynamics prior, LQR, step-size bounds, initial controllers.
+        policy: the global policy network and its S-step.
+        policy_linearization: the GMM prior and regression that linearise the policy.
+        pi2: the PI² correction on the residual.
+        step: how the LQR's step follows the residual.
+        sample_on_policy: must be false (kept so that MDGPS's sampling reads the same field).
+    """
+
+    local: LocalControllerConfig = field(default_factory=LocalControllerConfig)
+    policy: GlobalPolicyConfig = field(default_factory=GlobalPolicyConfig)
+    policy_linearization: PolicyLinearizationConfig = field(default_factory=PolicyLinearizationConfig)
+    pi2: PathIntegralConfig = field(default_factory=PathIntegralConfig)
+    step: ResidualStepConfig = field(default_factory=ResidualStepConfig)
+    sample_on_policy: bool = False
+
+    def __post_init__(self) -> None:
+        for name, kind in (("local", LocalControllerConfig), ("policy", GlobalPolicyConfig),
+                           ("policy_linearization", PolicyLinearizationConfig), ("pi2", PathIntegralConfig),
+                           ("step", ResidualStepConfig)):
+            if not isinstance(getattr(self, name), kind):
+                raise TypeError(f"{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
+        if self.sample_on_policy is not False:
+            raise ValueError("sample_on_policy must be false: PILQR's PI² step reweights the local controllers' "
+                             "own samples")
+
+
+class PILQRMDGPS(MDGPS):
+    """MDGPS with the PILQR C-step; state, S-step and checkpoints are MDGPS's."""
+
+    name = "pilqr_mdgps"
+    config_class = PILQRMDGPSConfig
+
+    def cstep(self, local: LocalControllerState, models: LocalModels, linearizations, samples: list[SampleBatch]):
+        """Residual step split, LQR against the linearised policies, PI² on the residual."""
+        config = self.config
+        residuals, shares = sample_residuals(models, local.controllers, samples)
+        step_mult = local.step_mult
+        if local.last is not None:
+            step_mult = residual_step_mult(step_mult, shares, config.step, config.local.step_size)
+        dynamics = models.fit.dynamics
+        result = config.local.lqr.solve(dynamics, models.costs, linearizations, self.local.kl_targets(step_mult),
+                                        local.eta)
+        controllers, pi2_results = residual_correction(result.controllers, samples, models.step_costs, residuals,
+                                                       config.pi2)
+        batch = ControllerBatch.stack(controllers)
+        # The S-step's KL diagnostics need the marginals of the controllers actually returned.
+        result = dataclasses.replace(result, controllers=controllers,
+                                     marginals=forward_pass(DynamicsBatch.stack(dynamics), batch))
+        metrics = {"kl_total": step_kl(dynamics, controllers, linearizations).tolist(),
+                   "residual_share": np.asarray(shares).tolist(), **pi2_metrics(pi2_results)}
+        return step_mult, result, tuple(controllers), metrics

@@ -1,0 +1,169 @@
+"""PILQR: the model's per-sample cost prediction on a known linear system, the residual step split, the
+PI² correction's bound, and PILQR and PILQR-MDGPS end to end on the point mass (learning, resume, bad
+settings)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gps.algorithms.pilqr import ResidualStepConfig, residual_correction, residual_step_mult
+from gps.algorithms.pilqr_mdgps import PILQRMDGPSConfig
+from gps.cli import main
+from gps.controllers.linear_gaussian import LinearGaussianController
+from gps.costs.base import QuadraticCost
+from gps.dynamics.linear_gaussian import LinearGaussianDynamics
+from gps.samples import SampleBatch, StateLayout
+from gps.traj_opt.path_integral import PathIntegralConfig, costs_to_go, weights_kl
+from gps.traj_opt.predicted_costs import predicted_step_costs, residual_share
+from gps.traj_opt.step_size import StepSizeConfig
+
+T, dX, dU, N = 12, 4, 2, 6
+
+
+def linear_system(rng):
+    """A random stable linear system, a controller, a quadratic cost and N samples drawn from them exactly."""
+    A = np.eye(dX) + 0.05 * rng.standard_normal((dX, dX))
+    B = 0.1 * rng.standard_normal((dX, dU))
+    F = np.broadcast_to(np.concatenate([A, B], axis=1), (T, dX, dX + dU)).copy()
+    f = np.broadcast_to(0.01 * rng.standard_normal(dX), (T, dX)).copy()
+    dynamics = LinearGaussianDynamics(F=F, f=f, cov=np.broadcast_to(1e-6 * np.eye(dX), (T, dX, dX)).copy(),
+                                      x0_mean=np.ones(dX), x0_cov=1e-4 * np.eye(dX))
+    controller = LinearGaussianController.from_covariance(
+        0.1 * rng.standard_normal((T, dU, dX)), 0.1 * rng.standard_normal((T, dU)),
+        np.broadcast_to(0.2 * np.eye(dU), (T, dU, dU)).copy())
+    M = rng.standard_normal((T, dX + dU, dX + dU))
+    cost = QuadraticCost(C=np.einsum("tij,tkj->tik", M, M) + np.eye(dX + dU), c=rng.standard_normal((T, dX + dU)),
+                         const=rng.uniform(0, 1, T))
+    noise = rng.standard_normal((N, T, dU))
+    X, U = np.empty((N, T, dX)), np.empty((N, T, dU))
+    x = np.ones(dX) + 0.01 * rng.standard_normal((N, dX))
+    for t in range(T):
+        X[:, t] = x
+        U[:, t] = controller.act(t, x, noise[:, t])
+        x = np.concatenate([x, U[:, t]], axis=1) @ F[t].T + f[t]
+    Z = np.concatenate([X, U], axis=-1)
+    l = 0.5 * np.einsum("nti,tij,ntj->nt", Z, cost.C, Z) + np.einsum("nti,ti->nt", Z, cost.c) + cost.const
+    layout = StateLayout((("x", dX),))
+    return dynamics, controller, cost, SampleBatch(X=X, U=U, noise=noise, layout=layout), l
+
+
+def test_the_exact_model_predicts_every_sample_cost_and_leaves_no_residual():
+    dynamics, controller, cost, batch, l = linear_system(np.random.default_rng(0))
+    predicted = predicted_step_costs(dynamics, controller, cost, batch.X[:, 0], batch.noise)
+    np.testing.assert_allclose(predicted, l, rtol=1e-10, atol=1e-10)
+    assert residual_share(l, l - predicted) < 1e-10
+
+
+def test_a_wrong_model_leaves_a_residual_in_proportion_to_its_error():
+    dynamics, controller, cost, batch, l = linear_system(np.random.default_rng(1))
+    shares = []
+    for error in (0.01, 0.1):
+        F = dynamics.F.copy()
+        F[:, :, dX:] *= 1.0 + error  # the actions' effect mis-scaled
+        wrong = LinearGaussianDynamics(F=F, f=dynamics.f, cov=dynamics.cov, x0_mean=dynamics.x0_mean,
+                                       x0_cov=dynamics.x0_cov)
+        predicted = predicted_step_costs(wrong, controller, cost, batch.X[:, 0], batch.noise)
+        shares.append(residual_share(l, l - predicted))
+    assert 0 < shares[0] < shares[1]
+    assert shares[1] == pytest.approx(10 * shares[0], rel=0.2)  # first order in the model's error
+
+
+def test_the_residual_share_sets_the_lqr_step():
+    bounds = StepSizeConfig(min_step_mult=0.1, max_step_mult=4.0)
+    config = ResidualStepConfig(decrease_above=0.2, increase_below=0.05, factor=2.0)
+    shares = np.array([0.5, 0.1, 0.01, 0.5, 0.01])
+    step = residual_step_mult(np.array([1.0, 1.0, 1.0, 0.15, 3.0]), shares, config, bounds)
+    np.testing.assert_allclose(step, [0.5, 1.0, 2.0, 0.1, 4.0])
+    constant = residual_step_mult(np.ones(5), shares, ResidualStepConfig(rule="constant"), bounds)
+    np.testing.assert_array_equal(constant, 1.0)
+
+
+def test_the_correction_keeps_k_where_the_model_explains_everything_and_its_weights_within_the_bound():
+    rng = np.random.default_rng(2)
+    dynamics, controller, cost, batch, l = linear_system(rng)
+    config = PathIntegralConfig(kl_bound=0.5, covariance_damping=2.0)
+    # No residual: every sample weighs the same and the (centred) correction leaves k where LQR put it;
+    # the reference's uncentred estimate moves it by the samples' mean noise.
+    (corrected,), (result,) = residual_correction([controller], [batch], [l], [np.zeros_like(l)], config)
+    np.testing.assert_array_equal(corrected.K, controller.K)
+    np.testing.assert_allclose(corrected.k, controller.k, atol=1e-12)
+    uncentred = PathIntegralConfig(kl_bound=0.5, centred=False)
+    (corrected,), _ = residual_correction([controller], [batch], [l], [np.zeros_like(l)], uncentred)
+    mean_noise = np.einsum("tij,tj->ti", controller.chol, batch.noise.mean(axis=0))
+    np.testing.assert_allclose(corrected.k, controller.k + mean_noise, atol=1e-12)
+    # A residual far more varied than the cost itself: the residual's own temperature holds the bound.
+    residual = 100.0 * rng.standard_normal(l.shape)
+    (_,), (result,) = residual_correction([controller], [batch], [l], [residual], config)
+    assert (weights_kl(result.weights) <= 0.5 + 1e-9).all()
+    np.testing.assert_allclose(result.weight_kl.max(), 0.5, atol=1e-6)
+    assert costs_to_go(residual).shape == (N, T)
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: ResidualStepConfig(decrease_above=0.05, increase_below=0.2), "need 0 ≤ increase_below ≤ decrease_above"),
+    (lambda: ResidualStepConfig(rule="ratio"), "rule must be one of residual, constant"),
+    (lambda: ResidualStepConfig(factor=1.0), "factor must be > 1"),
+    (lambda: PILQRMDGPSConfig(sample_on_policy=True), "sample_on_policy must be false"),
+])
+def test_bad_pilqr_settings_are_refused(make, message):
+    with pytest.raises((ValueError, TypeError), match=message):
+        make()
+
+
+# -- end to end on the point mass ------------------------------------------------------------------------------
+
+
+def experiment(tmp_path: Path, algorithm: str, iterations: int) -> Path:
+    exp = tmp_path / f"exp_{algorithm}"
+    exp.mkdir(exist_ok=True)
+    (exp / "experiment.toml").write_text(f'task = "point_mass"\nalgorithm = "{algorithm}"\niterations = {iterations}\n')
+    return exp
+
+
+def records(run_dir: Path) -> list[dict]:
+    return [{k: v for k, v in json.loads(line).items() if k != "seconds"}
+            for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_pilqr_solves_the_known_linear_system(tmp_path):
+    exp = experiment(tmp_path, "pilqr", 4)
+    run_dir = tmp_path / "run"
+    assert main(["--quiet", "run", str(exp), "--out", str(run_dir)]) == 0
+    history = records(run_dir)
+    first, last = history[0], history[-1]
+    assert np.mean(last["cost"]) < 0.05 * np.mean(first["cost"])
+    assert max(last["final_distance"]) < 0.05
+    # The model of a linear system is right: the residual is a small share, and the LQR's step grows.
+    assert max(max(r["residual_share"]) for r in history) < 0.2
+    assert all(m > 1.0 for m in last["step_mult"])
+    assert all(total > 0 for total in last["kl_total"])
+
+
+@pytest.mark.parametrize("algorithm", ["pilqr", "pilqr_mdgps"])
+def test_an_interrupted_pilqr_run_resumes_bit_identically(tmp_path, algorithm):
+    exp = experiment(tmp_path, algorithm, 3)
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    assert main(["--quiet", "run", str(exp), "--out", str(straight)]) == 0
+    assert main(["--quiet", "run", str(exp), "--out", str(resumed), "--iterations", "1"]) == 0
+    assert main(["--quiet", "resume", str(resumed), "--iterations", "3"]) == 0
+    history = records(straight)
+    assert len(history) == 3 and records(resumed) == history
+    assert {"residual_share", "kl_total", "pi2_weight_kl"} <= set(history[-1])
+
+
+@pytest.mark.parametrize("algorithm, override, message", [
+    ("pilqr", "algorithm.step.decrease_above=0.01", "need 0 ≤ increase_below ≤ decrease_above"),
+    ("pilqr", "algorithm.pi2.covariance_mixing=0", "covariance_mixing must be in (0, 1]"),
+    ("pilqr_mdgps", "algorithm.sample_on_policy=true", "sample_on_policy must be false"),
+])
+def test_a_bad_pilqr_setting_is_one_line(tmp_path, capsys, algorithm, override, message):
+    exp = experiment(tmp_path, algorithm, 1)
+    code = main(["--quiet", "run", str(exp), "--out", str(tmp_path / "run"), "--set", override])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.startswith("gps: error: ") and len(err.splitlines()) == 1, err
+    assert message in err
+    assert not (tmp_path / "run").exists()
