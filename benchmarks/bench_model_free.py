@@ -263,14 +263,16 @@ def run_gps(method: str, seed: int, run_dir: Path, log: Callable[[str], None] = 
 
 def summarise(curves: dict[str, list[Evaluation]]) -> dict:
     """Per method: env steps to success (None if never), the best fraction reached and where, the
-    last evaluation's env steps and final distances; and SAC's and PPO's ratios to each GPS method."""
+    smallest worst-condition final distance and where, the last evaluation's env steps and final distances; and SAC's and PPO's ratios to each GPS method."""
     summary: dict = {}
     for name, curve in curves.items():
         if not curve:
             continue
         best = max(curve, key=lambda e: (e.fraction, -e.env_steps))
+        closest = min(curve, key=lambda e: (max(e.final_distance), e.env_steps))
         summary[name] = {"steps_to_success": steps_to_success(curve), "best_fraction": best.fraction,
-                         "best_at": best.env_steps, "last_steps": curve[-1].env_steps,
+                         "best_at": best.env_steps, "closest_worst_distance": max(closest.final_distance),
+                         "closest_at": closest.env_steps, "last_steps": curve[-1].env_steps,
                          "last_final_distance": list(curve[-1].final_distance),
                          "evaluations": len(curve), "seconds": curve[-1].seconds if name in ALGORITHMS else
                          sum(e.seconds for e in curve)}
@@ -279,7 +281,7 @@ def summarise(curves: dict[str, list[Evaluation]]) -> dict:
         for gps in GPS_METHODS:
             if model_free in summary and gps in summary and summary[gps]["steps_to_success"]:
                 steps = summary[model_free]["steps_to_success"]
-                bound = steps is None  # never succeeded: the ratio is at least budget / GPS's steps
+                bound = steps is None  # never succeeded: the ratio is at least the steps it ran / GPS's
                 value = (summary[model_free]["last_steps"] if bound else steps) / summary[gps]["steps_to_success"]
                 ratios[f"{model_free}/{gps}"] = {"ratio": value, "lower_bound": bound}
     summary["ratios"] = ratios
@@ -287,20 +289,22 @@ def summarise(curves: dict[str, list[Evaluation]]) -> dict:
 
 
 def print_summary(summary: dict, cores: int) -> None:
-    print(f"\nenv steps until every condition ends within 5 cm (two evaluations in a row; this machine: {cores} cores)")
-    print(f"{'method':>8} {'to success':>11} {'best':>5} {'at steps':>9} {'ran to':>9} {'seconds':>8}  "
-          f"last final distances [cm]")
+    print(f"\nenv steps until every condition ends within 5 cm (two evaluations in a row; this machine: {cores} cores);"
+          "\nbest: the largest fraction of conditions within 5 cm; worst: the smallest final distance of the worst condition")
+    print(f"{'method':>8} {'to success':>11} {'best':>5} {'at steps':>9} {'worst [cm]':>10} {'at steps':>9} "
+          f"{'ran to':>9} {'seconds':>8}  last final distances [cm]")
     for name in (*ALGORITHMS, *GPS_METHODS):
         if name not in summary:
             continue
         s = summary[name]
         to_success = "-" if s["steps_to_success"] is None else str(s["steps_to_success"])
         distances = " ".join(f"{100 * d:.1f}" for d in s["last_final_distance"][:16])
-        print(f"{name:>8} {to_success:>11} {s['best_fraction']:>5.0%} {s['best_at']:>9} {s['last_steps']:>9} "
+        print(f"{name:>8} {to_success:>11} {s['best_fraction']:>5.0%} {s['best_at']:>9} "
+              f"{100 * s['closest_worst_distance']:>10.1f} {s['closest_at']:>9} {s['last_steps']:>9} "
               f"{s['seconds']:>8.0f}  {distances}")
     for key, ratio in summary["ratios"].items():
         prefix = "≥ " if ratio["lower_bound"] else ""
-        note = " (never succeeded: its step budget over GPS's steps)" if ratio["lower_bound"] else ""
+        note = " (never succeeded: the env steps it ran over GPS's)" if ratio["lower_bound"] else ""
         print(f"ratio of env steps to success {key}: {prefix}{ratio['ratio']:.1f}{note}")
 
 
@@ -373,9 +377,6 @@ def main(argv: list[str] | None = None) -> int:
     for algorithm in args.algorithms if not args.report_only else ():
         curves[algorithm] = train(algorithm, args.steps, args.seed, args.eval_every, out / f"curve_{algorithm}.jsonl",
                                   log=log)
-    for algorithm in ALGORITHMS:
-        if algorithm not in curves and (out / f"curve_{algorithm}.jsonl").is_file():
-            curves[algorithm] = read_curve(out / f"curve_{algorithm}.jsonl")  # from an earlier invocation
     for method, (_, success_key) in GPS_METHODS.items():
         given = getattr(args, f"{method}_run")
         run_dir = given or out / method
@@ -385,6 +386,10 @@ def main(argv: list[str] | None = None) -> int:
             curves[method] = gps_curve(run_dir, success_key)
         elif given is not None:
             parser.error(f"--{method}-run {given} has no metrics.jsonl")
+    for algorithm in ALGORITHMS:  # read last: another invocation may be training into the same folder
+        if algorithm not in curves and (out / f"curve_{algorithm}.jsonl").is_file():
+            curves[algorithm] = read_curve(out / f"curve_{algorithm}.jsonl")
+    curves = {name: curves[name] for name in (*ALGORITHMS, *GPS_METHODS) if name in curves}
     summary = summarise(curves)
     summary.update({"env": ENV_ID, "seed": args.seed, "steps_budget": args.steps, "eval_every": args.eval_every,
                     "cores": cores})

@@ -103,4 +103,6 @@ def test_gps_curve_reads_a_runs_metrics(bench, tmp_path):
                                "trajopt": local + local[-1:]})
     assert summary["trajopt"]["steps_to_success"] == 4000
     assert summary["sac"]["steps_to_success"] is None and summary["sac"]["best_fraction"] == 0.5
+    assert (summary["sac"]["closest_worst_distance"], summary["sac"]["closest_at"]) == (0.5, 0)  # the first of a tie
+    assert (summary["trajopt"]["closest_worst_distance"], summary["trajopt"]["closest_at"]) == (0.02, 4000)
     assert summary["ratios"]["sac/trajopt"] == {"ratio": 20.0, "lower_bound": True}
