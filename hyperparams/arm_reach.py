@@ -57,6 +57,9 @@ algorithms = {
     ),
 }
 # PILQR on the same local controllers (experiments/arm_reach_pilqr): the LQR step of TrajOpt plus a
-# PI² correction on the cost the fitted model mispredicts (the reference's residual thresholds).
-algorithms["pilqr"] = PILQRConfig(local=algorithms["traj_opt"].local, pi2=PathIntegralConfig(kl_bound=1.0),
+# PI² correction on the cost the fitted model mispredicts (the reference's residual thresholds). The
+# PI² step may widen the LQR's covariance but not shrink it: with min_covariance_scale 0.5, seed 0's
+# condition 0 stalled at 21 cm (too little exploration for its models); with 1 it ends at 0.7 cm.
+algorithms["pilqr"] = PILQRConfig(local=algorithms["traj_opt"].local,
+                                  pi2=PathIntegralConfig(kl_bound=1.0, min_covariance_scale=1.0),
                                   step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05))

@@ -55,6 +55,6 @@ _local = dataclasses.replace(
 algorithms = {
     "traj_opt": dataclasses.replace(_traj_opt, local=_local),
     # experiments/peg_insert_pilqr: the same local controllers, with PILQR's PI² correction on the residual.
-    "pilqr": PILQRConfig(local=_local, pi2=PathIntegralConfig(kl_bound=1.0),
+    "pilqr": PILQRConfig(local=_local, pi2=PathIntegralConfig(kl_bound=1.0, min_covariance_scale=1.0),  # as arm_reach's
                          step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05)),
 }

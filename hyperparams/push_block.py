@@ -38,17 +38,22 @@ task = PushTaskConfig(
 _traj_opt = peg_insert.algorithms["traj_opt"]
 _local = _traj_opt.local
 _pi2 = PathIntegralConfig(kl_bound=1.0, covariance_damping=2.0, min_covariance_scale=0.5)
+# PILQR's PI² step may shrink the LQR step's covariance to half per iteration, as PI²'s may: measured
+# (bench_pilqr.py, 10 samples, seeds 0 and 1), not shrinking it (min_covariance_scale = 1, what
+# arm_reach needs) kept the exploration wide and the samples' cost high (mean final cost 6.8 against
+# 4.6; one seed's condition at 20 % success).
+_pilqr_pi2 = _pi2
 
 algorithms = {
     "traj_opt": _traj_opt,
     "pi2": PI2Config(local=_local, pi2=_pi2),
-    "pilqr": PILQRConfig(local=_local, pi2=_pi2, step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05)),
+    "pilqr": PILQRConfig(local=_local, pi2=_pilqr_pi2, step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05)),
     "pilqr_mdgps": PILQRMDGPSConfig(
         local=_local,
         policy=GlobalPolicyConfig(network=NetworkConfig(kind="mlp", hidden=(128, 128)),
                                   sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=1500, num_threads=1)),
         policy_linearization=PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0),
-        pi2=_pi2,
+        pi2=_pilqr_pi2,
         step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05),
     ),
 }

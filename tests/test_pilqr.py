@@ -167,3 +167,17 @@ def test_a_bad_pilqr_setting_is_one_line(tmp_path, capsys, algorithm, override, 
     assert code == 2 and err.startswith("gps: error: ") and len(err.splitlines()) == 1, err
     assert message in err
     assert not (tmp_path / "run").exists()
+
+
+def test_the_policy_push_task_adds_held_out_free_pushes():
+    """push_block_mdgps trains on push_block's 4 pushes and 4 more, none within 4 cm of a held-out start."""
+    import hyperparams.push_block_mdgps as push_mdgps
+    from agents.panda.push import TEST_PUSHES, TRAINING_PUSHES
+
+    conditions = push_mdgps.task.agent.conditions
+    assert len(conditions) == 8 and len(push_mdgps.task.test_conditions) == len(TEST_PUSHES)
+    starts = np.array([b for b, _ in TRAINING_PUSHES + push_mdgps.EXTRA_PUSHES])
+    held_out = np.array([b for b, _ in TEST_PUSHES])
+    assert np.linalg.norm(starts[4:, None] - held_out[None], axis=-1).min() >= 0.04
+    assert all(0.10 <= np.linalg.norm(np.subtract(g, b)) <= 0.13 for b, g in push_mdgps.EXTRA_PUSHES)
+    assert set(push_mdgps.algorithms) == {"pilqr_mdgps", "pilqr", "traj_opt"}
