@@ -132,6 +132,40 @@ class SitePoints:
         out[:, n:] = np.matmul(jacobian, qvel[:, :, None])[:, :, 0]
 
 
+class WorldSitePoints:
+    """World positions of sites (m), stacked xyz: where the robot's own kinematics put them.
+
+    A proprioceptive reading — a function of the joint angles alone, whatever the scene holds —
+    for a policy that must relate its tool to something it only sees (e.g. a hole in a camera
+    image); it fills no Jacobian rows (costs expand through :class:`SitePoints`).
+
+    Args:
+        model: the compiled model.
+        sites: names of P sites, consecutive in the model (one slice of ``site_xpos``).
+        points: the name of the slice, 3P.
+    """
+
+    jacobian_rows = 0
+    batch_fields = ("site_xpos",)
+
+    def __init__(self, model: mujoco.MjModel, sites: Sequence[str], points: str) -> None:
+        ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name) for name in sites]
+        if not ids or min(ids) < 0:
+            raise ValueError(f"WorldSitePoints: sites {list(sites)} must be sites of the model")
+        if ids != list(range(ids[0], ids[0] + len(ids))):
+            raise ValueError(f"WorldSitePoints: the sites {list(sites)} must be consecutive in the model, got ids {ids}")
+        self.fields = ((points, 3 * len(ids)),)
+        self._rows = slice(ids[0], ids[0] + len(ids))
+
+    def read(self, model: mujoco.MjModel, data: mujoco.MjData, out: np.ndarray, jacobian: np.ndarray) -> None:
+        out[:] = data.site_xpos[self._rows].ravel()
+
+    def read_batch(self, batch: mujoco.batch.Batch, ids: np.ndarray | None, out: np.ndarray,
+                   jacobian: np.ndarray) -> None:
+        site_xpos = batch.bind("site_xpos")
+        out[:] = (site_xpos if ids is None else site_xpos[ids])[:, self._rows].reshape(len(out), -1)
+
+
 class NamedJointState:
     """Angles (rad) and velocities (rad/s) of named hinge or slide joints, in a model that may also
     have other coordinates (a free-joint object's pose): x holds only these joints.

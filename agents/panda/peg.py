@@ -26,7 +26,7 @@ from agents.panda.agent import PandaAgentConfig, joint_centring_cost
 from agents.panda.conditions import READY_QPOS
 from agents.panda.model import TOOL_FRAME, build_panda_spec, urdf_joint_limits, urdf_torque_limits
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
-from agents.sensors import JointState, SitePoints
+from agents.sensors import JointState, SitePoints, WorldSitePoints
 from agents.panda.task import PandaTask, build_task, check_task_config
 from gps.costs import EndEffectorCostConfig, StateCost, StateCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
@@ -135,9 +135,13 @@ class PandaPegConfig(PandaAgentConfig):
 
     Args:
         conditions: initial arm configurations and hole positions.
+        world_points: also read the peg points in the world frame (``peg_points``, 6, m), after
+            the rest of x: where the arm's forward kinematics puts them, for a policy that sees the
+            hole only in an image (the state's ``ee_points`` are relative to the hole).
     """
 
     conditions: tuple[PegCondition, ...] = field(default_factory=default_peg_conditions)
+    world_points: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.conditions, tuple) or not self.conditions:
@@ -145,6 +149,8 @@ class PandaPegConfig(PandaAgentConfig):
         for i, condition in enumerate(self.conditions):
             if not isinstance(condition, PegCondition):
                 raise ValueError(f"PandaPegConfig.conditions[{i}] must be a PegCondition, got {type(condition).__name__}")
+        if not isinstance(self.world_points, bool):
+            raise ValueError(f"PandaPegConfig.world_points must be true or false, got {self.world_points!r}")
         super().__post_init__()
 
 
@@ -177,8 +183,10 @@ class PandaPegAgent(MujocoAgent):
         add_peg_and_hole(spec)
         physics = physics_from_spec(spec)
         model = physics.model.ptr
-        sensors = (JointState(model), SitePoints(model, [name for name, _ in PEG_POINTS], HOLE_BODY, "ee_points",
-                                                 "ee_point_vel", offsets=INSERTED))
+        sites = [name for name, _ in PEG_POINTS]
+        sensors = (JointState(model), SitePoints(model, sites, HOLE_BODY, "ee_points", "ee_point_vel", offsets=INSERTED))
+        if self.config.world_points:
+            sensors += (WorldSitePoints(model, sites, "peg_points"),)
         conditions = self.config.conditions
         starts = EpisodeStarts(qpos=np.array([c.initial_qpos for c in conditions]),
                                mocap_pos=np.array([c.hole_bottom for c in conditions])[:, None])
