@@ -22,6 +22,7 @@ import numpy as np
 
 from gps.algorithms import build_algorithm
 from gps.algorithms.base import Algorithm
+from gps.background_sampling import BackgroundSampler
 from gps.errors import RunError, RunInterrupted, UserError, deferred_interrupts, describe_os_error, interrupt_signal
 from gps.experiment import ExperimentConfig, config_from_json
 from gps.io import append_jsonl, atomic_write_json, check_writable, is_temporary, load_json, read_jsonl
@@ -63,12 +64,21 @@ class Run:
 
     def sample(self, state: Any, iteration: int) -> list[SampleBatch]:
         """Roll out the algorithm's sampling policies, N per condition."""
-        agent = self.task.agent
         policies = self.algorithm.sampling_policies(state)
-        noises = [make_noise(iteration_rng(self.config.seed, iteration, 0, condition), self.task.samples_per_condition,
-                             agent.T, agent.dU, self.task.noise_smoothing) for condition in range(len(policies))]
-        return sample_conditions(agent, policies, list(range(len(policies))), noises, self.config.sampling,
-                                 self.config.task)
+        return sample_conditions(self.task.agent, policies, list(range(len(policies))),
+                                 self.noises(iteration, len(policies)), self.config.sampling, self.config.task)
+
+    def noises(self, iteration: int, count: int) -> list[np.ndarray]:
+        """The exploration noise of an iteration's rollouts, (N, T, dU) for each of ``count`` conditions,
+        each from its own stream."""
+        agent = self.task.agent
+        return [make_noise(iteration_rng(self.config.seed, iteration, 0, condition), self.task.samples_per_condition,
+                           agent.T, agent.dU, self.task.noise_smoothing) for condition in range(count)]
+
+    def overlaps_sampling(self) -> bool:
+        """Whether the next iteration's rollouts may run while an iteration finishes (``sampling.overlap``)."""
+        sampling = self.config.sampling
+        return sampling.overlap and sampling.backend == "local" and getattr(self.algorithm, "announces_sampling", False)
 
     def save_checkpoint(self, state: Any, iteration: int) -> None:
         """Write ``checkpoints/iteration_NNNN/`` atomically (build in a temporary folder, rename)."""
@@ -104,56 +114,100 @@ class Run:
         return self.algorithm.load_checkpoint(path)
 
     def train(self, state: Any, start: int, stop: int, episodes_total: int, steps_total: int) -> None:
-        """Run iterations ``start .. stop-1``, appending one metrics line per completed iteration."""
-        for iteration in range(start, stop):
-            started = time.perf_counter()
-            timed = isinstance(self.task.agent, TimesRendering)
-            rendering_before = self.task.agent.rendering_seconds if timed else 0.0
-            with self.display.phase(f"iteration {iteration}: sampling"), single_threaded():
+        """Run iterations ``start .. stop-1``, appending one metrics line per completed iteration.
+
+        With ``sampling.overlap`` and an algorithm that announces its next sampling policies early
+        (``announces_sampling``), iteration i + 1's rollouts run in a worker process
+        (:mod:`gps.background_sampling`) while iteration i finishes (its S-step, policy evaluation and
+        checkpoint); the samples and every metric are the same as without. The per-phase seconds are
+        then: ``sampling``, what iteration i + 1 still waited for its samples (0 if they were ready);
+        ``sampling_background``, the worker's wall time for them (hidden in iteration i's phases,
+        mostly ``sstep``, which it slows where cores are short); ``rendering``, the worker's part of
+        that for camera images. Every other phase, and ``total``, is wall time in this process, so the
+        iterations' ``total`` still add up to the run's time.
+        """
+        background = BackgroundSampler(self.config.task, self.config.sampling) if self.overlaps_sampling() else None
+        prefetched: list[list] = []  # the policies the background rollouts of the next iteration follow
+        try:
+            for iteration in range(start, stop):
+                state, episodes_total, steps_total = self._iteration(state, iteration, stop, episodes_total,
+                                                                     steps_total, background, prefetched)
+        finally:
+            if background is not None:
+                background.close()
+
+    def _iteration(self, state: Any, iteration: int, stop: int, episodes_total: int, steps_total: int,
+                   background: BackgroundSampler | None, prefetched: list[list]) -> tuple[Any, int, int]:
+        """One iteration of :meth:`train`; returns the new state and totals."""
+        started = time.perf_counter()
+        timed = isinstance(self.task.agent, TimesRendering)
+        rendering_before = self.task.agent.rendering_seconds if timed else 0.0
+        samples, background_seconds = None, {}
+        with self.display.phase(f"iteration {iteration}: sampling"), single_threaded():
+            if prefetched:
+                if _same_policies(prefetched.pop(), self.algorithm.sampling_policies(state)):
+                    samples, background_seconds = background.result()
+                else:  # changed after they were announced: discard those rollouts, sample the state's
+                    with contextlib.suppress(Exception):
+                        background.result()
+            if samples is None:
                 samples = self.sample(state, iteration)
-            sampling_seconds = time.perf_counter() - started
-            # The control core works on many small matrices, where a second thread only adds
-            # synchronisation (see gps.threads); the S-step sets its own torch threads.
-            with self.display.phase(f"iteration {iteration}: dynamics, C-step, S-step"), single_threaded():
+        sampling_seconds = time.perf_counter() - started
+        ready = None
+        if background is not None and iteration + 1 < stop:
+            def ready(policies: list) -> None:
+                background.submit(policies, list(range(len(policies))), self.noises(iteration + 1, len(policies)))
+                prefetched.append(list(policies))
+        # The control core works on many small matrices, where a second thread only adds
+        # synchronisation (see gps.threads); the S-step sets its own torch threads.
+        with self.display.phase(f"iteration {iteration}: dynamics, C-step, S-step"), single_threaded():
+            if ready is None:
                 state, report = self.algorithm.iterate(state, samples, iteration, self.config.seed)
-            episodes_total += sum(batch.N for batch in samples)
-            steps_total += sum(batch.N * batch.T for batch in samples)
-            figures = condition_means(self.task, samples)  # the task's metrics and success_rate per condition
-            seconds = {"sampling": sampling_seconds, **report.seconds}
-            if timed and self.task.agent.rendering_seconds > rendering_before:
-                # part of "sampling": the camera images of the rollouts
-                seconds = {"sampling": sampling_seconds,
-                           "rendering": self.task.agent.rendering_seconds - rendering_before, **report.seconds}
-            policy_metrics = {}
-            global_policy = getattr(self.algorithm, "global_policy", lambda state: None)(state)
-            if global_policy is not None:
-                clock = time.perf_counter()
-                with self.display.phase(f"iteration {iteration}: evaluating the global policy"), single_threaded():
-                    policy_metrics = self.evaluate_policy(global_policy)
-                seconds["policy_eval"] = time.perf_counter() - clock
-            record = {
-                "iteration": iteration,
-                "episodes_total": episodes_total,
-                "env_steps_total": steps_total,
-                "cost": [float(c) for c in report.sample_cost],
-                **figures,
-                **report.metrics,
-                **policy_metrics,
-            }
-            bad = _non_finite_key(record)
-            if bad is not None:
-                raise RunError(f"iteration {iteration} produced a non-finite {bad!r} (NaN or inf); "
-                               "it was not recorded")
+            else:
+                state, report = self.algorithm.iterate(state, samples, iteration, self.config.seed, ready=ready)
+        episodes_total += sum(batch.N for batch in samples)
+        steps_total += sum(batch.N * batch.T for batch in samples)
+        figures = condition_means(self.task, samples)  # the task's metrics and success_rate per condition
+        seconds = {"sampling": sampling_seconds}
+        if background_seconds:  # the rollouts ran in the worker during the last iteration
+            seconds["sampling_background"] = background_seconds["sampling_background"]
+            if background_seconds["rendering"] > 0:
+                seconds["rendering"] = background_seconds["rendering"]  # part of sampling_background
+        elif timed and self.task.agent.rendering_seconds > rendering_before:
+            # part of "sampling": the camera images of the rollouts
+            seconds["rendering"] = self.task.agent.rendering_seconds - rendering_before
+        seconds.update(report.seconds)
+        policy_metrics = {}
+        global_policy = getattr(self.algorithm, "global_policy", lambda state: None)(state)
+        if global_policy is not None:
             clock = time.perf_counter()
-            self.save_checkpoint(state, iteration)
-            seconds["checkpoint"] = time.perf_counter() - clock
-            seconds["total"] = time.perf_counter() - started
-            record["seconds"] = {k: round(float(v), 4) for k, v in seconds.items()}
-            append_jsonl(self.run_dir / METRICS_FILE, record)
-            self.prune_checkpoints(iteration)
-            self.display.iteration(record, self.task.metric_specs)
-            with deferred_interrupts():  # the first call imports matplotlib's extension modules
-                self.write_plots(samples, iteration)
+            with self.display.phase(f"iteration {iteration}: evaluating the global policy"), single_threaded():
+                policy_metrics = self.evaluate_policy(global_policy)
+            seconds["policy_eval"] = time.perf_counter() - clock
+        record = {
+            "iteration": iteration,
+            "episodes_total": episodes_total,
+            "env_steps_total": steps_total,
+            "cost": [float(c) for c in report.sample_cost],
+            **figures,
+            **report.metrics,
+            **policy_metrics,
+        }
+        bad = _non_finite_key(record)
+        if bad is not None:
+            raise RunError(f"iteration {iteration} produced a non-finite {bad!r} (NaN or inf); "
+                           "it was not recorded")
+        clock = time.perf_counter()
+        self.save_checkpoint(state, iteration)
+        seconds["checkpoint"] = time.perf_counter() - clock
+        seconds["total"] = time.perf_counter() - started
+        record["seconds"] = {k: round(float(v), 4) for k, v in seconds.items()}
+        append_jsonl(self.run_dir / METRICS_FILE, record)
+        self.prune_checkpoints(iteration)
+        self.display.iteration(record, self.task.metric_specs)
+        with deferred_interrupts():  # the first call imports matplotlib's extension modules
+            self.write_plots(samples, iteration)
+        return state, episodes_total, steps_total
 
     def evaluate_policy(self, policy) -> dict:
         """Noiseless rollouts of the global policy, one per training condition: per condition
@@ -174,6 +228,11 @@ class Run:
             paths = [self.task.plotted_paths(batch, m) for m, batch in enumerate(samples)]
             goals = [self.task.plotted_goal(m) for m in range(len(samples))]
             plot_task_paths(paths, goals, plots_dir, iteration, self.task.path_label)
+
+
+def _same_policies(announced: list, policies: list) -> bool:
+    """Whether the policies announced for the background rollouts are those the state samples."""
+    return len(announced) == len(policies) and all(a is b for a, b in zip(announced, policies))
 
 
 def _non_finite_key(record: dict) -> str | None:

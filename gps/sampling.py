@@ -35,6 +35,11 @@ class SamplingConfig:
         workers: Ray actors (``backend = "ray"`` only).
         address: the Ray cluster to join (``ray.init(address=...)``); None: ``RAY_ADDRESS`` if set,
             else a local cluster on 127.0.0.1 started for this process.
+        overlap: where the algorithm fixes the next iteration's sampling policies before its
+            iteration ends (off-policy MDGPS: the C-step's controllers, before the S-step), roll
+            them out in a worker process (``gps.background_sampling``) while the iteration finishes,
+            on another core. Local backend only (with Ray the rollouts run in order). False: every
+            iteration samples in the driver, after the last one ended.
     """
 
     backend: Literal["local", "ray"] = "local"
@@ -42,6 +47,7 @@ class SamplingConfig:
     threads: int = 1
     workers: int = 2
     address: str | None = None
+    overlap: bool = True
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -52,6 +58,8 @@ class SamplingConfig:
             raise ValueError(f"sampling.threads must be a positive int, got {self.threads!r}")
         if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
             raise ValueError(f"sampling.workers must be a positive int, got {self.workers!r}")
+        if not isinstance(self.overlap, bool):
+            raise ValueError(f"sampling.overlap must be true or false, got {self.overlap!r}")
         if self.address is not None and (not isinstance(self.address, str) or not self.address.strip()):
             raise ValueError(f"sampling.address must be a non-empty string or None, got {self.address!r}")
 

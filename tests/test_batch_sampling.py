@@ -197,6 +197,7 @@ def test_the_sampling_section_is_read_overridden_and_validated(tmp_path):
                          ("sampling.backend='cluster'", "expected one of"),
                          ("sampling.workers=0", "workers must be a positive int"),
                          ("sampling.address=''", "address must be a non-empty string"),
+                         ("sampling.overlap=1", "sampling.overlap: expected true or false"),
                          ("sampling.nodes=2", "unknown key 'nodes'")):
         with pytest.raises(UserError, match=message):
             load_experiment(exp, [bad])
@@ -207,7 +208,10 @@ def test_the_sampling_section_is_read_overridden_and_validated(tmp_path):
         load_experiment(bad)
     # config.json round trip; a run recorded before the section existed gets the defaults.
     saved = config.to_json()
-    assert saved["sampling"] == {"backend": "local", "batch": False, "threads": 2, "workers": 2, "address": None}
+    assert saved["sampling"] == {"backend": "local", "batch": False, "threads": 2, "workers": 2, "address": None,
+                                 "overlap": True}
+    assert config_from_json(saved) == config
+    del saved["sampling"]["overlap"]  # recorded before sampling.overlap existed
     assert config_from_json(saved) == config
     del saved["sampling"]
     assert config_from_json(saved).sampling == SamplingConfig()

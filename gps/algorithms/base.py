@@ -47,7 +47,14 @@ class Algorithm(Protocol):
         ...
 
     def iterate(self, state: Any, samples: list[SampleBatch], iteration: int, seed: int) -> tuple[Any, IterationReport]:
-        """One iteration on this iteration's samples (one batch per condition)."""
+        """One iteration on this iteration's samples (one batch per condition).
+
+        An algorithm whose class sets ``announces_sampling = True`` also takes ``ready``, a callable
+        or None: it calls ``ready(policies)`` once, as soon as ``sampling_policies(new_state)`` are
+        final, when that is before the end of the iteration (MDGPS off-policy: after the C-step), or
+        not at all. The runner then rolls the next iteration out while the iteration finishes
+        (``sampling.overlap``), and samples again itself if the new state's policies are not those.
+        """
         ...
 
     def save_checkpoint(self, state: Any, folder: Path) -> None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -91,6 +92,7 @@ class MDGPS(GlobalPolicyAlgorithm):
 
     name = "mdgps"
     config_class = MDGPSConfig
+    announces_sampling = True  # iterate's ``ready``: the C-step's controllers, before the S-step (off-policy)
 
     # -- the iteration ----------------------------------------------------------------------------------
 
@@ -98,7 +100,7 @@ class MDGPS(GlobalPolicyAlgorithm):
         return MDGPSState(local=self.local.initial_state(), policy=self.new_policy())
 
     def iterate(self, state: MDGPSState, samples: list[SampleBatch], iteration: int,
-                seed: int) -> tuple[MDGPSState, IterationReport]:
+                seed: int, ready: Callable[[list], None] | None = None) -> tuple[MDGPSState, IterationReport]:
         seconds: dict[str, float] = {}
         local = state.local
         models = self.local.fit(local, samples, seed, iteration, seconds, sampled=self.sampled_controllers(state))
@@ -122,6 +124,8 @@ class MDGPS(GlobalPolicyAlgorithm):
         step_mult, result, controllers, cstep_metrics = self.cstep(local, models, linearizations, samples)
         targets = self.local.kl_targets(step_mult)
         seconds["cstep"] = time.perf_counter() - clock
+        if ready is not None and not self.config.sample_on_policy:
+            ready(list(controllers))  # the next iteration's sampling policies, final before the S-step
 
         clock = time.perf_counter()
         sstep = self.sstep(trainer, policy, inputs, samples, controllers, iteration, stream=1, seed=seed)
