@@ -6,7 +6,8 @@ prints, per algorithm and seed, the success rate (mean over the training conditi
 condition's ``success_rate``) and the mean cost (mean over conditions of the samples' mean total
 cost) at the last iteration, the worst condition's final success rate, and the env steps
 (``env_steps_total``) at which the mean success rate first reached ``--success`` (and stayed there
-through the next iteration); then the same side by side, averaged over seeds. It plots both figures
+through the next iteration); then the same side by side, averaged over seeds (the env steps: their
+median over the seeds that reached the level, and how many did). It plots both figures
 against iteration and against env steps (``bench_pilqr.png`` under ``--out``; one line per
 algorithm and seed) and writes the per-iteration curves to ``bench_pilqr.json`` there.
 
@@ -107,13 +108,16 @@ def report(curves: list[Curve], level: float) -> None:
               f"{c.success[-1].min():>6.2f} {c.mean_cost[-1]:>10.2f} {c.steps_to(level):>14.0f}")
     print("\nover seeds (mean):")
     print(f"{'algorithm':>10} {'seeds':>5} {'success':>8} {'worst':>6} {'mean cost':>10} "
-          f"{'steps to ' + format(level, '.0%'):>14}  all conditions ≥ 0.8 at the end")
+          f"{'steps to ' + format(level, '.0%') + ' (median, reached)':>30}  all conditions ≥ 0.8 at the end")
     for algorithm in dict.fromkeys(c.algorithm for c in curves):
         mine = [c for c in curves if c.algorithm == algorithm]
-        steps = [c.steps_to(level) for c in mine]
+        steps = np.array([c.steps_to(level) for c in mine])
+        reached = steps[np.isfinite(steps)]
+        median = f"{np.median(reached):.0f}" if reached.size else "never"
         print(f"{algorithm:>10} {len(mine):>5} {np.mean([c.mean_success[-1] for c in mine]):>8.2f} "
               f"{np.mean([c.success[-1].min() for c in mine]):>6.2f} {np.mean([c.mean_cost[-1] for c in mine]):>10.2f} "
-              f"{np.mean(steps):>14.0f}  {sum(bool((c.success[-1] >= 0.8).all()) for c in mine)}/{len(mine)}")
+              f"{median + f' ({reached.size}/{len(mine)})':>30}  "
+              f"{sum(bool((c.success[-1] >= 0.8).all()) for c in mine)}/{len(mine)}")
 
 
 def plot(curves: list[Curve], path: Path) -> None:
