@@ -298,6 +298,18 @@ def test_visuomotor_trainer_runs_and_reduces_the_loss():
     assert policy.mean_actions(inputs).shape == (32, ACTION_DIM)
 
 
+def test_the_sstep_returns_the_trained_policys_mean_actions_bit_for_bit():
+    inputs = _vision_inputs(1100)  # more rows than one batch of the final loss
+    targets = np.random.default_rng(1).normal(size=(1100, ACTION_DIM))
+    policy = _vision_policy()
+    trainer = PolicyTrainer(SStepConfig(iterations=3, batch_size=16))
+    result = trainer.train(policy, inputs, targets, _identity_precisions(1100), _steps(1100))
+    np.testing.assert_array_equal(result.mean_actions, policy.mean_actions(inputs), strict=True)
+    weights = np.ones(1100)
+    weights[0] = 0.0
+    assert trainer.train(policy, inputs, targets, _identity_precisions(1100), _steps(1100), weights).mean_actions is None
+
+
 # -------------------------------------------------------------------- acting
 
 

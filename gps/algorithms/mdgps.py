@@ -134,7 +134,7 @@ class MDGPS(GlobalPolicyAlgorithm):
 
         # How far the trained policy is from the new controllers, under their own marginals.
         clock = time.perf_counter()
-        _, after = self.linearize(policy, inputs, samples, policy_prior, seed=None)
+        _, after = self.linearize(policy, inputs, samples, policy_prior, seed=None, policy_mean=sstep.mean_actions)
         kl_policy = trajectory_kl(result.marginals, ControllerBatch.stack(controllers), ControllerBatch.stack(after))
         seconds["policy_fit"] += time.perf_counter() - clock
 
@@ -175,9 +175,11 @@ class MDGPS(GlobalPolicyAlgorithm):
                              iteration=2 * iteration + stream, prediction=self.prediction_data(samples, seed))
 
     def linearize(self, policy: GlobalPolicy, inputs, samples: list[SampleBatch],
-                  previous: NormalisedMixture | None, seed: int | None):
-        """Refit the policy prior (unless ``seed`` is None: reuse ``previous``) and linearise per condition."""
-        return linearize_global_policy(policy, inputs, samples, previous, seed, self.config.policy_linearization)
+                  previous: NormalisedMixture | None, seed: int | None, policy_mean: np.ndarray | None = None):
+        """Refit the policy prior (unless ``seed`` is None: reuse ``previous``) and linearise per condition
+        (``policy_mean``: μ_θ at the rows if known, e.g. from the S-step)."""
+        return linearize_global_policy(policy, inputs, samples, previous, seed, self.config.policy_linearization,
+                                       policy_mean)
 
     def adapted_step_mult(self, local: LocalControllerState, linearizations, dynamics, costs) -> np.ndarray:
         """(M,) multipliers from predicted versus actual improvement, per the config's step rule.

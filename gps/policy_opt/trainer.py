@@ -152,6 +152,9 @@ class SStepResult:
             normalised units (per dimension); None without one.
         num_rows: rows used (w > 0).
         seconds: wall time of the S-step.
+        mean_actions: μ_θ(o) of the trained policy at every row, (num, dU) float64, bit for bit what
+            ``GlobalPolicy.mean_actions`` would give (computed for ``final_loss``, in its batches,
+            on the CPU); None where rows with w = 0 were dropped or the S-step ran on another device.
     """
 
     loss_history: np.ndarray
@@ -159,6 +162,7 @@ class SStepResult:
     num_rows: int
     seconds: float
     prediction_error: float | None = None
+    mean_actions: np.ndarray | None = None
 
 
 def resolve_device(name: str) -> torch.device:
@@ -305,7 +309,9 @@ class PolicyTrainer:
                 optimizer.step()
                 losses[step] = loss.detach()
             loss_history = losses.cpu().numpy().astype(np.float64)
-            final_loss = self._full_loss(policy, obs_t, images_t, mean_t, precision_t, weight_t)
+            final_loss, mean_actions = self._full_loss(policy, obs_t, images_t, mean_t, precision_t, weight_t)
+            if rows != num or device.type != "cpu":
+                mean_actions = None
             prediction_error = None if predictor is None else predictor.rms_error()
         finally:
             model.to("cpu").eval()
@@ -316,6 +322,7 @@ class PolicyTrainer:
             num_rows=rows,
             seconds=time.perf_counter() - started,
             prediction_error=prediction_error,
+            mean_actions=mean_actions,
         )
 
     @staticmethod
@@ -327,16 +334,19 @@ class PolicyTrainer:
         precision: torch.Tensor,
         weight: torch.Tensor,
         batch_size: int = 1024,
-    ) -> float:
-        """L(θ) over all rows (weights already scaled to mean 1), evaluated in batches."""
+    ) -> tuple[float, np.ndarray]:
+        """L(θ) over all rows (weights already scaled to mean 1), evaluated in batches (those of
+        ``GlobalPolicy.mean_actions``), and μ_θ at the rows, (num, dU) float64."""
         policy.model.eval()
         total = 0.0
+        means = np.empty((obs.shape[0], mean.shape[1]), dtype=np.float64)
         with torch.inference_mode():
             for start in range(0, obs.shape[0], batch_size):  # batches bound memory for images
                 rows = slice(start, start + batch_size)
                 predicted = policy.forward_tensors(obs[rows], None if images is None else images[rows])
                 total += float((weight[rows] * _weighted_quadratic(predicted - mean[rows], precision[rows])).sum())
-        return total / obs.shape[0]
+                means[rows] = predicted.cpu().numpy()
+        return total / obs.shape[0], means
 
 
 class _Minibatches:
