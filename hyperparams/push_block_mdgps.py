@@ -7,13 +7,14 @@ table, and from its right edge); every new start is at least 4 cm from every hel
 policy observes the full state — joint angles and velocities, the pusher relative to the block and
 the block relative to the goal — and never the goal itself.
 
-``algorithms`` holds ``pilqr_mdgps`` (experiments/push_block_pilqr_mdgps) and push_block's
-``traj_opt`` and ``pilqr`` on these 8 pushes.
+``algorithms`` holds ``pilqr_mdgps`` (experiments/push_block_pilqr_mdgps), plain ``mdgps`` with the
+same controllers and policy, and push_block's ``traj_opt`` and ``pilqr`` on these 8 pushes.
 """
 
 import dataclasses
 
 from agents.panda.push import TRAINING_PUSHES, push_conditions
+from gps.algorithms.mdgps import MDGPSConfig
 from hyperparams import push_block
 
 #: (block start, goal), metres: 11.4–11.7 cm pushes.
@@ -27,3 +28,7 @@ task = dataclasses.replace(
 )
 
 algorithms = {name: push_block.algorithms[name] for name in ("pilqr_mdgps", "pilqr", "traj_opt")}
+_pilqr_mdgps = algorithms["pilqr_mdgps"]
+# Plain MDGPS (its LQR C-step and shared Laplace step rule) on the same controllers and policy, to compare.
+algorithms["mdgps"] = MDGPSConfig(local=_pilqr_mdgps.local, policy=_pilqr_mdgps.policy,
+                                  policy_linearization=_pilqr_mdgps.policy_linearization)

@@ -180,4 +180,4 @@ def test_the_policy_push_task_adds_held_out_free_pushes():
     held_out = np.array([b for b, _ in TEST_PUSHES])
     assert np.linalg.norm(starts[4:, None] - held_out[None], axis=-1).min() >= 0.04
     assert all(0.10 <= np.linalg.norm(np.subtract(g, b)) <= 0.13 for b, g in push_mdgps.EXTRA_PUSHES)
-    assert set(push_mdgps.algorithms) == {"pilqr_mdgps", "pilqr", "traj_opt"}
+    assert set(push_mdgps.algorithms) == {"pilqr_mdgps", "mdgps", "pilqr", "traj_opt"}
