@@ -4,7 +4,10 @@ Runs ``gps run EXPERIMENT`` (default experiments/arm_reach_vision; also experime
 through the same runner, or reads a finished run folder given as RUN_DIR, and prints:
 * per phase (sampling incl. rendering, dynamics, cost, policy_fit, cstep, sstep, policy_eval,
   total) the median and the summed seconds over the iterations, and the first iteration's S-step
-  (which runs twice: catch-up and regular);
+  (which runs twice: catch-up and regular); with ``sampling.overlap`` (the default for MDGPS)
+  ``sampling`` is only the wait for rollouts that ran in a worker process during the previous
+  iteration's S-step, ``sampling_background`` (and ``rendering``, part of it) their time there,
+  hidden in the other phases (so their share of the total is not a share of the wall time);
 * the total training time (sum of the iterations' ``seconds.total``; and the wall time when it ran
   the experiment here);
 * the last iteration's noiseless policy success per training condition, as the runner records it;
@@ -13,14 +16,17 @@ through the same runner, or reads a finished run folder given as RUN_DIR, and pr
   (``--train-episodes``, default 2: later episodes start from perturbed joint angles) and on the
   held-out test conditions (``--test-episodes``, default 1);
 * the machine load (``os.getloadavg``) before and after, since another job on a 2-core machine
-  changes every figure.
+  changes every figure;
+* with ``--compare OTHER_RUN``: whether the two runs' metrics (all keys but ``seconds``) are
+  identical, e.g. a run with ``--set sampling.overlap=false`` (``--set`` passes overrides).
 
 The runner already keeps torch on one thread outside the S-step (``gps.threads``); with two, the
 per-step policy rollouts of ``policy_eval`` and ``gps eval`` fight the software renderer's threads
 and were ~9x slower on 2 cores.
 
 Usage: python benchmarks/bench_vision.py [RUN_DIR] [--experiment DIR] [--seed 0] [--iterations N] [--out DIR]
-                                        [--train-episodes 2] [--test-episodes 1]
+                                        [--train-episodes 2] [--test-episodes 1] [--set KEY=VALUE ...]
+                                        [--compare OTHER_RUN]
 """
 
 from __future__ import annotations
@@ -45,7 +51,8 @@ from gps.experiment import load_experiment  # noqa: E402
 from gps.progress import ProgressDisplay  # noqa: E402
 from gps.runner import start_run  # noqa: E402
 
-PHASES = ("sampling", "dynamics", "cost", "policy_fit", "cstep", "sstep", "policy_eval", "total")
+PHASES = ("sampling", "sampling_background", "rendering", "dynamics", "cost", "policy_fit", "cstep", "sstep",
+          "policy_eval", "checkpoint", "total")
 
 
 def evaluate(run_dir: Path, conditions: str, episodes: int) -> dict:
@@ -67,13 +74,17 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None, help="run folder (default: a temporary one)")
     parser.add_argument("--train-episodes", type=int, default=2, help="gps eval episodes per training condition")
     parser.add_argument("--test-episodes", type=int, default=1, help="gps eval episodes per held-out condition")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="an override for the run, as gps run --set (e.g. sampling.overlap=false)")
+    parser.add_argument("--compare", type=Path, default=None, metavar="OTHER_RUN",
+                        help="a run folder whose metrics (all keys but seconds) must equal this run's")
     args = parser.parse_args()
 
     load_before = os.getloadavg()
     wall = None
     if args.run_dir is None:
         experiment = args.experiment
-        config, applied = load_experiment(experiment, iterations=args.iterations, seed=args.seed)
+        config, applied = load_experiment(experiment, args.overrides, iterations=args.iterations, seed=args.seed)
         run_dir = args.out or Path(tempfile.mkdtemp(prefix="bench_vision_")) / f"seed{args.seed}"
         started = time.perf_counter()
         start_run(config, run_dir, applied, experiment, ProgressDisplay(quiet=True))
@@ -105,6 +116,11 @@ def main() -> None:
         print(f"gps eval --conditions {conditions} --episodes {episodes}: success {overall['success_rate']:.1%} "
               f"of {overall['episodes']} episodes, mean {name} {overall[f'mean_{name}']:.4f} {unit}, "
               f"max {overall[f'max_{name}']:.4f} {unit} ({record['eval_seconds']:.1f} s)")
+    if args.compare is not None:
+        other = [json.loads(line) for line in (args.compare / "metrics.jsonl").read_text().splitlines()]
+        same = [{k: v for k, v in r.items() if k != "seconds"} for r in records] == [
+            {k: v for k, v in r.items() if k != "seconds"} for r in other]
+        print(f"metrics (all keys but seconds) identical to {args.compare}: {'yes' if same else 'NO'}")
     load_after = os.getloadavg()
     print(f"load average (1, 5, 15 min) before {tuple(round(v, 2) for v in load_before)}, "
           f"after {tuple(round(v, 2) for v in load_after)} on {os.cpu_count()} cores")
