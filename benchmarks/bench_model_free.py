@@ -37,7 +37,8 @@ Usage:
     python benchmarks/bench_model_free.py [--algorithms sac,ppo] [--steps 200000] [--seed 0]
         [--eval-every 5000] [--out DIR] [--trajopt-run RUN] [--mdgps-run RUN] [--no-gps] [--report-only]
 
-Long runs: ``OMP_NUM_THREADS=1``; the script sets torch to one thread (``--threads``).
+It first prints the env's cost per ``env.step`` (2000 random actions). Long runs: ``OMP_NUM_THREADS=1``;
+the script sets torch to one thread (``--threads``).
 """
 
 from __future__ import annotations
@@ -125,6 +126,27 @@ def evaluate_conditions(env, predict: Callable[[np.ndarray], np.ndarray]) -> tup
         success[condition] = info["is_success"]
         distance[condition] = info["final_distance"]
     return success, distance
+
+
+def time_env_step(steps: int = 2000, seed: int = 0) -> float:
+    """Milliseconds per ``env.step`` of :data:`ENV_ID` with uniformly random actions (resets not timed)."""
+    import gymnasium
+
+    import agents.gym_env  # noqa: F401  (registers the environments)
+
+    env = gymnasium.make(ENV_ID)
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-1.0, 1.0, (steps, env.action_space.shape[0])).astype(np.float32)
+    env.reset(seed=seed)
+    elapsed = 0.0
+    for action in actions:
+        started = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(action)
+        elapsed += time.perf_counter() - started
+        if terminated or truncated:
+            env.reset()
+    env.close()
+    return 1e3 * elapsed / steps
 
 
 def steps_to_success(curve: list[Evaluation], in_a_row: int = 2) -> int | None:
@@ -372,6 +394,8 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
+    if not args.report_only:
+        print(f"env.step: {time_env_step():.3f} ms (mean of 2000 random-action steps)", flush=True)
     log = lambda line: print(line, flush=True)  # noqa: E731
     curves: dict[str, list[Evaluation]] = {}
     for algorithm in args.algorithms if not args.report_only else ():
