@@ -40,7 +40,10 @@ def vision():
 def test_the_policy_sees_the_image_and_the_joints_only(vision):
     policy = vision.algorithms["mdgps"].policy
     assert policy.network.kind == "visuomotor"
-    assert policy.observed_state == ("joint_pos", "joint_vel")
+    # The joints and what the arm's kinematics makes of them (the peg points' world positions and
+    # velocities); the hole-relative peg points, the task's ``ee_points``, only through the image.
+    assert policy.observed_state == ("joint_pos", "joint_vel", "ee_point_vel", "peg_points")
+    assert vision.task.agent.world_points
     assert vision.task.agent.camera is not None and vision.task.agent.camera.image_shape == (3, 48, 48)
     train = np.array([c.hole for c in vision.task.agent.conditions])
     test = np.array([c.hole for c in vision.task.test_conditions])
@@ -88,7 +91,7 @@ def test_every_hole_is_visible_where_it_projects_and_nothing_else_is_green(visio
 
 def test_the_policy_estimates_the_peg_points_from_random_scenes(vision):
     policy = vision.algorithms["mdgps"].policy
-    assert policy.predicted_state == ("ee_points", "ee_point_vel") and policy.scenes > 0
+    assert policy.predicted_state == ("ee_points",) and policy.scenes > 0
 
 
 def test_random_scenes_are_reproducible_and_drawn_like_the_rollouts_images(vision):

@@ -139,3 +139,24 @@ def test_configs_name_the_problem():
         GlobalPolicyConfig(network=vision, predicted_state=("ee_points",), scenes=-1)
     with pytest.raises(ValueError, match="pretrain_iterations"):
         SStepConfig(pretrain_iterations=-1)
+
+
+
+def test_the_estimate_is_an_mlp_of_points_and_state_plus_a_linear_map_of_the_state():
+    """ŝ = MLP([feature points, state]) + W·state + b: with the MLP's output layer zeroed, ŝ is that
+    linear map exactly (the path that lets ŝ carry a large, exact part of the observed state, such
+    as a tool's world position from which a hole's position seen in the image is subtracted), and
+    the estimate's regression trains it."""
+    rng = np.random.default_rng(3)
+    inputs, targets = rows_at(rng.integers(1, SIZE - 2, size=(64, 2)), rng)
+    model = policy()
+    network = model.model.network
+    with torch.no_grad():
+        network.predictor.layers[-1].weight.zero_()
+        network.predictor.layers[-1].bias.zero_()
+        state = torch.as_tensor(inputs.obs).float()
+        np.testing.assert_allclose(network.predict(torch.as_tensor(inputs.images), state).numpy(),
+                                   network.predictor_linear(state).numpy(), rtol=0, atol=1e-7)
+    before = network.predictor_linear.weight.clone()
+    train(model, inputs, PredictionData(targets), iterations=5)
+    assert not torch.equal(network.predictor_linear.weight, before)

@@ -198,12 +198,17 @@ class ConvBackbone(nn.Module):
 class VisuomotorNetwork(nn.Module):
     """μ_θ(image, state): conv backbone → spatial softmax → [feature points, state] → MLP head.
 
-    With ``predicted_dim`` > 0 the feature points and the state first go through a predictor MLP
-    to ŝ (B, predicted_dim), an estimate of state the policy does not observe (trained with its own
+    With ``predicted_dim`` > 0 the feature points and the state first go through a predictor — an
+    MLP plus a linear map of the state alone — to ŝ (B, predicted_dim), an estimate of state the
+    policy does not observe (trained with its own
     regression loss in the S-step, see :mod:`gps.policy_opt.trainer`), and the head acts on
     [ŝ, state], with ŝ's gradient stopped there: a bottleneck that makes the policy act on what a
-    state policy would see instead of on whatever in the image told the training conditions apart. ŝ is in normalised units: the
-    buffers ``predicted_mean``/``predicted_std`` (predicted_dim,) map it to the state's units.
+    state policy would see instead of on whatever in the image told the training conditions apart.
+    The linear path makes an estimate that is the observed state minus what the image shows (a tool
+    point relative to a hole: its world position, observed, minus the hole's) exact to represent;
+    through the MLP alone such a difference of two large quantities is learnt only coarsely. ŝ is in
+    normalised units: the buffers ``predicted_mean``/``predicted_std`` (predicted_dim,) map it to
+    the state's units.
 
     Args:
         image_shape: (C, H, W) of the camera images.
@@ -251,8 +256,10 @@ class VisuomotorNetwork(nn.Module):
             self.register_buffer("predicted_mean", torch.zeros(self.predicted_dim))
             self.register_buffer("predicted_std", torch.ones(self.predicted_dim))
             self.head = MLP(self.predicted_dim + self.state_dim, self.action_dim, hidden)
+            self.predictor_linear = nn.Linear(self.state_dim, self.predicted_dim)
         else:
             self.predictor = nn.Identity()  # unused; keeps forward scriptable
+            self.predictor_linear = nn.Identity()
             self.head = MLP(self.feature_dim + self.state_dim, self.action_dim, hidden)
 
     def output_shape(self) -> tuple[int]:
@@ -270,14 +277,14 @@ class VisuomotorNetwork(nn.Module):
     def predict(self, image: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """ŝ, normalised: (B, C, H, W) uint8 and (B, state_dim) → (B, predicted_dim)."""
         points = self.feature_points(image).flatten(start_dim=1)
-        return self.predictor(torch.cat((points, state), dim=1))
+        return self.predictor(torch.cat((points, state), dim=1)) + self.predictor_linear(state)
 
     def forward_with_prediction(self, image: torch.Tensor, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(action (B, action_dim), ŝ normalised (B, predicted_dim)); ŝ has no columns without a predictor."""
         points = self.feature_points(image).flatten(start_dim=1)
         if not self.predicted_dim:
             return self.head(torch.cat((points, state), dim=1)), points[:, :0]
-        predicted = self.predictor(torch.cat((points, state), dim=1))
+        predicted = self.predictor(torch.cat((points, state), dim=1)) + self.predictor_linear(state)
         # Stopped gradient: the action loss trains the head alone; ŝ learns from its own regression.
         return self.head(torch.cat((predicted.detach(), state), dim=1)), predicted
 
