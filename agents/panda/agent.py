@@ -138,6 +138,11 @@ def joint_centring_cost(weight: float) -> StateCost:
                                      weights=tuple((4.0 / (upper - lower) ** 2).tolist()), l1=0.0, l2=weight))
 
 
+def joint_velocity_cost(weight: float) -> StateCost:
+    """0.5 · weight · Σ_i q̇_i² per step (rad/s): damps the arm's 7 joints toward rest."""
+    return StateCost(StateCostConfig(slice_name="joint_vel", target=(0.0,) * 7, l1=0.0, l2=weight))
+
+
 def choose_conditions(train: tuple, test: tuple, conditions: str, episodes: int, seed: int,
                       initial_joint_noise: float) -> tuple:
     """The conditions a task builds: ``train``, ``test`` or ``"all"`` of them, each repeated ``episodes`` times.

@@ -22,13 +22,13 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from agents.panda.agent import PandaAgentConfig, joint_centring_cost
+from agents.panda.agent import PandaAgentConfig, joint_centring_cost, joint_velocity_cost
 from agents.panda.conditions import READY_QPOS
 from agents.panda.model import TOOL_FRAME, build_panda_spec, urdf_joint_limits, urdf_torque_limits
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import JointState, SitePoints, WorldSitePoints
 from agents.panda.task import PandaTask, build_task, check_task_config
-from gps.costs import EndEffectorCostConfig, StateCost, StateCostConfig, WeightedSumCost
+from gps.costs import EndEffectorCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
 
@@ -266,8 +266,7 @@ class PegTask(PandaTask):
         if config.joint_centring_weight > 0:
             terms.append((joint_centring_cost(config.joint_centring_weight), 1.0))
         if config.joint_velocity_weight > 0:
-            terms.append((StateCost(StateCostConfig(slice_name="joint_vel", target=(0.0,) * 7, l1=0.0,
-                                                    l2=config.joint_velocity_weight)), 1.0))
+            terms.append((joint_velocity_cost(config.joint_velocity_weight), 1.0))
         self.cost = WeightedSumCost(terms=tuple(terms))
 
     def metrics(self, samples: SampleBatch) -> dict[str, np.ndarray]:

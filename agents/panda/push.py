@@ -25,13 +25,13 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from agents.panda.agent import PandaAgentConfig
+from agents.panda.agent import PandaAgentConfig, joint_velocity_cost
 from agents.panda.conditions import READY_QPOS
 from agents.panda.model import ARM_JOINTS, TOOL_FRAME, build_panda_spec, urdf_torque_limits
 from agents.panda.task import PandaTask, build_task, check_task_config
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import NamedJointState, RelativeSitePoints
-from gps.costs import ActionCost, ActionCostConfig, StateCost, StateCostConfig, WeightedSumCost
+from gps.costs import StateCost, StateCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
 
@@ -313,12 +313,10 @@ class PushTask(PandaTask):
                    threshold=config.success_distance, log_scale=True),
             Metric("pusher_distance", "final distance of the pusher's tip to the block's centre", "m", "pusher"),
         )
-        weights = tuple(float(w) for w in config.action_weight / self.agent.torque_limits**2)
-        terms = [(ActionCost(ActionCostConfig(weights=weights)), 1.0), (StateCost(config.pusher_cost), 1.0),
+        terms = [(self.torque_cost(), 1.0), (StateCost(config.pusher_cost), 1.0),
                  (StateCost(config.block_cost), 1.0)]
         if config.joint_velocity_weight > 0:
-            terms.append((StateCost(StateCostConfig(slice_name="joint_vel", target=(0.0,) * 7, l1=0.0,
-                                                    l2=config.joint_velocity_weight)), 1.0))
+            terms.append((joint_velocity_cost(config.joint_velocity_weight), 1.0))
         self.cost = WeightedSumCost(terms=tuple(terms))
 
     def metrics(self, samples: SampleBatch) -> dict[str, np.ndarray]:

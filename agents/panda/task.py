@@ -58,12 +58,16 @@ class PandaTask:
         self.image_shape = None if camera is None else camera.image_shape
         self._gains = JointSpaceGains(config.agent.joint_armature)
 
+    def torque_cost(self) -> ActionCost:
+        """The torque cost: ``action_weight`` / torque limit² per joint."""
+        weights = tuple(float(w) for w in self.config.action_weight / self.agent.torque_limits**2)
+        return ActionCost(ActionCostConfig(weights=weights))
+
     def arm_cost_terms(self) -> list:
-        """(cost, weight) pairs of the torque cost (``action_weight`` / torque limit² per joint) and the
-        running and final end-effector costs; a task appends its own terms after them."""
+        """(cost, weight) pairs of the torque cost and the running and final end-effector costs; a
+        task appends its own terms after them."""
         config = self.config
-        weights = tuple(float(w) for w in config.action_weight / self.agent.torque_limits**2)
-        return [(ActionCost(ActionCostConfig(weights=weights)), 1.0), (EndEffectorCost(config.ee_running), 1.0),
+        return [(self.torque_cost(), 1.0), (EndEffectorCost(config.ee_running), 1.0),
                 (EndEffectorCost(config.ee_final), 1.0)]
 
     def initial_state(self, condition: int) -> np.ndarray:
