@@ -11,17 +11,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from gps.algorithms.base import IterationReport
-from gps.algorithms.checkpoint import read_state, write_state
-from gps.algorithms.local_controllers import (LocalControllerConfig, LocalControllers, LocalControllerState,
+from gps.algorithms.controllers_only import ControllersOnlyAlgorithm, ControllersState
+from gps.algorithms.local_controllers import (LocalControllerConfig, LocalControllerState,
                                               sample_costs)
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.samples import SampleBatch
-from gps.task import Task
 from gps.traj_opt.path_integral import PathIntegralConfig, PathIntegralResult, costs_to_go, open_loop_samples, pi2_update
 
 
@@ -44,13 +42,6 @@ class PI2Config:
             raise TypeError(f"pi2 must be a PathIntegralConfig, got {self.pi2!r}")
 
 
-@dataclass(frozen=True)
-class PI2State:
-    """The algorithm's state between iterations: the local controllers (their priors stay empty)."""
-
-    local: LocalControllerState
-
-
 def pi2_metrics(results: list[PathIntegralResult]) -> dict:
     """Per condition: the weights' mean KL from uniform (nats), mean effective sample count, median η."""
     return {"pi2_weight_kl": [float(r.weight_kl.mean()) for r in results],
@@ -58,25 +49,14 @@ def pi2_metrics(results: list[PathIntegralResult]) -> dict:
             "pi2_temperature": [float(np.median(r.temperature)) for r in results]}
 
 
-class PI2:
+class PI2(ControllersOnlyAlgorithm):
     """PI² on each condition's time-varying linear-Gaussian controller, K fixed."""
 
     name = "pi2"
     config_class = PI2Config
 
-    def __init__(self, config: PI2Config, task: Task) -> None:
-        self.config = config
-        self.task = task
-        self.local = LocalControllers(config.local, task)
-
-    def initial_state(self) -> PI2State:
-        return PI2State(local=self.local.initial_state())
-
-    def sampling_policies(self, state: PI2State):
-        return list(state.local.controllers)
-
-    def iterate(self, state: PI2State, samples: list[SampleBatch], iteration: int,
-                seed: int) -> tuple[PI2State, IterationReport]:
+    def iterate(self, state: ControllersState, samples: list[SampleBatch], iteration: int,
+                seed: int) -> tuple[ControllersState, IterationReport]:
         """Reweight each condition's samples by their costs-to-go and re-estimate k and Σ."""
         seconds: dict[str, float] = {}
         started = time.perf_counter()
@@ -91,17 +71,8 @@ class PI2:
             results.append(result)
         seconds["cstep"] = time.perf_counter() - started
         local = state.local
-        new_state = PI2State(local=LocalControllerState(controllers=tuple(controllers), eta=local.eta,
+        new_state = ControllersState(local=LocalControllerState(controllers=tuple(controllers), eta=local.eta,
                                                         step_mult=local.step_mult, priors=local.priors))
         sample_cost = np.array([float(c.sum(axis=1).mean()) for c in step_costs])
         return new_state, IterationReport(sample_cost=sample_cost, metrics=pi2_metrics(results), seconds=seconds)
 
-    # -- checkpoints -------------------------------------------------------------------------------------
-
-    def save_checkpoint(self, state: PI2State, folder: Path) -> None:
-        arrays, meta = self.local.to_arrays(state.local)
-        write_state(folder, self.name, arrays, {"local": meta})
-
-    def load_checkpoint(self, folder: Path) -> PI2State:
-        arrays, meta = read_state(folder, self.name)
-        return PI2State(local=self.local.from_arrays(arrays, meta.get("local")))

@@ -27,20 +27,18 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, fields
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 from gps.algorithms.base import IterationReport
-from gps.algorithms.checkpoint import read_state, write_state
-from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig, LocalControllers,
+from gps.algorithms.controllers_only import ControllersOnlyAlgorithm, ControllersState
+from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig,
                                               LocalControllerState, LocalModels, model_and_cstep_metrics)
 from gps.algorithms.pi2 import pi2_metrics
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
 from gps.samples import SampleBatch
-from gps.task import Task
 from gps.traj_opt.batch import ControllerBatch, DynamicsBatch
 from gps.traj_opt.forward import forward_pass
 from gps.traj_opt.kl import trajectory_kl
@@ -116,14 +114,6 @@ class PILQRConfig:
                 raise TypeError(f"{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
 
 
-@dataclass(frozen=True)
-class PILQRState:
-    """The algorithm's state between iterations: the local controllers (``local.last.reference``: the
-    controllers the last C-step started from)."""
-
-    local: LocalControllerState
-
-
 # -- the pieces PILQR and PILQR-MDGPS share ----------------------------------------------------------------------
 
 
@@ -166,25 +156,14 @@ def step_kl(dynamics: Sequence[LinearGaussianDynamics], new: Sequence[LinearGaus
     return trajectory_kl(marginals, new_batch, ControllerBatch.stack(reference))
 
 
-class PILQR:
+class PILQR(ControllersOnlyAlgorithm):
     """LQR on the fitted model plus PI² on its residual, under one KL bound per step."""
 
     name = "pilqr"
     config_class = PILQRConfig
 
-    def __init__(self, config: PILQRConfig, task: Task) -> None:
-        self.config = config
-        self.task = task
-        self.local = LocalControllers(config.local, task)
-
-    def initial_state(self) -> PILQRState:
-        return PILQRState(local=self.local.initial_state())
-
-    def sampling_policies(self, state: PILQRState):
-        return list(state.local.controllers)
-
-    def iterate(self, state: PILQRState, samples: list[SampleBatch], iteration: int,
-                seed: int) -> tuple[PILQRState, IterationReport]:
+    def iterate(self, state: ControllersState, samples: list[SampleBatch], iteration: int,
+                seed: int) -> tuple[ControllersState, IterationReport]:
         """Fit the models, split the step by the residual, take the LQR step, correct it with PI²."""
         seconds: dict[str, float] = {}
         local, config = state.local, self.config
@@ -202,7 +181,7 @@ class PILQR:
         kl_total = step_kl(dynamics, controllers, local.controllers)
         seconds["cstep"] = time.perf_counter() - started
 
-        new_state = PILQRState(local=LocalControllerState(
+        new_state = ControllersState(local=LocalControllerState(
             controllers=tuple(controllers), eta=result.eta, step_mult=step_mult, priors=models.fit.priors,
             last=LastCStep(reference=local.controllers, dynamics=dynamics, costs=costs)))
         metrics = {"kl": result.kl.tolist(), "kl_target": targets.tolist(), "kl_total": kl_total.tolist(),
@@ -212,12 +191,3 @@ class PILQR:
                    **pi2_metrics(pi2_results), **model_and_cstep_metrics(models.fit, result.kept_reference)}
         return new_state, IterationReport(sample_cost=models.sample_cost, metrics=metrics, seconds=seconds)
 
-    # -- checkpoints -------------------------------------------------------------------------------------
-
-    def save_checkpoint(self, state: PILQRState, folder: Path) -> None:
-        arrays, meta = self.local.to_arrays(state.local)
-        write_state(folder, self.name, arrays, {"local": meta})
-
-    def load_checkpoint(self, folder: Path) -> PILQRState:
-        arrays, meta = read_state(folder, self.name)
-        return PILQRState(local=self.local.from_arrays(arrays, meta.get("local")))
