@@ -93,6 +93,8 @@ def main() -> None:
     parser.add_argument("--whole-arm-camera", action="store_true",
                         help="the scene's default camera framing (the whole arm) instead of the experiment's")
     args = parser.parse_args()
+    if args.scenes < 1 or args.steps < 1:
+        parser.error(f"--scenes and --steps must be at least 1, got {args.scenes} and {args.steps}")
     chosen = args.estimators.split(",")
     if not chosen or set(chosen) - {"joints", "world", "policy"}:
         parser.error(f"--estimators must name joints, world or policy, got {args.estimators!r}")
