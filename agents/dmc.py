@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from agents.checks import check_condition, checked_noise
 from agents.errors import SimulationError
 from agents.rendering import select_gl_backend
 from gps.costs import (ActionCost, ActionCostConfig, StateBoundsCost, StateBoundsCostConfig, StateCost,
@@ -176,7 +177,7 @@ class SuiteAgent:
     def start_episode(self, condition: int):
         """Put the condition's physics at its initial state, as the suite's ``env.reset()`` leaves it;
         returns the condition's environment."""
-        self._check_condition(condition)
+        check_condition(condition, self.n_conditions)
         env = self.environments[condition]
         physics = env.physics
         with physics.reset_context():  # mj_resetData, then (on exit) the suite's own forward pass
@@ -247,10 +248,8 @@ class SuiteAgent:
         Raises:
             SimulationError: the suite's physics reports an invalid state, or a non-finite action.
         """
-        self._check_condition(condition)
-        noise = np.asarray(noise, dtype=np.float64)
-        if noise.ndim != 3 or noise.shape[1:] != (self.T, self.dU):
-            raise ValueError(f"noise must be (N, {self.T}, {self.dU}), got {noise.shape}")
+        check_condition(condition, self.n_conditions)
+        noise = checked_noise(noise, self.T, self.dU)
         N = noise.shape[0]
         X = np.empty((N, self.T, self.dX))
         U = np.empty((N, self.T, self.dU))
@@ -272,7 +271,7 @@ class SuiteAgent:
             the suite's return (the sum of its rewards), the reward of its last step, and the number
             of steps.
         """
-        self._check_condition(condition)
+        check_condition(condition, self.n_conditions)
         env = _load_suite().load(self.config.domain, self.config.task,
                                  task_kwargs={"random": self.config.seeds[condition]})
         step = env.reset()
@@ -288,10 +287,6 @@ class SuiteAgent:
             total += float(step.reward)
             t += 1
         return total, float(step.reward), t
-
-    def _check_condition(self, condition: int) -> None:
-        if not 0 <= condition < self.n_conditions:
-            raise IndexError(f"condition {condition} out of range; the agent has {self.n_conditions}")
 
 
 def _default_state_costs() -> tuple[StateCostConfig, ...]:

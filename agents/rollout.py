@@ -26,6 +26,7 @@ import numpy as np
 
 from agents.batch_rollout import batch_rollouts
 from agents.camera import DEFAULT_CAMERA, CameraConfig, CameraRenderer, camera_id
+from agents.checks import check_condition, checked_noise
 from agents.errors import SimulationError
 from agents.rendering import select_gl_backend
 from agents.sensors import Sensor
@@ -167,7 +168,7 @@ class MujocoAgent:
 
     def initial_state(self, condition: int) -> np.ndarray:
         """The state x_0 of a condition (at rest), (dX,)."""
-        self._check_condition(condition)
+        check_condition(condition, self.n_conditions)
         self._reset(condition)
         x = np.empty(self.dX)
         self._observe(x, np.empty((self._jacobian_rows, self.physics.model.ptr.nv)))
@@ -181,7 +182,7 @@ class MujocoAgent:
         Raises:
             ValueError: the state holds no ``JointState`` slices, or the model has actuator activations.
         """
-        self._check_condition(condition)
+        check_condition(condition, self.n_conditions)
         if self._lineariser is None:
             from agents.linearise import ControlStepLineariser
 
@@ -209,10 +210,8 @@ class MujocoAgent:
         Raises:
             SimulationError: NaN or runaway accelerations, or a non-finite action.
         """
-        self._check_condition(condition)
-        noise = np.asarray(noise, dtype=np.float64)
-        if noise.ndim != 3 or noise.shape[1:] != (self.T, self.dU):
-            raise ValueError(f"noise must be (N, {self.T}, {self.dU}), got {noise.shape}")
+        check_condition(condition, self.n_conditions)
+        noise = checked_noise(noise, self.T, self.dU)
         N = noise.shape[0]
         X = np.empty((N, self.T, self.dX))
         U = np.empty((N, self.T, self.dU))
@@ -250,11 +249,11 @@ class MujocoAgent:
                              f"{len(policies)} policies, {len(conditions)} conditions and {len(noises)} noises")
         if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
             raise ValueError(f"threads must be a positive int, got {threads!r}")
-        noises = [np.asarray(noise, dtype=np.float64) for noise in noises]
+        checked = []
         for condition, noise in zip(conditions, noises):
-            self._check_condition(condition)
-            if noise.ndim != 3 or noise.shape[1:] != (self.T, self.dU):
-                raise ValueError(f"noise must be (N, {self.T}, {self.dU}), got {noise.shape}")
+            check_condition(condition, self.n_conditions)
+            checked.append(checked_noise(noise, self.T, self.dU))
+        noises = checked
         counts = [noise.shape[0] for noise in noises]
         batched = (self.rollout.camera is None and sum(counts) > 0
                    and all(isinstance(p, LinearGaussianController) and p.K.shape == (self.T, self.dU, self.dX)
@@ -335,7 +334,7 @@ class MujocoAgent:
 
     def start_episode(self, condition: int) -> None:
         """Put the simulator at rest at the condition's start (joint angles, mocap bodies)."""
-        self._check_condition(condition)
+        check_condition(condition, self.n_conditions)
         self._reset(condition)
 
     def observe(self, x: np.ndarray, jacobian: np.ndarray) -> None:
@@ -366,10 +365,6 @@ class MujocoAgent:
         mujoco.mj_comPos(model, data)
         for read, part, rows in self._readers:
             read(model, data, x[part], jacobian[rows])
-
-    def _check_condition(self, condition: int) -> None:
-        if not 0 <= condition < self.n_conditions:
-            raise IndexError(f"condition {condition} out of range; the agent has {self.n_conditions}")
 
     # ----------------------------------------------------------------- benchmarks and images
 
@@ -430,7 +425,7 @@ class MujocoAgent:
             ValueError: bad shape or unknown camera (the message lists the model's cameras).
             agents.rendering.RenderingUnavailableError: no OpenGL backend works.
         """
-        self._check_condition(condition)
+        check_condition(condition, self.n_conditions)
         X = np.asarray(X, dtype=np.float64)
         if X.ndim not in (2, 3) or X.shape[-1] != self.dX:
             raise ValueError(f"X must be (T, {self.dX}) or (N, T, {self.dX}), got {X.shape}")

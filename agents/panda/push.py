@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from agents.checks import check_condition
 from agents.panda.agent import PandaAgentConfig, joint_velocity_cost
 from agents.panda.conditions import READY_QPOS
 from agents.panda.model import ARM_JOINTS, TOOL_FRAME, build_panda_spec, urdf_torque_limits
@@ -240,7 +241,7 @@ class PandaPushAgent(MujocoAgent):
 
     def condition_info(self, condition: int) -> dict:
         """JSON-ready description of a condition: ``initial_qpos`` (7, rad), ``block`` and ``goal`` (2, m)."""
-        self._check_condition(condition)
+        check_condition(condition, self.n_conditions)
         c = self.config.conditions[condition]
         return {"initial_qpos": list(c.initial_qpos), "block": list(c.block), "goal": list(c.goal)}
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from agents.checks import check_condition
 from agents.panda.agent import PandaAgentConfig, joint_centring_cost, joint_limit_cost
 from agents.panda.conditions import ReachCondition, default_reach_conditions, default_test_conditions
 from agents.panda.model import EE_SITES, build_panda_spec, urdf_torque_limits
@@ -91,7 +92,7 @@ class PandaReachAgent(MujocoAgent):
 
     def condition_info(self, condition: int) -> dict:
         """JSON-ready description of a condition: ``initial_qpos`` (7, rad) and ``target`` (3, m)."""
-        self._check_condition(condition)
+        check_condition(condition, self.n_conditions)
         c = self.config.conditions[condition]
         return {"initial_qpos": list(c.initial_qpos), "target": list(c.target)}
 
