@@ -13,6 +13,7 @@ from agents.panda.peg import (HOLE_DEPTH, HOLE_HALF_WIDTH, INSERTED, PEG_POINTS,
                               PandaPegConfig, PegTaskConfig)
 from gps.cli import main
 from gps.samples import SampleBatch
+from tests.run_records import metrics_without_seconds
 
 
 class ZeroTorque:
@@ -195,11 +196,7 @@ def test_an_interrupted_peg_run_resumes_bit_identically(tmp_path):
     assert main(["--quiet", "run", str(exp), "--out", str(resumed), "--iterations", "1"]) == 0
     assert main(["--quiet", "resume", str(resumed), "--iterations", "3"]) == 0
 
-    def records(run_dir):
-        return [{k: v for k, v in json.loads(line).items() if k != "seconds"}
-                for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
-
-    assert records(resumed) == records(straight)
+    assert metrics_without_seconds(resumed) == metrics_without_seconds(straight)
     final = "checkpoints/iteration_0002/state.npz"
     with np.load(straight / final) as a, np.load(resumed / final) as b:
         assert sorted(a.files) == sorted(b.files)

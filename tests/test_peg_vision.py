@@ -16,6 +16,7 @@ from agents.panda.model import CAMERA
 from agents.panda.peg import HOLE_DEPTH, PandaPegAgent
 from agents.rendering import RenderingUnavailableError
 from gps.cli import main
+from tests.run_records import metrics_without_seconds
 
 EXPERIMENT = Path(__file__).resolve().parents[1] / "experiments" / "peg_insert_vision"
 
@@ -173,11 +174,7 @@ def test_an_interrupted_vision_run_resumes_bit_identically(vision, tmp_path):
     assert main(["--quiet", "run", str(EXPERIMENT), "--iterations", "1", "--out", str(resumed), *sets]) == 0
     assert main(["--quiet", "resume", str(resumed), "--iterations", "3"]) == 0
 
-    def records(run_dir):
-        return [{k: v for k, v in json.loads(line).items() if k != "seconds"}
-                for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
-
-    assert records(resumed) == records(straight)
-    assert all("policy_prediction_rms" in record for record in records(straight))
+    assert metrics_without_seconds(resumed) == metrics_without_seconds(straight)
+    assert all("policy_prediction_rms" in record for record in metrics_without_seconds(straight))
     policy = "checkpoints/iteration_0002/policy.safetensors"
     assert (straight / policy).read_bytes() == (resumed / policy).read_bytes()

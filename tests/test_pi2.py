@@ -3,7 +3,6 @@ algorithm end to end on the point mass (learning, resume, bad settings)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +11,7 @@ import pytest
 from gps.cli import main
 from gps.traj_opt.path_integral import (PathIntegralConfig, costs_to_go, open_loop_samples, path_integral_weights,
                                         pi2_update, temperatures, weights_kl)
+from tests.run_records import metrics_without_seconds, point_mass_experiment
 
 
 def random_costs(seed: int, N: int = 12, T: int = 30, scale: float = 50.0) -> np.ndarray:
@@ -125,27 +125,15 @@ def test_bad_pi2_settings_are_refused(kwargs, message):
 # -- the algorithm on the point mass --------------------------------------------------------------------------
 
 
-def experiment(tmp_path: Path, algorithm: str, iterations: int) -> Path:
-    exp = tmp_path / f"exp_{algorithm}"
-    exp.mkdir(exist_ok=True)
-    (exp / "experiment.toml").write_text(f'task = "point_mass"\nalgorithm = "{algorithm}"\niterations = {iterations}\n')
-    return exp
-
-
-def records(run_dir: Path) -> list[dict]:
-    return [{k: v for k, v in json.loads(line).items() if k != "seconds"}
-            for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
-
-
 def test_pi2_lowers_the_point_mass_cost_with_its_gains_fixed(tmp_path):
     from gps.algorithms.pi2 import PI2
     from gps.experiment import load_experiment
     from gps.runner import checkpoint_path
 
-    exp = experiment(tmp_path, "pi2", 8)
+    exp = point_mass_experiment(tmp_path, "pi2", 8)
     run_dir = tmp_path / "run"
     assert main(["--quiet", "run", str(exp), "--out", str(run_dir)]) == 0
-    history = records(run_dir)
+    history = metrics_without_seconds(run_dir)
     first, last = history[0], history[-1]
     assert np.mean(last["cost"]) < 0.25 * np.mean(first["cost"])
     assert all(np.allclose(r["pi2_weight_kl"], 1.0, atol=1e-6) for r in history)  # the bound is active
@@ -160,16 +148,16 @@ def test_pi2_lowers_the_point_mass_cost_with_its_gains_fixed(tmp_path):
 
 @pytest.mark.parametrize("algorithm", ["pi2"])
 def test_an_interrupted_pi2_run_resumes_bit_identically(tmp_path, algorithm):
-    exp = experiment(tmp_path, algorithm, 3)
+    exp = point_mass_experiment(tmp_path, algorithm, 3)
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
     assert main(["--quiet", "run", str(exp), "--out", str(straight)]) == 0
     assert main(["--quiet", "run", str(exp), "--out", str(resumed), "--iterations", "1"]) == 0
     assert main(["--quiet", "resume", str(resumed), "--iterations", "3"]) == 0
-    assert len(records(straight)) == 3 and records(resumed) == records(straight)
+    assert len(metrics_without_seconds(straight)) == 3 and metrics_without_seconds(resumed) == metrics_without_seconds(straight)
 
 
 def test_a_bad_pi2_setting_is_one_line(tmp_path, capsys):
-    exp = experiment(tmp_path, "pi2", 1)
+    exp = point_mass_experiment(tmp_path, "pi2", 1)
     code = main(["--quiet", "run", str(exp), "--out", str(tmp_path / "run"), "--set", "algorithm.pi2.kl_bound=-1"])
     err = capsys.readouterr().err.strip()
     assert code == 2 and err.startswith("gps: error: ") and len(err.splitlines()) == 1, err

@@ -4,7 +4,6 @@ settings)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +19,7 @@ from gps.samples import SampleBatch, StateLayout
 from gps.traj_opt.path_integral import PathIntegralConfig, costs_to_go, weights_kl
 from gps.traj_opt.predicted_costs import predicted_step_costs, residual_share
 from gps.traj_opt.step_size import StepSizeConfig
+from tests.run_records import metrics_without_seconds, point_mass_experiment
 
 T, dX, dU, N = 12, 4, 2, 6
 
@@ -117,23 +117,11 @@ def test_bad_pilqr_settings_are_refused(make, message):
 # -- end to end on the point mass ------------------------------------------------------------------------------
 
 
-def experiment(tmp_path: Path, algorithm: str, iterations: int) -> Path:
-    exp = tmp_path / f"exp_{algorithm}"
-    exp.mkdir(exist_ok=True)
-    (exp / "experiment.toml").write_text(f'task = "point_mass"\nalgorithm = "{algorithm}"\niterations = {iterations}\n')
-    return exp
-
-
-def records(run_dir: Path) -> list[dict]:
-    return [{k: v for k, v in json.loads(line).items() if k != "seconds"}
-            for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
-
-
 def test_pilqr_solves_the_known_linear_system(tmp_path):
-    exp = experiment(tmp_path, "pilqr", 4)
+    exp = point_mass_experiment(tmp_path, "pilqr", 4)
     run_dir = tmp_path / "run"
     assert main(["--quiet", "run", str(exp), "--out", str(run_dir)]) == 0
-    history = records(run_dir)
+    history = metrics_without_seconds(run_dir)
     first, last = history[0], history[-1]
     assert np.mean(last["cost"]) < 0.05 * np.mean(first["cost"])
     assert max(last["final_distance"]) < 0.05
@@ -145,13 +133,13 @@ def test_pilqr_solves_the_known_linear_system(tmp_path):
 
 @pytest.mark.parametrize("algorithm", ["pilqr", "pilqr_mdgps"])
 def test_an_interrupted_pilqr_run_resumes_bit_identically(tmp_path, algorithm):
-    exp = experiment(tmp_path, algorithm, 3)
+    exp = point_mass_experiment(tmp_path, algorithm, 3)
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
     assert main(["--quiet", "run", str(exp), "--out", str(straight)]) == 0
     assert main(["--quiet", "run", str(exp), "--out", str(resumed), "--iterations", "1"]) == 0
     assert main(["--quiet", "resume", str(resumed), "--iterations", "3"]) == 0
-    history = records(straight)
-    assert len(history) == 3 and records(resumed) == history
+    history = metrics_without_seconds(straight)
+    assert len(history) == 3 and metrics_without_seconds(resumed) == history
     assert {"residual_share", "kl_total", "pi2_weight_kl"} <= set(history[-1])
 
 
@@ -161,7 +149,7 @@ def test_an_interrupted_pilqr_run_resumes_bit_identically(tmp_path, algorithm):
     ("pilqr_mdgps", "algorithm.sample_on_policy=true", "sample_on_policy must be false"),
 ])
 def test_a_bad_pilqr_setting_is_one_line(tmp_path, capsys, algorithm, override, message):
-    exp = experiment(tmp_path, algorithm, 1)
+    exp = point_mass_experiment(tmp_path, algorithm, 1)
     code = main(["--quiet", "run", str(exp), "--out", str(tmp_path / "run"), "--set", override])
     err = capsys.readouterr().err.strip()
     assert code == 2 and err.startswith("gps: error: ") and len(err.splitlines()) == 1, err

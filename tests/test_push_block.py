@@ -17,6 +17,7 @@ from agents.sensors import NamedJointState, RelativeSitePoints
 from gps.cli import main
 from gps.costs import StateCostConfig
 from gps.samples import SampleBatch
+from tests.run_records import metrics_without_seconds
 from tests.test_batch_sampling import assert_identical, random_controllers
 
 
@@ -273,9 +274,5 @@ def test_an_interrupted_push_run_resumes_bit_identically(tmp_path):
     assert main(["--quiet", "run", str(exp), "--out", str(resumed), "--iterations", "1"]) == 0
     assert main(["--quiet", "resume", str(resumed), "--iterations", "2"]) == 0
 
-    def records(run_dir):
-        return [{k: v for k, v in json.loads(line).items() if k != "seconds"}
-                for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
-
-    assert len(records(straight)) == 2 and records(resumed) == records(straight)
+    assert len(metrics_without_seconds(straight)) == 2 and metrics_without_seconds(resumed) == metrics_without_seconds(straight)
     assert json.loads((resumed / "config.json").read_text())["task"]["agent"]["block_mass"] == 0.3
