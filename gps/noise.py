@@ -1,4 +1,16 @@
-"""Temporally smoothed, unit-variance exploration noise for rollouts."""
+"""Temporally smoothed exploration noise for rollouts, standard normal at every time step.
+
+A controller's covariance Σ_t is the variance of the action it adds at step t only if the noise it
+multiplies, ε_t, has unit variance at every t. Smoothing white noise with a Gaussian time filter and
+rescaling each series by its own standard deviation over time (the reference code's
+``smooth_noise_renormalize``) gets the interior right but not the ends of the horizon, where the
+filter's edge rule changes its gain: with nearest-value or reflecting edges ε_0 and ε_{T−1} have
+about 2.5 times the variance of the rest at σ = 1.5 steps. PI², which re-estimates Σ_t from the
+samples' actions, then reads that excess as exploration the controller asked for and grows Σ_0 and
+Σ_{T−1} by it every iteration. Here the filter is a (T, T) linear map with zero-padded edges whose
+rows are normalised to unit length, so that every ε_t is exactly standard normal and neighbouring
+steps are correlated as the filter says.
+"""
 
 from __future__ import annotations
 
@@ -6,20 +18,23 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 
-def make_noise(rng: np.random.Generator, N: int, T: int, dU: int, smoothing: float) -> np.ndarray:
-    """Standard-normal noise, smoothed along time and rescaled to unit variance.
+def smoothing_filter(T: int, smoothing: float) -> np.ndarray:
+    """(T, T) A with ε = A w for white w: the Gaussian filter of standard deviation ``smoothing`` steps
+    (zero-padded edges, truncated at 4 σ), each row scaled to unit norm so that Var ε_t = 1."""
+    A = gaussian_filter1d(np.eye(int(T)), sigma=float(smoothing), axis=0, mode="constant")
+    return A / np.linalg.norm(A, axis=1, keepdims=True)
 
-    Each (sample, action-dimension) series is filtered with a Gaussian of
-    standard deviation ``smoothing`` time steps (edges: ``mode="nearest"``)
-    and then divided by its own standard deviation over time, so that a
-    controller's covariance Σ_t keeps its meaning as the action variance.
+
+def make_noise(rng: np.random.Generator, N: int, T: int, dU: int, smoothing: float) -> np.ndarray:
+    """Exploration noise: standard normal at every step and, for ``smoothing`` > 0, correlated in time.
 
     Args:
-        rng: the random generator to draw from (its state advances).
+        rng: the random generator to draw from (its state advances by N·T·dU normals).
         N: number of rollouts.
         T: time steps per rollout.
         dU: action dimension.
-        smoothing: σ of the Gaussian time filter in steps; 0 gives white noise.
+        smoothing: σ of the Gaussian time filter in steps (:func:`smoothing_filter`); 0 gives white
+            noise.
     Returns:
         noise, (N, T, dU), float64.
     """
@@ -30,8 +45,5 @@ def make_noise(rng: np.random.Generator, N: int, T: int, dU: int, smoothing: flo
         raise ValueError(f"make_noise: smoothing must be >= 0 steps, got {smoothing!r}")
     noise = rng.standard_normal((int(N), int(T), int(dU)))
     if smoothing > 0 and T > 1:
-        noise = gaussian_filter1d(noise, sigma=float(smoothing), axis=1, mode="nearest")
-        std = noise.std(axis=1, keepdims=True)
-        # A series can only be constant (std 0) in degenerate draws; leave it unscaled.
-        noise /= np.where(std > 0, std, 1.0)
+        noise = np.einsum("ts,nsd->ntd", smoothing_filter(int(T), smoothing), noise)
     return noise

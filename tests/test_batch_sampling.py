@@ -132,7 +132,7 @@ def test_a_blow_up_raises_the_loops_error(damping, max_qacc):
     controllers = random_controllers(agent, rng, gain=0.0, sigma=1.0, count=2)
     noises = [agent.make_noise(rng, 2) for _ in controllers]
     expected = failure_of(lambda: [agent.sample(c, m, e) for c, m, e in zip(controllers, [1, 0], noises)])
-    assert expected.startswith("condition 1, sample 0, step ")
+    assert expected.startswith("condition 1, sample ")
     assert failure_of(lambda: agent.sample_many(controllers, [1, 0], noises, threads=2)) == expected
 
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from gps.noise import make_noise
+from gps.noise import make_noise, smoothing_filter
 
 
 def test_shape_and_determinism():
@@ -11,9 +11,27 @@ def test_shape_and_determinism():
     np.testing.assert_array_equal(a, b)
 
 
-def test_unit_variance_per_series_after_smoothing():
-    noise = make_noise(np.random.default_rng(0), 6, 100, 3, 2.0)
-    np.testing.assert_allclose(noise.std(axis=1), 1.0, rtol=1e-12)
+@pytest.mark.parametrize("T, smoothing", [(100, 1.5), (100, 2.0), (5, 3.0), (2, 0.7)])
+def test_filter_gives_unit_variance_at_every_step(T, smoothing):
+    """Var ε_t = Σ_s A_ts² = 1 exactly, the ends of the horizon included (where a renormalised
+    nearest-edge filter gives about 2.5 at σ = 1.5)."""
+    A = smoothing_filter(T, smoothing)
+    np.testing.assert_allclose((A ** 2).sum(axis=1), 1.0, rtol=1e-12)
+
+
+def test_sampled_variance_is_one_at_the_ends_too():
+    noise = make_noise(np.random.default_rng(0), 4000, 100, 5, 1.5)
+    variance = noise.var(axis=(0, 2))  # 20,000 draws per step: standard error ≈ 0.01
+    assert np.all(np.abs(variance - 1.0) < 0.05), variance[[0, 1, 50, 98, 99]]
+
+
+def test_filter_is_the_gaussian_in_the_interior():
+    """Away from the edges a row is the normalised Gaussian kernel centred on its step."""
+    A = smoothing_filter(60, 2.0)
+    offsets = np.arange(-8, 9)
+    kernel = np.exp(-0.5 * (offsets / 2.0) ** 2)
+    np.testing.assert_allclose(A[30, 22:39], kernel / np.linalg.norm(kernel), rtol=1e-6)
+    assert np.all(A[30, :22] == 0) and np.all(A[30, 39:] == 0)
 
 
 def test_smoothing_correlates_neighbouring_steps():
