@@ -128,13 +128,22 @@ def plot(curves: list[Curve], path: Path) -> None:
 
     colours = {"traj_opt": "tab:blue", "pi2": "tab:orange", "pilqr": "tab:green"}
     figure, axes = plt.subplots(2, 2, figsize=(11, 8))
-    styles = ["-", "--", ":", "-."]
-    for c in curves:
-        colour, style = colours.get(c.algorithm, "k"), styles[c.seed % len(styles)]
-        label = f"{c.algorithm} seed {c.seed}"
-        for column, x in enumerate((c.iteration, c.env_steps)):
-            axes[0, column].plot(x, c.mean_success, style, color=colour, label=label)
-            axes[1, column].plot(x, c.mean_cost, style, color=colour, label=label)
+    # One thin line per seed, and per algorithm a thick one: the mean over its seeds (over the
+    # iterations every seed reached), the only lines the legend names.
+    for algorithm in dict.fromkeys(c.algorithm for c in curves):
+        mine = [c for c in curves if c.algorithm == algorithm]
+        colour = colours.get(algorithm, "k")
+        for c in mine:
+            for column, x in enumerate((c.iteration, c.env_steps)):
+                axes[0, column].plot(x, c.mean_success, color=colour, linewidth=0.8, alpha=0.35)
+                axes[1, column].plot(x, c.mean_cost, color=colour, linewidth=0.8, alpha=0.35)
+        length = min(len(c.iteration) for c in mine)
+        success = np.mean([c.mean_success[:length] for c in mine], axis=0)
+        cost = np.mean([c.mean_cost[:length] for c in mine], axis=0)
+        label = f"{algorithm} (mean of {len(mine)} seed{'s' if len(mine) > 1 else ''})"
+        for column, x in enumerate((mine[0].iteration[:length], mine[0].env_steps[:length])):
+            axes[0, column].plot(x, success, color=colour, linewidth=2.2, label=label)
+            axes[1, column].plot(x, cost, color=colour, linewidth=2.2, label=label)
     for column, name in enumerate(("iteration", "env steps")):
         axes[0, column].set_ylabel("success rate (mean over conditions)")
         axes[1, column].set_ylabel("mean total cost")
