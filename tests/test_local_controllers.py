@@ -147,7 +147,7 @@ def test_checkpoint_for_another_task_or_prior_layout_is_refused(point_mass, task
 def test_every_algorithm_checkpoints_the_local_controllers_alike(point_mass, task, tmp_path):
     """The same local arrays, under the same names, whatever the algorithm; the rest is the algorithm's own."""
     own = {"traj_opt": {"reference_samples"}, "mdgps": {"policy_prior"},
-           "badmm": {"policy_prior", "dual", "policy_weight"}, "pi2": set(), "pilqr": set(),
+           "badmm": {"policy_prior", "dual", "policy_weight"}, "pi2": set(), "pilqr": {"reference_samples"},
            "pilqr_mdgps": {"policy_prior"}}
     for name in ALGORITHMS:
         algorithm = build_algorithm(name, point_mass.algorithms[name], task)

@@ -4,17 +4,21 @@ settings)."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from gps.algorithms import build_algorithm
 from gps.algorithms.pilqr import ResidualStepConfig, residual_correction, residual_step_mult
 from gps.algorithms.pilqr_mdgps import PILQRMDGPSConfig
+from gps.algorithms.traj_opt import ReferenceSamples
 from gps.cli import main
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
+from gps.noise import make_noise
 from gps.samples import SampleBatch, StateLayout
 from gps.traj_opt.path_integral import PathIntegralConfig, costs_to_go, weights_kl
 from gps.traj_opt.predicted_costs import predicted_step_costs, residual_share
@@ -131,6 +135,48 @@ def test_pilqr_solves_the_known_linear_system(tmp_path):
     assert all(total > 0 for total in last["kl_total"])
 
 
+def point_mass_samples(task, policies, iteration: int):
+    agent = task.agent
+    return [agent.sample(policy, m, make_noise(np.random.default_rng([iteration, m]), task.samples_per_condition,
+                                               agent.T, agent.dU, 1.0))
+            for m, policy in enumerate(policies)]
+
+
+@pytest.mark.parametrize("reject", [True, False])
+def test_a_step_whose_samples_got_worse_goes_back_to_its_reference(reject):
+    """Reference samples that cost nothing make every new sample significantly worse: with
+    ``reject_worse_steps`` each condition goes back to the controller the step started from, at the
+    rejected multiplier, and its next samples (of that controller again) are not judged."""
+    from hyperparams import point_mass
+
+    config = dataclasses.replace(point_mass.algorithms["pilqr"], reject_worse_steps=reject)
+    task = point_mass.task.build()
+    algorithm = build_algorithm("pilqr", config, task)
+    first = algorithm.initial_state()
+    state, _ = algorithm.iterate(first, point_mass_samples(task, algorithm.sampling_policies(first), 0), 0, seed=0)
+    M = task.agent.n_conditions
+    assert state.reference_samples is not None and not state.reference_samples.restarted.any()
+    flattering = dataclasses.replace(state, reference_samples=ReferenceSamples(
+        cost=np.zeros(M), cost_se=np.zeros(M), restarted=np.zeros(M, dtype=bool)))
+    after, report = algorithm.iterate(flattering, point_mass_samples(task, algorithm.sampling_policies(state), 1), 1,
+                                      seed=0)
+    assert report.metrics["step_rejected"] == [reject] * M
+    if not reject:
+        return
+    for back, started_from in zip(after.local.controllers, state.local.last.reference):
+        np.testing.assert_array_equal(back.K, started_from.K)
+        np.testing.assert_array_equal(back.k, started_from.k)
+        np.testing.assert_array_equal(back.cov, started_from.cov)
+    np.testing.assert_allclose(after.local.step_mult, np.clip(state.local.step_mult * config.local.step_size.min_ratio,
+                                                              config.local.step_size.min_step_mult, None))
+    np.testing.assert_array_equal(after.local.eta, state.local.eta)
+    assert after.reference_samples.restarted.all()
+    np.testing.assert_array_equal(after.reference_samples.cost, np.zeros(M))
+    # The next iteration samples those controllers again and judges nothing.
+    _, report = algorithm.iterate(after, point_mass_samples(task, algorithm.sampling_policies(after), 2), 2, seed=0)
+    assert report.metrics["step_rejected"] == [False] * M
+
+
 @pytest.mark.parametrize("algorithm", ["pilqr", "pilqr_mdgps"])
 def test_an_interrupted_pilqr_run_resumes_bit_identically(tmp_path, algorithm):
     exp = point_mass_experiment(tmp_path, algorithm, 3)
@@ -146,6 +192,7 @@ def test_an_interrupted_pilqr_run_resumes_bit_identically(tmp_path, algorithm):
 @pytest.mark.parametrize("algorithm, override, message", [
     ("pilqr", "algorithm.step.decrease_above=0.01", "need 0 ≤ increase_below ≤ decrease_above"),
     ("pilqr", "algorithm.pi2.covariance_mixing=0", "covariance_mixing must be in (0, 1]"),
+    ("pilqr", 'algorithm.reject_worse_steps="yes"', "reject_worse_steps"),
     ("pilqr_mdgps", "algorithm.sample_on_policy=true", "sample_on_policy must be false"),
 ])
 def test_a_bad_pilqr_setting_is_one_line(tmp_path, capsys, algorithm, override, message):
@@ -158,14 +205,20 @@ def test_a_bad_pilqr_setting_is_one_line(tmp_path, capsys, algorithm, override, 
 
 
 def test_the_policy_push_task_adds_held_out_free_pushes():
-    """push_block_mdgps trains on push_block's 4 pushes and 4 more, none within 4 cm of a held-out start."""
+    """push_block_mdgps trains on push_block's 4 pushes and 12 more, none within 4 cm of a held-out start,
+    each from its own arm start and from that start perturbed."""
     import hyperparams.push_block_mdgps as push_mdgps
     from agents.panda.push import TEST_PUSHES, TRAINING_PUSHES
 
     conditions = push_mdgps.task.agent.conditions
-    assert len(conditions) == 8 and len(push_mdgps.task.test_conditions) == len(TEST_PUSHES)
-    starts = np.array([b for b, _ in TRAINING_PUSHES + push_mdgps.EXTRA_PUSHES])
+    assert len(conditions) == 32 and len(push_mdgps.task.test_conditions) == len(TEST_PUSHES)
+    assert push_mdgps.PUSHES[:4] == TRAINING_PUSHES and len(push_mdgps.PUSHES) == 16
+    starts = np.array([b for b, _ in push_mdgps.PUSHES])
     held_out = np.array([b for b, _ in TEST_PUSHES])
     assert np.linalg.norm(starts[4:, None] - held_out[None], axis=-1).min() >= 0.04
-    assert all(0.10 <= np.linalg.norm(np.subtract(g, b)) <= 0.13 for b, g in push_mdgps.EXTRA_PUSHES)
+    assert all(0.10 <= np.linalg.norm(np.subtract(g, b)) <= 0.13 for b, g in push_mdgps.PUSHES[4:])
+    for nominal, perturbed in zip(conditions[::2], conditions[1::2]):  # the same push, another arm start
+        assert dataclasses.replace(perturbed, initial_qpos=nominal.initial_qpos) == nominal
+        offset = np.subtract(perturbed.initial_qpos, nominal.initial_qpos)
+        assert 0 < np.abs(offset).max() < 5 * push_mdgps.START_NOISE
     assert set(push_mdgps.algorithms) == {"pilqr_mdgps", "mdgps", "pilqr", "traj_opt"}

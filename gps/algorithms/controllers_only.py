@@ -2,8 +2,9 @@
 
 Such an algorithm keeps nothing between iterations but the local-controller layer's state
 (:class:`~gps.algorithms.local_controllers.LocalControllerState`: controllers, η, step
-multipliers, dynamics priors), samples those controllers, and checkpoints that state alone; only
-``iterate`` is its own.
+multipliers, dynamics priors) and, where it judges its steps by their samples as TrajOpt does, how
+the last step's reference did on its own (:class:`~gps.algorithms.traj_opt.ReferenceSamples`); it
+samples those controllers and checkpoints that state alone; only ``iterate`` is its own.
 """
 
 from __future__ import annotations
@@ -14,15 +15,18 @@ from typing import Any
 
 from gps.algorithms.checkpoint import read_state, write_state
 from gps.algorithms.local_controllers import LocalControllers, LocalControllerState
+from gps.algorithms.traj_opt import ReferenceSamples, reference_samples_from_arrays, reference_samples_to_arrays
 from gps.task import Task
 
 
 @dataclass(frozen=True)
 class ControllersState:
     """The state between iterations: the local controllers (``local.last.reference``: the ones the last
-    update started from)."""
+    update started from) and, for an algorithm that rejects steps, how that reference did on its
+    samples (None otherwise, and before the first update)."""
 
     local: LocalControllerState
+    reference_samples: ReferenceSamples | None = None
 
 
 class ControllersOnlyAlgorithm:
@@ -44,9 +48,16 @@ class ControllersOnlyAlgorithm:
         return list(state.local.controllers)
 
     def save_checkpoint(self, state: ControllersState, folder: Path) -> None:
+        """``local/…`` arrays, and ``reference_samples/…`` (TrajOpt's) where the state has them."""
         arrays, meta = self.local.to_arrays(state.local)
+        if state.reference_samples is not None:
+            arrays.update(reference_samples_to_arrays(state.reference_samples))
         write_state(folder, self.name, arrays, {"local": meta})
 
     def load_checkpoint(self, folder: Path) -> ControllersState:
         arrays, meta = read_state(folder, self.name)
-        return ControllersState(local=self.local.from_arrays(arrays, meta.get("local")))
+        reference_samples = None
+        if "reference_samples/cost" in arrays:
+            reference_samples = reference_samples_from_arrays(arrays, self.task.agent.n_conditions)
+        return ControllersState(local=self.local.from_arrays(arrays, meta.get("local")),
+                                reference_samples=reference_samples)

@@ -11,6 +11,12 @@ Each iteration, per condition:
    mean_i Σ_t |r_it| / mean_i Σ_t |l_it|, halves the LQR's step multiplier above
    ``decrease_above`` and doubles it below ``increase_below`` (within the step-size bounds): the
    worse the model, the less of the update it is trusted with.
+   A step whose samples came out significantly worse than its reference's (TrajOpt's test:
+   ``local.step_size.max_cost_increase`` of the cost and ``rejection_z`` standard errors;
+   ``reject_worse_steps``) is rejected instead: the condition goes back to that reference
+   controller, which is sampled again, with the multiplier scaled by ``min_ratio``. Without it a
+   condition whose residual rule has taken the LQR step to its floor is left to PI² on a handful of
+   samples, and nothing stops the cost from drifting up.
 3. LQR: the KL-constrained C-step from the sampled controller (bound base_kl_step · step_mult · T).
 4. PI² on the residual: the sampled open-loop terms of the LQR controller, k̃_t + L̃_t ε_it (the LQR
    controller's own reading of the samples' noise, the reference's ``use_lqr_actions``), weighted by
@@ -36,6 +42,7 @@ from gps.algorithms.controllers_only import ControllersOnlyAlgorithm, Controller
 from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig,
                                               LocalControllerState, LocalModels, model_and_cstep_metrics)
 from gps.algorithms.pi2 import pi2_metrics
+from gps.algorithms.traj_opt import ReferenceSamples
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
 from gps.samples import SampleBatch
@@ -45,7 +52,7 @@ from gps.traj_opt.kl import trajectory_kl
 from gps.traj_opt.path_integral import (PathIntegralConfig, PathIntegralResult, costs_to_go, open_loop_samples,
                                         pi2_update, temperatures)
 from gps.traj_opt.predicted_costs import predicted_step_costs, residual_share
-from gps.traj_opt.step_size import StepSizeConfig
+from gps.traj_opt.step_size import StepSizeConfig, rejected_step_mult, rejected_steps
 
 STEP_RULES = ("residual", "constant")
 
@@ -101,17 +108,22 @@ class PILQRConfig:
         local: the local controllers: dynamics prior, LQR, step-size bounds, initial controllers.
         pi2: the PI² correction: the KL bound on its weights, the covariance rule.
         step: how the LQR's step follows the residual.
+        reject_worse_steps: go back to the reference controller where the last step's samples got
+            significantly worse (see the module docstring).
     """
 
     local: LocalControllerConfig = field(default_factory=LocalControllerConfig)
     pi2: PathIntegralConfig = field(default_factory=PathIntegralConfig)
     step: ResidualStepConfig = field(default_factory=ResidualStepConfig)
+    reject_worse_steps: bool = True
 
     def __post_init__(self) -> None:
         for name, kind in (("local", LocalControllerConfig), ("pi2", PathIntegralConfig),
                            ("step", ResidualStepConfig)):
             if not isinstance(getattr(self, name), kind):
                 raise TypeError(f"{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
+        if not isinstance(self.reject_worse_steps, bool):
+            raise TypeError(f"reject_worse_steps must be true or false, got {self.reject_worse_steps!r}")
 
 
 # -- the pieces PILQR and PILQR-MDGPS share ----------------------------------------------------------------------
@@ -164,7 +176,8 @@ class PILQR(ControllersOnlyAlgorithm):
 
     def iterate(self, state: ControllersState, samples: list[SampleBatch], iteration: int,
                 seed: int) -> tuple[ControllersState, IterationReport]:
-        """Fit the models, split the step by the residual, take the LQR step, correct it with PI²."""
+        """Fit the models, judge the last step, split this one by the residual, take the LQR step, correct
+        it with PI²."""
         seconds: dict[str, float] = {}
         local, config = state.local, self.config
         models = self.local.fit(local, samples, seed, iteration, seconds, sampled=local.controllers)
@@ -172,22 +185,42 @@ class PILQR(ControllersOnlyAlgorithm):
         started = time.perf_counter()
         residuals, shares = sample_residuals(models, local.controllers, samples)
         step_mult = local.step_mult
+        rejected = np.zeros(len(samples), dtype=bool)
         if local.last is not None:  # the first C-step has nothing to adapt from
             step_mult = residual_step_mult(step_mult, shares, config.step, config.local.step_size)
+            reference = state.reference_samples
+            if config.reject_worse_steps and reference is not None:
+                rejected = rejected_steps(models.sample_cost, models.sample_cost_se, reference.cost,
+                                          reference.cost_se, config.local.step_size) & ~reference.restarted
+                step_mult = np.where(rejected, rejected_step_mult(local.step_mult, config.local.step_size), step_mult)
         targets = self.local.kl_targets(step_mult)
         result = config.local.lqr.solve(dynamics, costs, local.controllers, targets, local.eta)
         controllers, pi2_results = residual_correction(result.controllers, samples, models.step_costs, residuals,
                                                        config.pi2)
+        eta = np.asarray(result.eta, dtype=np.float64)
+        if rejected.any():  # back to the controller the rejected step started from, sampled again
+            controllers = [local.last.reference[m] if rejected[m] else c for m, c in enumerate(controllers)]
+            eta = np.where(rejected, local.eta, eta)
         kl_total = step_kl(dynamics, controllers, local.controllers)
         seconds["cstep"] = time.perf_counter() - started
 
+        # What the next iteration judges its samples against: this iteration's samples (of the
+        # controllers this step started from), or, where this step was rejected, the stored figures of
+        # the controller gone back to, whose next samples are then not judged (they are of it again).
+        reference_samples = ReferenceSamples(cost=models.sample_cost, cost_se=models.sample_cost_se,
+                                             restarted=rejected)
+        if rejected.any():
+            reference_samples = ReferenceSamples(
+                cost=np.where(rejected, state.reference_samples.cost, models.sample_cost),
+                cost_se=np.where(rejected, state.reference_samples.cost_se, models.sample_cost_se),
+                restarted=rejected)
         new_state = ControllersState(local=LocalControllerState(
-            controllers=tuple(controllers), eta=result.eta, step_mult=step_mult, priors=models.fit.priors,
-            last=LastCStep(reference=local.controllers, dynamics=dynamics, costs=costs)))
+            controllers=tuple(controllers), eta=eta, step_mult=step_mult, priors=models.fit.priors,
+            last=LastCStep(reference=local.controllers, dynamics=dynamics, costs=costs)),
+            reference_samples=reference_samples)
         metrics = {"kl": result.kl.tolist(), "kl_target": targets.tolist(), "kl_total": kl_total.tolist(),
-                   "eta": result.eta.tolist(), "step_mult": np.asarray(step_mult).tolist(),
-                   "residual_share": shares.tolist(),
+                   "eta": eta.tolist(), "step_mult": np.asarray(step_mult).tolist(),
+                   "step_rejected": rejected.tolist(), "residual_share": shares.tolist(),
                    "cstep_backward_passes": np.asarray(result.backward_passes).tolist(),
                    **pi2_metrics(pi2_results), **model_and_cstep_metrics(models.fit, result.kept_reference)}
         return new_state, IterationReport(sample_cost=models.sample_cost, metrics=metrics, seconds=seconds)
-

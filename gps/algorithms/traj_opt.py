@@ -59,6 +59,23 @@ class ReferenceSamples:
     restarted: np.ndarray
 
 
+def reference_samples_to_arrays(reference: ReferenceSamples) -> dict[str, np.ndarray]:
+    """The ``reference_samples/…`` checkpoint arrays of ``reference``."""
+    return {"reference_samples/cost": np.asarray(reference.cost, dtype=np.float64),
+            "reference_samples/cost_se": np.asarray(reference.cost_se, dtype=np.float64),
+            "reference_samples/restarted": np.asarray(reference.restarted, dtype=bool)}
+
+
+def reference_samples_from_arrays(arrays: dict[str, np.ndarray], M: int) -> ReferenceSamples:
+    """What :func:`reference_samples_to_arrays` wrote, checked to have M conditions; a missing or malformed
+    array is a ``UserError``."""
+    restarted = require(arrays, "reference_samples/restarted", (M,))
+    if restarted.dtype != bool:
+        raise UserError("checkpoint array 'reference_samples/restarted' is not boolean")
+    return ReferenceSamples(cost=require(arrays, "reference_samples/cost", (M,)),
+                            cost_se=require(arrays, "reference_samples/cost_se", (M,)), restarted=restarted)
+
+
 @dataclass(frozen=True)
 class TrajOptState:
     """The algorithm's whole state between iterations (a value, replaced each iteration).
@@ -175,20 +192,10 @@ class TrajOpt:
         """The local controllers' arrays (``local/…``) and the reference samples' (``reference_samples/…``)."""
         arrays, local_meta = self.local.to_arrays(state.local)
         if state.reference_samples is not None:
-            arrays["reference_samples/cost"] = np.asarray(state.reference_samples.cost, dtype=np.float64)
-            arrays["reference_samples/cost_se"] = np.asarray(state.reference_samples.cost_se, dtype=np.float64)
-            arrays["reference_samples/restarted"] = np.asarray(state.reference_samples.restarted, dtype=bool)
+            arrays.update(reference_samples_to_arrays(state.reference_samples))
         return arrays, {"local": local_meta}
 
     def state_from_arrays(self, arrays: dict[str, np.ndarray], meta: dict) -> TrajOptState:
         local = self.local.from_arrays(arrays, meta.get("local"))
-        reference_samples = None
-        if local.last is not None:
-            M = self.n_conditions
-            restarted = require(arrays, "reference_samples/restarted", (M,))
-            if restarted.dtype != bool:
-                raise UserError("checkpoint array 'reference_samples/restarted' is not boolean")
-            reference_samples = ReferenceSamples(cost=require(arrays, "reference_samples/cost", (M,)),
-                                                 cost_se=require(arrays, "reference_samples/cost_se", (M,)),
-                                                 restarted=restarted)
+        reference_samples = None if local.last is None else reference_samples_from_arrays(arrays, self.n_conditions)
         return TrajOptState(local=local, reference_samples=reference_samples)
