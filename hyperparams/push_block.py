@@ -39,9 +39,9 @@ _traj_opt = peg_insert.algorithms["traj_opt"]
 _local = _traj_opt.local
 _pi2 = PathIntegralConfig(kl_bound=1.0, covariance_damping=2.0, min_covariance_scale=0.5)
 # PILQR's PI² step may shrink the LQR step's covariance to half per iteration, as PI²'s may: measured
-# (bench_pilqr.py, 10 samples, seeds 0 and 1), not shrinking it (min_covariance_scale = 1, what
-# arm_reach needs) kept the exploration wide and the samples' cost high (mean final cost 6.8 against
-# 4.6; one seed's condition at 20 % success).
+# (bench_pilqr.py --algorithms pilqr --seeds 0,1,2,3 --set algorithm.pi2.min_covariance_scale=1.0),
+# not shrinking it (what arm_reach needs) keeps the exploration wide and the samples' cost high: mean
+# final cost 6.87 against 4.62, mean success 0.74 against 0.97, no seed with every condition at 80 %.
 _pilqr_pi2 = _pi2
 
 algorithms = {
