@@ -19,7 +19,7 @@ from agents.errors import SimulationError  # noqa: E402
 from agents.rendering import RenderingUnavailableError  # noqa: E402
 from gps.background_sampling import BackgroundSampler  # noqa: E402
 from gps.cli import main  # noqa: E402
-from gps.controllers import LinearGaussianController  # noqa: E402
+from tests.random_controllers import random_controllers  # noqa: E402
 from gps.sampling import SamplingConfig, sample_conditions  # noqa: E402
 
 EXPERIMENT = Path(__file__).resolve().parents[1] / "experiments" / "arm_reach_vision"
@@ -35,13 +35,6 @@ def _small_vision_task():
     return dataclasses.replace(vision.task, agent=agent)
 
 
-def _controllers(agent, rng, count):
-    T, dU, dX = agent.T, agent.dU, agent.dX
-    return [LinearGaussianController.from_covariance(rng.normal(scale=0.05, size=(T, dU, dX)),
-                                                     rng.normal(scale=2.0, size=(T, dU)),
-                                                     np.tile(np.eye(dU) * 25.0, (T, 1, 1))) for _ in range(count)]
-
-
 def test_background_samples_and_errors_are_the_drivers():
     task_config = _small_vision_task()
     try:
@@ -49,7 +42,7 @@ def test_background_samples_and_errors_are_the_drivers():
     except RenderingUnavailableError as error:
         pytest.skip(f"no OpenGL backend: {error}")
     rng = np.random.default_rng(3)
-    controllers = _controllers(agent, rng, 3)
+    controllers = random_controllers(agent, rng, count=3, cov_offset=0.0)
     noises = [agent.make_noise(rng, n) for n in (2, 1, 2)]
     here = sample_conditions(agent, controllers, [0, 1, 2], noises, SamplingConfig())
     background = BackgroundSampler(task_config, SamplingConfig())

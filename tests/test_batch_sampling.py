@@ -22,19 +22,11 @@ from agents.errors import SimulationError
 from agents.panda import PandaReachAgent, PandaReachConfig
 from gps.cli import main
 from gps.controllers import LinearGaussianController
+from tests.random_controllers import random_controllers
 from gps.controllers.stacked import StackedControllers
 from gps.errors import UserError
 from gps.experiment import config_from_json, load_experiment
 from gps.sampling import SamplingConfig, sample_conditions
-
-
-def random_controllers(agent, rng, gain=0.05, sigma=5.0, count=None):
-    """Controllers with feedback on every state dimension and wide noise: rollouts that move far."""
-    T, dU, dX = agent.T, agent.dU, agent.dX
-    return [LinearGaussianController.from_covariance(
-        K=rng.normal(scale=gain, size=(T, dU, dX)), k=rng.normal(scale=2.0, size=(T, dU)),
-        cov=np.tile(np.eye(dU) * sigma**2, (T, 1, 1)) + 0.5)
-        for _ in range(count or agent.n_conditions)]
 
 
 def loop_and_batch(agent, controllers, conditions, noises, threads):

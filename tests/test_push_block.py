@@ -18,7 +18,8 @@ from gps.cli import main
 from gps.costs import StateCostConfig
 from gps.samples import SampleBatch
 from tests.run_records import metrics_without_seconds
-from tests.test_batch_sampling import assert_identical, random_controllers
+from tests.random_controllers import random_controllers
+from tests.test_batch_sampling import assert_identical
 
 
 @pytest.fixture(scope="module")

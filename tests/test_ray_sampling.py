@@ -20,7 +20,7 @@ import hyperparams.arm_reach  # noqa: E402
 from agents.errors import SimulationError  # noqa: E402
 from gps import ray_sampling  # noqa: E402
 from gps.cli import main  # noqa: E402
-from gps.controllers import LinearGaussianController  # noqa: E402
+from tests.random_controllers import random_controllers  # noqa: E402
 from gps.sampling import SamplingConfig, sample_conditions  # noqa: E402
 
 RAY = SamplingConfig(backend="ray", workers=2)
@@ -40,8 +40,8 @@ def test_the_cluster_is_on_the_loopback_interface():
     task_config = dataclasses.replace(hyperparams.arm_reach.task,
                                       agent=dataclasses.replace(hyperparams.arm_reach.task.agent, T=30))
     agent = task_config.build().agent
-    sample_conditions(agent, controllers_for(agent, np.random.default_rng(0), 1), [0], [np.zeros((2, 30, 7))], RAY,
-                      task_config)
+    controllers = random_controllers(agent, np.random.default_rng(0), count=1, cov_offset=0.0)
+    sample_conditions(agent, controllers, [0], [np.zeros((2, 30, 7))], RAY, task_config)
     assert ray.util.get_node_ip_address() == "127.0.0.1"
     assert all(node["NodeManagerAddress"] == "127.0.0.1" for node in ray.nodes())
 
@@ -52,19 +52,12 @@ def test_chunks_split_rollouts_in_order_and_evenly():
     assert ray_sampling.chunks([1], 2) == [[], [(0, 0, 1)]]
 
 
-def controllers_for(agent, rng, count):
-    T, dU, dX = agent.T, agent.dU, agent.dX
-    return [LinearGaussianController.from_covariance(rng.normal(scale=0.05, size=(T, dU, dX)),
-                                                     rng.normal(scale=2.0, size=(T, dU)),
-                                                     np.tile(np.eye(dU) * 25.0, (T, 1, 1))) for _ in range(count)]
-
-
 def test_ray_samples_are_the_local_ones():
     task_config = dataclasses.replace(hyperparams.arm_reach.task,
                                       agent=dataclasses.replace(hyperparams.arm_reach.task.agent, T=30))
     agent = task_config.build().agent
     rng = np.random.default_rng(5)
-    controllers = controllers_for(agent, rng, 4)
+    controllers = random_controllers(agent, rng, count=4, cov_offset=0.0)
     noises = [agent.make_noise(rng, n) for n in (3, 2, 3, 1)]  # 9 rollouts: a condition split between workers
     local = sample_conditions(agent, controllers, [0, 1, 2, 3], noises, SamplingConfig(batch=False))
     remote = sample_conditions(agent, controllers, [0, 1, 2, 3], noises, RAY, task_config)

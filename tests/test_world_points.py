@@ -12,7 +12,8 @@ import pytest
 import hyperparams.peg_insert
 from agents.panda.kinematics import PandaKinematics
 from agents.panda.peg import INSERTED, PEG_POINTS, PandaPegAgent, PandaPegConfig
-from tests.test_batch_sampling import assert_identical, random_controllers
+from tests.random_controllers import random_controllers
+from tests.test_batch_sampling import assert_identical
 
 
 @pytest.fixture(scope="module")
