@@ -42,7 +42,7 @@ from gps.algorithms.controllers_only import ControllersOnlyAlgorithm, Controller
 from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig,
                                               LocalControllerState, LocalModels, model_and_cstep_metrics)
 from gps.algorithms.pi2 import pi2_metrics
-from gps.algorithms.traj_opt import ReferenceSamples
+from gps.algorithms.traj_opt import ReferenceSamples, kept_reference_samples
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
 from gps.samples import SampleBatch
@@ -210,10 +210,7 @@ class PILQR(ControllersOnlyAlgorithm):
         reference_samples = ReferenceSamples(cost=models.sample_cost, cost_se=models.sample_cost_se,
                                              restarted=rejected)
         if rejected.any():
-            reference_samples = ReferenceSamples(
-                cost=np.where(rejected, state.reference_samples.cost, models.sample_cost),
-                cost_se=np.where(rejected, state.reference_samples.cost_se, models.sample_cost_se),
-                restarted=rejected)
+            reference_samples = kept_reference_samples(reference_samples, state.reference_samples, rejected)
         new_state = ControllersState(local=LocalControllerState(
             controllers=tuple(controllers), eta=eta, step_mult=step_mult, priors=models.fit.priors,
             last=LastCStep(reference=local.controllers, dynamics=dynamics, costs=costs)),

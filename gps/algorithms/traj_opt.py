@@ -102,9 +102,16 @@ def keep_rejected(reference: LastCStep, samples: ReferenceSamples, last: LastCSt
         return reference, samples
     return (LastCStep(reference=pick(reference.reference, last.reference),
                       dynamics=pick(reference.dynamics, last.dynamics), costs=pick(reference.costs, last.costs)),
-            ReferenceSamples(cost=np.where(rejected, last_samples.cost, samples.cost),
-                             cost_se=np.where(rejected, last_samples.cost_se, samples.cost_se),
-                             restarted=samples.restarted))
+            kept_reference_samples(samples, last_samples, rejected))
+
+
+def kept_reference_samples(samples: ReferenceSamples, last_samples: ReferenceSamples,
+                           rejected: np.ndarray) -> ReferenceSamples:
+    """``samples``, except where the last step was ``rejected``: the figures of the reference gone back to
+    (``restarted`` is ``samples``')."""
+    return ReferenceSamples(cost=np.where(rejected, last_samples.cost, samples.cost),
+                            cost_se=np.where(rejected, last_samples.cost_se, samples.cost_se),
+                            restarted=samples.restarted)
 
 
 class TrajOpt:
