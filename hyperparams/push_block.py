@@ -54,6 +54,8 @@ algorithms = {
                                   sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=1500, num_threads=1)),
         policy_linearization=PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0),
         pi2=_pilqr_pi2,
+        # The LQR step follows the policy's improvement (step_rule "policy", the default); the residual
+        # rule below is used only under --set algorithm.step_rule=residual (README: PILQR-MDGPS).
         step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05),
     ),
 }

@@ -104,6 +104,8 @@ def test_the_correction_keeps_k_where_the_model_explains_everything_and_its_weig
     (_,), (result,) = residual_correction([controller], [batch], [l], [residual], config)
     assert (weights_kl(result.weights) <= 0.5 + 1e-9).all()
     np.testing.assert_allclose(result.weight_kl.max(), 0.5, atol=1e-6)
+    (_,), (result,) = residual_correction([controller], [batch], [l], [residual], config, kl_bounds=[0.2])
+    np.testing.assert_allclose(result.weight_kl.max(), 0.2, atol=1e-6)
     assert costs_to_go(residual).shape == (N, T)
 
 
@@ -112,6 +114,7 @@ def test_the_correction_keeps_k_where_the_model_explains_everything_and_its_weig
     (lambda: ResidualStepConfig(rule="ratio"), "rule must be one of residual, constant"),
     (lambda: ResidualStepConfig(factor=1.0), "factor must be > 1"),
     (lambda: PILQRMDGPSConfig(sample_on_policy=True), "sample_on_policy must be false"),
+    (lambda: PILQRMDGPSConfig(step_rule="shared"), "step_rule must be one of policy, residual"),
 ])
 def test_bad_pilqr_settings_are_refused(make, message):
     with pytest.raises((ValueError, TypeError), match=message):
@@ -133,6 +136,39 @@ def test_pilqr_solves_the_known_linear_system(tmp_path):
     assert max(max(r["residual_share"]) for r in history) < 0.2
     assert all(m > 1.0 for m in last["step_mult"])
     assert all(total > 0 for total in last["kl_total"])
+
+
+@pytest.mark.parametrize("step_rule", ["policy", "residual"])
+def test_pilqr_mdgps_steps_by_the_policy_or_by_the_residual(step_rule):
+    """Under the policy rule the multipliers are MDGPS's shared ones, from the linearised policy's
+    predicted and actual improvement (equal over conditions), and the PI² step's bound is scaled by
+    a multiplier below 1; under the residual rule each multiplier follows its own condition's
+    residual share."""
+    from hyperparams import point_mass
+
+    config = point_mass.algorithms["pilqr_mdgps"]
+    config = dataclasses.replace(config, step_rule=step_rule,
+                                 local=dataclasses.replace(config.local, initial_step_mult=0.25))
+    task = point_mass.task.build()
+    algorithm = build_algorithm("pilqr_mdgps", config, task)
+    shared = []
+    rule = algorithm.shared_step_mult
+    algorithm.shared_step_mult = lambda *args: shared.append(rule(*args)) or shared[-1]
+    state = algorithm.initial_state()
+    for iteration in range(3):
+        before = state.local.step_mult
+        samples = point_mass_samples(task, algorithm.sampling_policies(state), iteration)
+        state, report = algorithm.iterate(state, samples, iteration, seed=0)
+        if iteration == 0 and step_rule == "policy":  # the first C-step takes the initial multiplier
+            assert max(report.metrics["pi2_weight_kl"]) <= 0.25 * config.pi2.kl_bound + 1e-9
+    if step_rule == "policy":
+        assert len(shared) == 2 and np.ptp(report.metrics["step_mult"]) == 0
+        np.testing.assert_array_equal(report.metrics["step_mult"], shared[-1])
+    else:
+        assert not shared
+        shares = np.asarray(report.metrics["residual_share"])
+        np.testing.assert_array_equal(report.metrics["step_mult"],
+                                      residual_step_mult(before, shares, config.step, config.local.step_size))
 
 
 def point_mass_samples(task, policies, iteration: int):

@@ -190,6 +190,10 @@ class MDGPS(GlobalPolicyAlgorithm):
         """
         if self.config.step_rule == "per_condition":
             return self.local.adapted_step_mult(local, dynamics, costs, achieved=linearizations)
+        return self.shared_step_mult(local, linearizations, dynamics, costs)
+
+    def shared_step_mult(self, local: LocalControllerState, linearizations, dynamics, costs) -> np.ndarray:
+        """(M,) equal multipliers, adapted from the improvements' means over the conditions."""
         estimates = cost_estimates(local.last, local.controllers, dynamics, costs, achieved=linearizations)
         shared = adapt_step_mult(local.step_mult[:1], estimates.previous.mean(keepdims=True),
                                  estimates.predicted.mean(keepdims=True), estimates.actual.mean(keepdims=True),

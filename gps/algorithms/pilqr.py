@@ -142,17 +142,20 @@ def sample_residuals(models: LocalModels, sampled: Sequence[LinearGaussianContro
 
 def residual_correction(lqr: Sequence[LinearGaussianController], samples: Sequence[SampleBatch],
                         step_costs: Sequence[np.ndarray], residuals: Sequence[np.ndarray],
-                        config: PathIntegralConfig) -> tuple[list[LinearGaussianController], list[PathIntegralResult]]:
+                        config: PathIntegralConfig, kl_bounds: Sequence[float] | None = None
+                        ) -> tuple[list[LinearGaussianController], list[PathIntegralResult]]:
     """The PI² correction of each LQR controller on its samples' residual costs (K kept).
 
     The temperature is the larger of the full cost's and the residual's dual solutions: the residual
-    weights are then within ``config.kl_bound`` of uniform whatever their spread.
+    weights are then within the bound of uniform whatever their spread. The bound is
+    ``config.kl_bound`` nats per step, or each condition's entry of ``kl_bounds`` (M,).
     """
+    if kl_bounds is None:
+        kl_bounds = [config.kl_bound] * len(lqr)
     controllers, results = [], []
-    for controller, batch, costs, residual in zip(lqr, samples, step_costs, residuals):  # M small updates
-        residual_to_go = costs_to_go(residual)
-        temperature = np.maximum(temperatures(costs_to_go(costs), config.kl_bound),
-                                 temperatures(residual_to_go, config.kl_bound))
+    for controller, batch, costs, residual, bound in zip(lqr, samples, step_costs, residuals, kl_bounds):
+        residual_to_go = costs_to_go(residual)  # M small updates
+        temperature = np.maximum(temperatures(costs_to_go(costs), bound), temperatures(residual_to_go, bound))
         result = pi2_update(open_loop_samples(controller.k, controller.chol, batch.noise), residual_to_go,
                             controller.k, controller.cov, config, temperature=temperature)
         controllers.append(LinearGaussianController.from_covariance(controller.K, result.k, result.cov))

@@ -1,10 +1,25 @@
 """PILQR-MDGPS: MDGPS whose C-step is PILQR (the reference code's ``AlgorithmMDGPSPILQR``).
 
 As in MDGPS the LQR step is constrained to the global policy linearised around the samples and the
-S-step distils the new controllers into the policy; as in PILQR the LQR's step multiplier follows the
-residual's share of the sampled cost and a PI² step on that residual corrects the LQR controllers
-(:mod:`gps.algorithms.pilqr`). The PI² correction reweights the local controllers' own samples, so
-they are always what is sampled (``sample_on_policy`` is refused).
+S-step distils the new controllers into the policy; as in PILQR a PI² step on the residual of the
+sampled cost corrects the LQR controllers (:mod:`gps.algorithms.pilqr`). The PI² correction
+reweights the local controllers' own samples, so they are always what is sampled
+(``sample_on_policy`` is refused).
+
+Which rule sets the LQR's step multiplier (``step_rule``):
+
+* ``"policy"`` (the default): MDGPS's shared rule, from the predicted against the actual improvement
+  of the linearised policy. A mirror-descent step must shrink as the policy converges, or the
+  controllers keep their full KL distance from a policy the S-step cannot follow; this rule anneals
+  it as the policy stops improving, and because the prediction is made on the fitted model, a step
+  that the model got wrong shrinks it too. The PI² correction is part of the same step, so its bound
+  on the weights is ``pi2.kl_bound`` times the multiplier where that is below 1: the combined step
+  anneals as a whole. At a fixed PI² bound the LQR's step reaches its floor (1 nat over the horizon
+  on push_block_mdgps) while PI² alone keeps the controllers some 20 nats from the policy.
+* ``"residual"``: PILQR's rule (the reference code's ``AlgorithmMDGPSPILQR``): the multiplier follows
+  the residual's share of the cost alone. Where the model is right the step doubles up to
+  ``max_step_mult`` however far the controllers already are from the policy; on push_block_mdgps the
+  controllers end hundreds of nats from it and the policy falls behind them (README).
 """
 
 from __future__ import annotations
@@ -25,6 +40,8 @@ from gps.traj_opt.batch import ControllerBatch, DynamicsBatch
 from gps.traj_opt.forward import forward_pass
 from gps.traj_opt.path_integral import PathIntegralConfig
 
+STEP_RULES = ("policy", "residual")
+
 
 @dataclass(frozen=True)
 class PILQRMDGPSConfig:
@@ -35,7 +52,8 @@ class PILQRMDGPSConfig:
         policy: the global policy network and its S-step.
         policy_linearization: the GMM prior and regression that linearise the policy.
         pi2: the PI² correction on the residual.
-        step: how the LQR's step follows the residual.
+        step_rule: ``"policy"`` or ``"residual"`` (see the module docstring).
+        step: how the LQR's step follows the residual under ``step_rule = "residual"``.
         sample_on_policy: must be false (kept so that MDGPS's sampling reads the same field).
     """
 
@@ -43,6 +61,7 @@ class PILQRMDGPSConfig:
     policy: GlobalPolicyConfig = field(default_factory=GlobalPolicyConfig)
     policy_linearization: PolicyLinearizationConfig = field(default_factory=PolicyLinearizationConfig)
     pi2: PathIntegralConfig = field(default_factory=PathIntegralConfig)
+    step_rule: str = "policy"
     step: ResidualStepConfig = field(default_factory=ResidualStepConfig)
     sample_on_policy: bool = False
 
@@ -52,6 +71,8 @@ class PILQRMDGPSConfig:
                            ("step", ResidualStepConfig)):
             if not isinstance(getattr(self, name), kind):
                 raise TypeError(f"{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
+        if self.step_rule not in STEP_RULES:
+            raise ValueError(f"step_rule must be one of {', '.join(STEP_RULES)}, got {self.step_rule!r}")
         if self.sample_on_policy is not False:
             raise ValueError("sample_on_policy must be false: PILQR's PI² step reweights the local controllers' "
                              "own samples")
@@ -64,17 +85,23 @@ class PILQRMDGPS(MDGPS):
     config_class = PILQRMDGPSConfig
 
     def cstep(self, local: LocalControllerState, models: LocalModels, linearizations, samples: list[SampleBatch]):
-        """Residual step split, LQR against the linearised policies, PI² on the residual."""
+        """The step multipliers, LQR against the linearised policies, PI² on the residual."""
         config = self.config
         residuals, shares = sample_residuals(models, local.controllers, samples)
         step_mult = local.step_mult
         if local.last is not None:
-            step_mult = residual_step_mult(step_mult, shares, config.step, config.local.step_size)
+            if config.step_rule == "policy":
+                step_mult = self.shared_step_mult(local, linearizations, models.fit.dynamics, models.costs)
+            else:
+                step_mult = residual_step_mult(step_mult, shares, config.step, config.local.step_size)
         dynamics = models.fit.dynamics
         result = config.local.lqr.solve(dynamics, models.costs, linearizations, self.local.kl_targets(step_mult),
                                         local.eta)
+        kl_bounds = None
+        if config.step_rule == "policy":  # the PI² step anneals with the LQR's (module docstring)
+            kl_bounds = config.pi2.kl_bound * np.minimum(1.0, step_mult)
         controllers, pi2_results = residual_correction(result.controllers, samples, models.step_costs, residuals,
-                                                       config.pi2)
+                                                       config.pi2, kl_bounds)
         batch = ControllerBatch.stack(controllers)
         # The S-step's KL diagnostics need the marginals of the controllers actually returned.
         result = dataclasses.replace(result, controllers=controllers,
