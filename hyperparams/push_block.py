@@ -11,6 +11,8 @@ same weight at every step) and a heavier block-to-goal term on the block's centr
 pusher's weights, ramped quadratically over the horizon and 10 times heavier at the last step).
 """
 
+import dataclasses
+
 from agents.panda.push import PandaPushConfig, PushTaskConfig, default_push_conditions
 from gps.algorithms.global_policy import GlobalPolicyConfig
 from gps.algorithms.pi2 import PI2Config
@@ -53,7 +55,9 @@ algorithms = {
         policy=GlobalPolicyConfig(network=NetworkConfig(kind="mlp", hidden=(128, 128)),
                                   sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=1500, num_threads=1)),
         policy_linearization=PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0),
-        pi2=_pilqr_pi2,
+        # Never below the LQR's covariance (the algorithm's default, gps/algorithms/pilqr_mdgps.py): at
+        # 0.5 the shrink compounds through the policy (README: PILQR-MDGPS).
+        pi2=dataclasses.replace(_pilqr_pi2, min_covariance_scale=1.0),
         # The LQR step follows the policy's improvement (step_rule "policy", the default); the residual
         # rule below is used only under --set algorithm.step_rule=residual (README: PILQR-MDGPS).
         step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05),

@@ -8,8 +8,9 @@ and to the right from the left of the table, and from its right edge), and ``MOR
 over the rest of the table in every direction — each from two arm starts: the pusher 3 cm behind the
 block, and that start with every joint perturbed once by N(0, 0.02²) rad (``START_NOISE``, drawn
 from ``START_SEED``): 32 conditions. Every new block start is at least 4 cm from every held-out one.
-Measured (seed 0, PILQR-MDGPS, ``gps eval --episodes 3``): 8 pushes from one start each, 33 % of
-the held-out episodes; 16 pushes, 56 %; 8 pushes from two starts, 28 %; 16 from two, 67 %. The
+Measured (seed 0, PILQR-MDGPS with the residual step rule, ``gps eval --episodes 3``): 8 pushes
+from one start each, 33 % of the held-out episodes; 16 pushes, 56 %; 8 pushes from two starts, 28 %;
+16 from two, 67 %. The
 policy observes the full state — joint angles and velocities, the pusher relative to the block and
 the block relative to the goal — and never the goal itself.
 

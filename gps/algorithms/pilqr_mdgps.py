@@ -6,6 +6,12 @@ sampled cost corrects the LQR controllers (:mod:`gps.algorithms.pilqr`). The PI�
 reweights the local controllers' own samples, so they are always what is sampled
 (``sample_on_policy`` is refused).
 
+PI²'s covariance update must not shrink the LQR's covariance here (``pi2.min_covariance_scale``
+1 by default): the S-step copies the controllers' covariance into the policy, to which the next LQR
+step is constrained, so a shrink on each C-step compounds from iteration to iteration. On
+push_block_mdgps at 0.5 the controllers ended with a fifth of MDGPS's action variance and the policy,
+trained on their narrower samples, failed more of the perturbed starts (README).
+
 Which rule sets the LQR's step multiplier (``step_rule``):
 
 * ``"policy"`` (the default): MDGPS's shared rule, from the predicted against the actual improvement
@@ -51,7 +57,7 @@ class PILQRMDGPSConfig:
         local: the local controllers: dynamics prior, LQR, step-size bounds, initial controllers.
         policy: the global policy network and its S-step.
         policy_linearization: the GMM prior and regression that linearise the policy.
-        pi2: the PI² correction on the residual.
+        pi2: the PI² correction on the residual (by default it never shrinks the LQR's covariance).
         step_rule: ``"policy"`` or ``"residual"`` (see the module docstring).
         step: how the LQR's step follows the residual under ``step_rule = "residual"``.
         sample_on_policy: must be false (kept so that MDGPS's sampling reads the same field).
@@ -60,7 +66,7 @@ class PILQRMDGPSConfig:
     local: LocalControllerConfig = field(default_factory=LocalControllerConfig)
     policy: GlobalPolicyConfig = field(default_factory=GlobalPolicyConfig)
     policy_linearization: PolicyLinearizationConfig = field(default_factory=PolicyLinearizationConfig)
-    pi2: PathIntegralConfig = field(default_factory=PathIntegralConfig)
+    pi2: PathIntegralConfig = field(default_factory=lambda: PathIntegralConfig(min_covariance_scale=1.0))
     step_rule: str = "policy"
     step: ResidualStepConfig = field(default_factory=ResidualStepConfig)
     sample_on_policy: bool = False
