@@ -115,6 +115,7 @@ def test_the_correction_keeps_k_where_the_model_explains_everything_and_its_weig
     (lambda: ResidualStepConfig(factor=1.0), "factor must be > 1"),
     (lambda: PILQRMDGPSConfig(sample_on_policy=True), "sample_on_policy must be false"),
     (lambda: PILQRMDGPSConfig(step_rule="shared"), "step_rule must be one of policy, residual"),
+    (lambda: PILQRMDGPSConfig(pi2_follows_step=1), "pi2_follows_step must be true or false"),
 ])
 def test_bad_pilqr_settings_are_refused(make, message):
     with pytest.raises((ValueError, TypeError), match=message):
@@ -169,6 +170,23 @@ def test_pilqr_mdgps_steps_by_the_policy_or_by_the_residual(step_rule):
         shares = np.asarray(report.metrics["residual_share"])
         np.testing.assert_array_equal(report.metrics["step_mult"],
                                       residual_step_mult(before, shares, config.step, config.local.step_size))
+
+
+def test_pilqr_mdgps_pi2_keeps_its_bound_when_told_not_to_follow_the_step():
+    """At a multiplier of 0.25 the PI² temperatures are higher (the weights flatter) when its bound
+    follows the step than with ``pi2_follows_step`` off, on the same samples."""
+    from hyperparams import point_mass
+
+    config = point_mass.algorithms["pilqr_mdgps"]
+    config = dataclasses.replace(config, local=dataclasses.replace(config.local, initial_step_mult=0.25))
+    task = point_mass.task.build()
+    temperatures = {}
+    for follows in (True, False):
+        algorithm = build_algorithm("pilqr_mdgps", dataclasses.replace(config, pi2_follows_step=follows), task)
+        state = algorithm.initial_state()
+        _, report = algorithm.iterate(state, point_mass_samples(task, algorithm.sampling_policies(state), 0), 0, seed=0)
+        temperatures[follows] = np.asarray(report.metrics["pi2_temperature"])
+    assert (temperatures[True] > temperatures[False]).all()
 
 
 def point_mass_samples(task, policies, iteration: int):

@@ -59,6 +59,8 @@ class PILQRMDGPSConfig:
         policy_linearization: the GMM prior and regression that linearise the policy.
         pi2: the PI² correction on the residual (by default it never shrinks the LQR's covariance).
         step_rule: ``"policy"`` or ``"residual"`` (see the module docstring).
+        pi2_follows_step: under the policy rule, scale PI²'s bound by the multiplier where it is
+            below 1 (false: PI² keeps ``pi2.kl_bound`` whatever the LQR's step).
         step: how the LQR's step follows the residual under ``step_rule = "residual"``.
         sample_on_policy: must be false (kept so that MDGPS's sampling reads the same field).
     """
@@ -68,6 +70,7 @@ class PILQRMDGPSConfig:
     policy_linearization: PolicyLinearizationConfig = field(default_factory=PolicyLinearizationConfig)
     pi2: PathIntegralConfig = field(default_factory=lambda: PathIntegralConfig(min_covariance_scale=1.0))
     step_rule: str = "policy"
+    pi2_follows_step: bool = True
     step: ResidualStepConfig = field(default_factory=ResidualStepConfig)
     sample_on_policy: bool = False
 
@@ -79,6 +82,8 @@ class PILQRMDGPSConfig:
                 raise TypeError(f"{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
         if self.step_rule not in STEP_RULES:
             raise ValueError(f"step_rule must be one of {', '.join(STEP_RULES)}, got {self.step_rule!r}")
+        if not isinstance(self.pi2_follows_step, bool):
+            raise TypeError(f"pi2_follows_step must be true or false, got {self.pi2_follows_step!r}")
         if self.sample_on_policy is not False:
             raise ValueError("sample_on_policy must be false: PILQR's PI² step reweights the local controllers' "
                              "own samples")
@@ -104,7 +109,7 @@ class PILQRMDGPS(MDGPS):
         result = config.local.lqr.solve(dynamics, models.costs, linearizations, self.local.kl_targets(step_mult),
                                         local.eta)
         kl_bounds = None
-        if config.step_rule == "policy":  # the PI² step anneals with the LQR's (module docstring)
+        if config.step_rule == "policy" and config.pi2_follows_step:  # anneals with the LQR's (module docstring)
             kl_bounds = config.pi2.kl_bound * np.minimum(1.0, step_mult)
         controllers, pi2_results = residual_correction(result.controllers, samples, models.step_costs, residuals,
                                                        config.pi2, kl_bounds)
