@@ -10,9 +10,8 @@ block, and that start with every joint perturbed once by N(0, 0.02²) rad (``STA
 from ``START_SEED``): 32 conditions. Every new block start is at least 4 cm from every held-out one.
 Measured (seed 0, PILQR-MDGPS with the residual step rule, ``gps eval --episodes 3``): 8 pushes
 from one start each, 33 % of the held-out episodes; 16 pushes, 56 %; 8 pushes from two starts, 28 %;
-16 from two, 67 %. The
-policy observes the full state — joint angles and velocities, the pusher relative to the block and
-the block relative to the goal — and never the goal itself.
+16 from two, 67 %. The policy observes the full state — joint angles and velocities, the pusher
+relative to the block and the block relative to the goal — and never the goal itself.
 
 ``algorithms`` holds ``pilqr_mdgps`` (experiments/push_block_pilqr_mdgps), plain ``mdgps`` with the
 same controllers and policy, and push_block's ``traj_opt`` and ``pilqr`` on these 32 conditions.

@@ -21,7 +21,7 @@ Which rule sets the LQR's step multiplier (``step_rule``):
   that the model got wrong shrinks it too. The PI² correction is part of the same step, so its bound
   on the weights is ``pi2.kl_bound`` times the multiplier where that is below 1: the combined step
   anneals as a whole. At a fixed PI² bound the LQR's step reaches its floor (1 nat over the horizon
-  on push_block_mdgps) while PI² alone keeps the controllers some 20 nats from the policy.
+  on push_block_mdgps) while PI² alone keeps the controllers 11–19 nats from the policy.
 * ``"residual"``: PILQR's rule (the reference code's ``AlgorithmMDGPSPILQR``): the multiplier follows
   the residual's share of the cost alone. Where the model is right the step doubles up to
   ``max_step_mult`` however far the controllers already are from the policy; on push_block_mdgps the
