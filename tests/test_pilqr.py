@@ -152,9 +152,13 @@ def test_pilqr_mdgps_steps_by_the_policy_or_by_the_residual(step_rule):
                                  local=dataclasses.replace(config.local, initial_step_mult=0.25))
     task = point_mass.task.build()
     algorithm = build_algorithm("pilqr_mdgps", config, task)
-    shared = []
-    rule = algorithm.shared_step_mult
-    algorithm.shared_step_mult = lambda *args: shared.append(rule(*args)) or shared[-1]
+    shared, rule = [], algorithm.shared_step_mult
+
+    def recorded_shared_rule(*args):  # MDGPS's rule, recording what it returned
+        shared.append(rule(*args))
+        return shared[-1]
+
+    algorithm.shared_step_mult = recorded_shared_rule
     state = algorithm.initial_state()
     for iteration in range(3):
         before = state.local.step_mult
