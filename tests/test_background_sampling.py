@@ -19,8 +19,8 @@ from agents.errors import SimulationError  # noqa: E402
 from agents.rendering import RenderingUnavailableError  # noqa: E402
 from gps.background_sampling import BackgroundSampler  # noqa: E402
 from gps.cli import main  # noqa: E402
-from tests.random_controllers import random_controllers  # noqa: E402
 from gps.sampling import SamplingConfig, sample_conditions  # noqa: E402
+from tests.random_controllers import random_controllers  # noqa: E402
 
 EXPERIMENT = Path(__file__).resolve().parents[1] / "experiments" / "arm_reach_vision"
 

@@ -22,11 +22,11 @@ from agents.errors import SimulationError
 from agents.panda import PandaReachAgent, PandaReachConfig
 from gps.cli import main
 from gps.controllers import LinearGaussianController
-from tests.random_controllers import random_controllers
 from gps.controllers.stacked import StackedControllers
 from gps.errors import UserError
 from gps.experiment import config_from_json, load_experiment
 from gps.sampling import SamplingConfig, sample_conditions
+from tests.random_controllers import random_controllers
 
 
 def loop_and_batch(agent, controllers, conditions, noises, threads):

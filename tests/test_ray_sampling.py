@@ -20,8 +20,8 @@ import hyperparams.arm_reach  # noqa: E402
 from agents.errors import SimulationError  # noqa: E402
 from gps import ray_sampling  # noqa: E402
 from gps.cli import main  # noqa: E402
-from tests.random_controllers import random_controllers  # noqa: E402
 from gps.sampling import SamplingConfig, sample_conditions  # noqa: E402
+from tests.random_controllers import random_controllers  # noqa: E402
 
 RAY = SamplingConfig(backend="ray", workers=2)
 

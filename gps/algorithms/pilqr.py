@@ -52,7 +52,7 @@ from gps.traj_opt.kl import trajectory_kl
 from gps.traj_opt.path_integral import (PathIntegralConfig, PathIntegralResult, costs_to_go, open_loop_samples,
                                         pi2_update, temperatures)
 from gps.traj_opt.predicted_costs import predicted_step_costs, residual_share
-from gps.traj_opt.step_size import StepSizeConfig, rejected_step_mult, rejected_steps
+from gps.traj_opt.step_size import StepSizeConfig, rejected_step_mult
 
 STEP_RULES = ("residual", "constant")
 
@@ -193,8 +193,7 @@ class PILQR(ControllersOnlyAlgorithm):
             step_mult = residual_step_mult(step_mult, shares, config.step, config.local.step_size)
             reference = state.reference_samples
             if config.reject_worse_steps and reference is not None:
-                rejected = rejected_steps(models.sample_cost, models.sample_cost_se, reference.cost,
-                                          reference.cost_se, config.local.step_size) & ~reference.restarted
+                rejected = reference.rejected(models.sample_cost, models.sample_cost_se, config.local.step_size)
                 step_mult = np.where(rejected, rejected_step_mult(local.step_mult, config.local.step_size), step_mult)
         targets = self.local.kl_targets(step_mult)
         result = config.local.lqr.solve(dynamics, costs, local.controllers, targets, local.eta)

@@ -23,7 +23,7 @@ from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.errors import UserError
 from gps.samples import SampleBatch
 from gps.task import Task
-from gps.traj_opt.step_size import rejected_step_mult, rejected_steps
+from gps.traj_opt.step_size import StepSizeConfig, rejected_step_mult, rejected_steps
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,11 @@ class ReferenceSamples:
     cost: np.ndarray
     cost_se: np.ndarray
     restarted: np.ndarray
+
+    def rejected(self, sample_cost: np.ndarray, sample_cost_se: np.ndarray, step_size: StepSizeConfig) -> np.ndarray:
+        """(M,) bool: the conditions whose new samples (mean cost and its standard error) are significantly
+        worse than these (:func:`gps.traj_opt.step_size.rejected_steps`); a ``restarted`` one is never."""
+        return rejected_steps(sample_cost, sample_cost_se, self.cost, self.cost_se, step_size) & ~self.restarted
 
 
 def reference_samples_to_arrays(reference: ReferenceSamples) -> dict[str, np.ndarray]:
@@ -150,8 +155,7 @@ class TrajOpt:
             # A condition that just restarted took no C-step: there is nothing to adapt or judge.
             fresh = state.reference_samples.restarted
             step_mult = np.where(fresh, local.step_mult, self.local.adapted_step_mult(local, dynamics, costs))
-            rejected = rejected_steps(sample_cost, models.sample_cost_se, state.reference_samples.cost,
-                                      state.reference_samples.cost_se, config.step_size) & ~fresh
+            rejected = state.reference_samples.rejected(sample_cost, models.sample_cost_se, config.step_size)
             reference, reference_samples = keep_rejected(reference, reference_samples, local.last,
                                                          state.reference_samples, rejected)
             step_mult = np.where(rejected, rejected_step_mult(local.step_mult, config.step_size), step_mult)
