@@ -141,6 +141,23 @@ def test_policy_with_a_constant_observation_dimension_trains_to_finite_actions()
     assert np.all(np.isfinite(policy.mean_actions(PolicyInputs(obs))))
 
 
+def test_a_dimension_that_barely_varies_is_only_shifted_above_normalization_min_std():
+    # Dimension 2 varies by 1e-5 in the data and the targets ignore it. Scaled by that spread, the
+    # network's untrained sensitivity to it is multiplied by 1e5: a 1 cm change moves the actions far.
+    obs, targets, _, _ = _linear_problem(256)
+    obs[:, 2] = -1.0 + 1e-5 * np.random.default_rng(3).standard_normal(256)
+    moved = obs.copy()
+    moved[:, 2] += 0.01
+    change = {}
+    for min_std in (1e-6, 1e-3):
+        policy = _state_policy()
+        PolicyTrainer(SStepConfig(iterations=200, normalization_min_std=min_std)).train(
+            policy, PolicyInputs(obs), targets, _identity_precisions(256), _steps(256))
+        change[min_std] = np.abs(policy.mean_actions(PolicyInputs(moved)) - policy.mean_actions(PolicyInputs(obs))).max()
+        assert policy.normalization.std[2] == (1.0 if min_std == 1e-3 else pytest.approx(1e-5, rel=0.2))
+    assert change[1e-3] < 0.05 and change[1e-6] > 100 * change[1e-3]
+
+
 # ------------------------------------------------------------------- trainer
 
 
@@ -285,6 +302,10 @@ def test_sstep_config_is_validated():
         SStepConfig(device="tpu")
     with pytest.raises(TypeError, match="batch_size"):
         SStepConfig(batch_size=64.0)
+    with pytest.raises(ValueError, match="normalization_min_std"):
+        SStepConfig(normalization_min_std=0.0)
+    with pytest.raises(TypeError, match="normalization_min_std"):
+        SStepConfig(normalization_min_std=float("inf"))
 
 
 def test_visuomotor_trainer_runs_and_reduces_the_loss():

@@ -63,6 +63,10 @@ class SStepConfig:
         prediction_weight: weight of the ŝ regression (networks with a predictor only).
         scene_batch_size: scenes per gradient step, besides the rows (with :class:`PredictionData` scenes).
         pretrain_iterations: gradient steps fitting ŝ alone before the first S-step's action regression.
+        normalization_min_std: an observation dimension whose std over the S-step's rows is below
+            this (in the state's own units) is only shifted, never scaled: the data carry no
+            information about it, and dividing by its tiny spread would multiply the network's
+            untrained sensitivity to it by 1/std.
     """
 
     learning_rate: float = 1e-3
@@ -76,15 +80,18 @@ class SStepConfig:
     prediction_weight: float = 1.0
     scene_batch_size: int = 32
     pretrain_iterations: int = 0
+    normalization_min_std: float = 1e-6
 
     def __post_init__(self) -> None:
-        for name in ("learning_rate", "weight_decay", "prediction_weight"):
+        for name in ("learning_rate", "weight_decay", "prediction_weight", "normalization_min_std"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise TypeError(f"SStepConfig.{name} must be a finite float, got {value!r}")
             object.__setattr__(self, name, float(value))
         if self.learning_rate <= 0:
             raise ValueError(f"SStepConfig.learning_rate must be positive, got {self.learning_rate}")
+        if self.normalization_min_std <= 0:
+            raise ValueError(f"SStepConfig.normalization_min_std must be positive, got {self.normalization_min_std}")
         for name in ("weight_decay", "prediction_weight"):
             if getattr(self, name) < 0:
                 raise ValueError(f"SStepConfig.{name} must be non-negative, got {getattr(self, name)}")
@@ -250,7 +257,7 @@ class PolicyTrainer:
         covariance = covariance_from_precisions(target_precision, time_steps, policy.horizon)
         first = not policy.normalization_fitted
         if config.refit_normalization or first:
-            policy.set_normalization(ObservationNormalization.from_data(inputs.obs))
+            policy.set_normalization(ObservationNormalization.from_data(inputs.obs, config.normalization_min_std))
             if prediction is not None:
                 pool = predicted_rows if prediction.scene_targets is None else np.concatenate(
                     (predicted_rows, prediction.scene_targets))
