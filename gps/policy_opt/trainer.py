@@ -64,9 +64,10 @@ class SStepConfig:
         scene_batch_size: scenes per gradient step, besides the rows (with :class:`PredictionData` scenes).
         pretrain_iterations: gradient steps fitting ŝ alone before the first S-step's action regression.
         normalization_min_std: an observation dimension whose std over the S-step's rows is below
-            this (in the state's own units) is only shifted, never scaled: the data carry no
-            information about it, and dividing by its tiny spread would multiply the network's
-            untrained sensitivity to it by 1/std.
+            this (in the state's own units) is only shifted, never scaled, so that a dimension
+            that barely varies cannot give the untrained network (and so the policy's
+            linearisation) gains of order 1/std. The default only catches constant dimensions; a
+            larger floor also drops whatever signal the small variations carry.
     """
 
     learning_rate: float = 1e-3
