@@ -8,6 +8,9 @@ import numpy as np
 import torch
 from torch import nn
 
+#: Below this std a dimension counts as constant: it is only shifted (see :meth:`ObservationNormalization.from_data`).
+CONSTANT_STD = 1e-6
+
 
 @dataclass(frozen=True)
 class ObservationNormalization:
@@ -43,7 +46,7 @@ class ObservationNormalization:
         return cls(np.zeros(dim), np.ones(dim))
 
     @classmethod
-    def from_data(cls, obs: np.ndarray, min_std: float = 1e-6) -> "ObservationNormalization":
+    def from_data(cls, obs: np.ndarray, min_std: float = CONSTANT_STD) -> "ObservationNormalization":
         """Mean and std of ``obs`` (num, d) per dimension.
 
         A dimension whose std is below ``min_std`` (a constant one, in practice)

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from gps.policy_opt.normalization import ObservationNormalization
+from gps.policy_opt.normalization import CONSTANT_STD, ObservationNormalization
 from gps.policy_opt.policy import GlobalPolicy, PolicyInputs, covariance_from_precisions
 
 
@@ -81,7 +81,7 @@ class SStepConfig:
     prediction_weight: float = 1.0
     scene_batch_size: int = 32
     pretrain_iterations: int = 0
-    normalization_min_std: float = 1e-6
+    normalization_min_std: float = CONSTANT_STD
 
     def __post_init__(self) -> None:
         for name in ("learning_rate", "weight_decay", "prediction_weight", "normalization_min_std"):
@@ -89,10 +89,9 @@ class SStepConfig:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise TypeError(f"SStepConfig.{name} must be a finite float, got {value!r}")
             object.__setattr__(self, name, float(value))
-        if self.learning_rate <= 0:
-            raise ValueError(f"SStepConfig.learning_rate must be positive, got {self.learning_rate}")
-        if self.normalization_min_std <= 0:
-            raise ValueError(f"SStepConfig.normalization_min_std must be positive, got {self.normalization_min_std}")
+        for name in ("learning_rate", "normalization_min_std"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"SStepConfig.{name} must be positive, got {getattr(self, name)}")
         for name in ("weight_decay", "prediction_weight"):
             if getattr(self, name) < 0:
                 raise ValueError(f"SStepConfig.{name} must be non-negative, got {getattr(self, name)}")
