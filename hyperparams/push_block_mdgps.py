@@ -1,7 +1,7 @@
 """Hyperparameters of push_block_mdgps: PILQR-MDGPS distils the block push into one state MLP policy.
 
 The arm, block, costs and the 6 held-out pushes are push_block's, except that the block-to-goal
-cost's last step weighs three times as much (``FINAL_BLOCK_WEIGHT``); one policy must push from any start
+cost's last step weighs six times as much (``FINAL_BLOCK_WEIGHT``); one policy must push from any start
 to any goal, and from an arm start that is not exactly the one it trained from (``gps eval``'s
 repeated episodes perturb every joint by 0.02 rad). So it trains on 16 pushes — push_block's 4,
 ``EXTRA_PUSHES`` in the directions the held-out pushes take and the training ones lacked (forward
@@ -37,11 +37,11 @@ PUSHES = TRAINING_PUSHES + EXTRA_PUSHES + MORE_PUSHES
 #: Each push also starts from its arm start perturbed by N(0, START_NOISE²) rad per joint, drawn from START_SEED.
 START_NOISE, START_SEED = 0.02, 12345
 
-#: The block-to-goal cost's multiplier on the last step: push_block's 10 three times over. The policy
-#: misses mostly from the perturbed starts of ``gps eval``, by 2–3 cm against the 3 cm test; with the
-#: last step at 30, its training success over seeds 0–11 is 87 % against 83 % and held-out success
-#: the same 77 % (README: PILQR-MDGPS).
-FINAL_BLOCK_WEIGHT = 30.0
+#: The block-to-goal cost's multiplier on the last step: push_block's 10 six times over. The policy
+#: missed mostly from the perturbed starts of ``gps eval``, by 2–3 cm against the 3 cm test; over
+#: seeds 0–13 its training / held-out success is 93.3 / 87.7 % at 60 against 87.3 / 77.0 % at 30,
+#: and 82.8 / 77.3 % at 10 over seeds 0–11 (README: PILQR-MDGPS).
+FINAL_BLOCK_WEIGHT = 60.0
 
 task = dataclasses.replace(
     push_block.task,
