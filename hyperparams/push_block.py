@@ -54,7 +54,7 @@ algorithms = {
         local=_local,
         policy=GlobalPolicyConfig(network=NetworkConfig(kind="mlp", hidden=(128, 128)),
                                   # 3000 gradient steps per S-step, not arm_reach's and peg_insert's 1500: over
-                                  # seeds 0-9 both of gps eval's bars then hold on 8 seeds against 7, the worst
+                                  # seeds 0-9 (block cost's last step then at 10) both of gps eval's bars hold on 8 seeds against 7, the worst
                                   # training / held-out success 78 / 61 % against 72 / 56 % (README: PILQR-MDGPS).
                                   sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=3000, num_threads=1)),
         policy_linearization=PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0),
