@@ -2,8 +2,9 @@
 
 Runs ``gps run EXPERIMENT --seed S`` as a separate process for each seed (exactly what a user runs)
 and prints per seed: the exit status, the first iteration at which every training condition is
-solved, the final worst task figure, the largest η of any C-step, and the warnings the run logged;
-then the distribution over seeds. A condition counts as solved at an iteration when its
+solved, the final worst task figure, the largest η of any C-step, the minutes of training (the sum
+of its iterations' ``seconds.total``) and the warnings the run logged; then the distribution over
+seeds. A condition counts as solved at an iteration when its
 ``success_rate`` in ``metrics.jsonl`` is 1 or, for runs that record no success rate, when the mean
 ``final_distance`` of its samples is below ``--success-distance``.
 
@@ -44,6 +45,7 @@ class SeedResult:
     solved_at_end: bool = False
     final_worst: float = float("nan")
     max_eta: float = float("nan")
+    training_minutes: float = float("nan")
     warnings: list[str] = field(default_factory=list)
     error: str = ""
     eval_train: float | None = None
@@ -94,6 +96,7 @@ def run_seed(seed: int, args: argparse.Namespace, out: Path) -> SeedResult:
         result.warnings.extend(f"it{record['iteration']}: {w}" for w in record.get("warnings", []))
         result.max_eta = max(result.max_eta, max(record.get("eta", [float("nan")])), key=_nan_low)
     if records:
+        result.training_minutes = sum(record["seconds"]["total"] for record in records) / 60
         result.final_worst = worst_figure(records[-1])
         result.solved_at_end = all(solved(records[-1], args.success_distance))
     if args.eval and result.exit_status == 0:
@@ -122,7 +125,7 @@ def run_environment() -> dict[str, str]:
 
 
 def print_report(results: list[SeedResult], args: argparse.Namespace) -> None:
-    print(f"{'seed':>4} {'exit':>4} {'iters':>5} {'solved@':>7} {'end':>3} {'worst':>8} {'max eta':>9} {'secs':>6}"
+    print(f"{'seed':>4} {'exit':>4} {'iters':>5} {'solved@':>7} {'end':>3} {'worst':>8} {'max eta':>9} {'secs':>6} {'train min':>9}"
           + ("  train  test" if args.eval else "") + "  warnings / error")
     for r in results:
         evaluation = ""
@@ -131,7 +134,7 @@ def print_report(results: list[SeedResult], args: argparse.Namespace) -> None:
         notes = r.error or (f"{len(r.warnings)}: {r.warnings[0]}" if r.warnings else "")
         solved_at = "-" if r.first_solved is None else str(r.first_solved)
         print(f"{r.seed:>4} {r.exit_status:>4} {r.iterations:>5} {solved_at:>7} {'yes' if r.solved_at_end else 'no':>3} {r.final_worst:>8.4f} "
-              f"{r.max_eta:>9.3g} {r.seconds:>6.0f}{evaluation}  {notes}")
+              f"{r.max_eta:>9.3g} {r.seconds:>6.0f} {r.training_minutes:>9.1f}{evaluation}  {notes}")
     n = len(results)
     completed = sum(r.exit_status == 0 for r in results)
     solved_at_end = sum(r.solved_at_end for r in results)
@@ -144,6 +147,8 @@ def print_report(results: list[SeedResult], args: argparse.Namespace) -> None:
         f"{'never' if k is None else k}: {histogram[k]}" for k in sorted(histogram, key=lambda k: (k is None, k))))
     worst = sorted(r.final_worst for r in results)
     print(f"final worst figure: median {worst[n // 2]:.4f}, max {worst[-1]:.4f}")
+    minutes = sorted(r.training_minutes for r in results)
+    print(f"training minutes (sum of seconds.total): median {minutes[n // 2]:.1f}, max {minutes[-1]:.1f}")
     if args.eval:
         for name in ("eval_train", "eval_test"):
             values = [getattr(r, name) for r in results if getattr(r, name) is not None]

@@ -39,6 +39,7 @@ from hyperparams import arm_reach
 
 FINAL_SSTEP = 1500
 KL_POLICY_TARGET = 0.25
+MDGPS_MAX_STEP_MULT = 2.0
 
 task = dataclasses.replace(
     arm_reach.task,
@@ -47,10 +48,17 @@ task = dataclasses.replace(
 )
 
 _traj_opt = arm_reach.algorithms["traj_opt"]
-_local = dataclasses.replace(
+#: The local controllers of BADMM (and, with its step multiplier capped, of MDGPS).
+LOCAL = dataclasses.replace(
     _traj_opt.local,
     step_size=dataclasses.replace(_traj_opt.local.step_size, base_kl_step=1.0, max_step_mult=10.0),
 )
+# MDGPS's shared step rule grows the multiplier fivefold whenever the linearised policy improved more
+# than the C-step predicted, which is the rule rather than the exception once one policy learns from
+# every condition; at 10 (1000 nats per trajectory) the C-step then leaves the region its fitted
+# models describe, the controllers fall apart, the multiplier drops tenfold, and so on. Capped at 2
+# (200 nats) the controllers converge with the policy instead of oscillating around it.
+_mdgps_local = dataclasses.replace(LOCAL, step_size=dataclasses.replace(LOCAL.step_size, max_step_mult=MDGPS_MAX_STEP_MULT))
 _policy = GlobalPolicyConfig(
     network=NetworkConfig(kind="mlp", hidden=(128, 128)),
     sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=1500, num_threads=1),
@@ -59,13 +67,13 @@ _policy_linearization = PolicyLinearizationConfig(max_clusters=20, min_points_pe
 
 algorithms = {
     "mdgps": MDGPSConfig(
-        local=_local,
+        local=_mdgps_local,
         policy=_policy,
         policy_linearization=_policy_linearization,
         sample_on_policy=False,
     ),
     "badmm": BADMMConfig(
-        local=_local,
+        local=LOCAL,
         policy=dataclasses.replace(_policy, sstep=dataclasses.replace(_policy.sstep, iterations=500)),
         policy_linearization=_policy_linearization,
         sample_on_policy=False,

@@ -42,5 +42,8 @@ def reach_task(n_train: int, n_test: int, spacing: float = HELD_OUT_SPACING) -> 
 
 task = reach_task(TRAINING_CONDITIONS, TEST_CONDITIONS)
 _mdgps = arm_reach_mdgps.algorithms["mdgps"]
+# arm_reach_mdgps's settings with its step multiplier's cap of 10 before MDGPS_MAX_STEP_MULT, with
+# which the 100 conditions have not been measured.
 algorithms = {"mdgps": dataclasses.replace(
-    _mdgps, policy_linearization=dataclasses.replace(_mdgps.policy_linearization, max_points=POLICY_PRIOR_POINTS))}
+    _mdgps, local=arm_reach_mdgps.LOCAL,
+    policy_linearization=dataclasses.replace(_mdgps.policy_linearization, max_points=POLICY_PRIOR_POINTS))}

@@ -9,21 +9,32 @@ kinematics from its initial configuration (the 4 initial configurations of arm_r
 training target.
 
 What each part sees: the local controllers (C-step) use the full state — joint angles and
-velocities and the end-effector points relative to the target. The global policy sees ONLY the
-48×48 RGB image of the fixed ``workspace`` camera and the joint angles and velocities; the
-target position reaches it only through the image (a conv net with a spatial-softmax layer,
-whose keypoints must find the red target sphere).
+velocities and the end-effector points relative to the target. The global policy sees the 48×48
+RGB image of the fixed ``workspace`` camera, the joint angles and velocities, and what the arm's own
+kinematics makes of them: the end-effector points' world positions (``ee_world_points``, read
+because ``world_points`` is on) and velocities (the target is fixed, so ``ee_point_vel`` is that
+velocity). It never sees the target's position or the points relative to it; the target reaches it
+only through the image.
 
-Sizes are chosen so the run (20 iterations, experiments/arm_reach_vision) fits well inside 30
-minutes on 2 CPU cores: 48×48 images, three 16-channel 3×3 convolutions (the first with stride 2,
-so 24×24 feature maps and 16 keypoints), a (128, 128) head, batch 64, 1000 S-step gradient steps
-per iteration on 1 torch thread (≈17–22 ms per step; 2 threads are several times slower on a
-shared 2-core machine), 5 samples per condition from the local controllers (off-policy).
-Measured (seed 0, 15 iterations, load ≈2–4): ≈45 s per iteration, of which S-step ≈22 s,
-sampling with rendering ≈10.5 s, policy evaluation ≈3.3 s, policy linearisation ≈2.6 s,
-dynamics ≈2.2 s, C-step ≈0.7 s. The runner and ``gps eval`` run torch on one thread
-(``gps.threads.single_threaded``): with torch's default of 2, the per-step policy rollouts
-(``policy_eval``, ``gps eval``) were ~9x slower, contending with the software renderer.
+The network is a conv net with a spatial-softmax layer (three 16-channel 3×3 convolutions, the first
+with stride 2, so 24×24 feature maps and 16 keypoints) that first estimates the end-effector points
+relative to the target (``predicted_state``) from the keypoints and its observed state — an MLP plus
+a linear map of the observed state, so that the estimate can be the points' world positions, carried
+exactly, minus where the image puts the target — and a (128, 128) head that acts on that estimate
+and the observed state alone, like arm_reach_mdgps's state policy. The estimate is regressed at every
+S-step on the S-step's rows and on 2000 scenes with the target anywhere on the table plane and the
+arm on its way to it (``ReachTask.random_scenes``: rendered images and states, no rollouts), after
+500 steps of pretraining on them at the first S-step: the simulated counterpart of the labelled
+images of random scenes with which Levine et al. (2016) pretrain their visual layers. Trained on the
+16 training targets' rollouts alone, the keypoints learn to tell those targets apart rather than to
+find the target wherever it is, and MDGPS's step rule then shrinks the controllers' steps to its
+floor while the policy lags them (benchmarks/bench_vision_diagnosis.py shows both for a run).
+
+The S-step takes 1000 gradient steps (batch 64 rows and 32 scenes) per iteration on 1 torch thread:
+on a small machine shared with the software renderer, 2 threads are several times slower, and so
+are the per-step policy rollouts (``policy_eval``, ``gps eval``), which the runner and ``gps eval``
+run single-threaded (``gps.threads.single_threaded``). 5 samples per condition come from the local
+controllers (off-policy).
 """
 
 import dataclasses
@@ -48,9 +59,11 @@ _test = planar_reach_conditions(NUM_TEST, seed=1234, height=PLANE_HEIGHT, x_rang
 
 task = dataclasses.replace(
     arm_reach.task,
-    agent=dataclasses.replace(arm_reach.task.agent, conditions=_train, camera=CameraConfig(height=48, width=48)),
+    agent=dataclasses.replace(arm_reach.task.agent, conditions=_train, camera=CameraConfig(height=48, width=48),
+                              world_points=True),
     samples_per_condition=5,
     test_conditions=_test,
+    scene_targets=((X_RANGE[0], Y_RANGE[0], PLANE_HEIGHT), (X_RANGE[1], Y_RANGE[1], PLANE_HEIGHT)),
 )
 
 algorithms = {
@@ -60,8 +73,11 @@ algorithms = {
         policy=GlobalPolicyConfig(
             network=NetworkConfig(kind="visuomotor", conv_channels=(16, 16, 16), kernel_size=3, first_stride=2,
                                   num_kp=None, hidden=(128, 128)),
-            observed_state=("joint_pos", "joint_vel"),
-            sstep=SStepConfig(learning_rate=1e-3, batch_size=64, iterations=1000, num_threads=1),
+            observed_state=("joint_pos", "joint_vel", "ee_point_vel", "ee_world_points"),
+            predicted_state=("ee_points",),
+            scenes=2000,
+            sstep=SStepConfig(learning_rate=1e-3, batch_size=64, iterations=1000, num_threads=1,
+                              scene_batch_size=32, pretrain_iterations=500),
         ),
     ),
 }

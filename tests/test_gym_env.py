@@ -122,7 +122,10 @@ def test_conditions_are_drawn_with_the_seed_and_actions_are_clipped(envs):
 
 
 def test_observation_is_what_the_global_policy_sees():
-    """A task whose policy observes named slices (the vision task: joints besides the image) gives those."""
+    """A task whose policy observes named slices (the vision task: joints and hand besides the image)
+    gives those, in the policy's order."""
+    import hyperparams.arm_reach_vision as vision
+
     env = gymnasium.make("gps/PandaReachVision-v0").unwrapped
     obs, _ = env.reset(seed=0)
     layout = env.agent.layout
@@ -130,8 +133,9 @@ def test_observation_is_what_the_global_policy_sees():
     assert obs["image"].shape == env.task.image_shape and obs["image"].dtype == np.uint8
     env.step(np.zeros(env.agent.dU))
     x0 = env.episode.X[0, 0]
-    np.testing.assert_array_equal(obs["state"], np.concatenate([x0[layout["joint_pos"]],
-                                                                x0[layout["joint_vel"]]]).astype(np.float32))
+    observed = vision.algorithms["mdgps"].policy.observed_state
+    assert observed == ("joint_pos", "joint_vel", "ee_point_vel", "ee_world_points")
+    np.testing.assert_array_equal(obs["state"], np.concatenate([x0[layout[name]] for name in observed]).astype(np.float32))
     np.testing.assert_array_equal(obs["image"], env.episode.images[0, 0])
     with pytest.raises(ValueError, match="render_mode"):
         GPSTaskEnv(render_mode="human")

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from gps.algorithms import ALGORITHMS, algorithm_classes, build_algorithm
-from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig, LocalControllers,
-                                              LocalControllerState, cost_estimates, laplace_costs)
+from gps.algorithms.local_controllers import (LARGE_ETA, LastCStep, LocalControllerConfig, LocalControllers,
+                                              LocalControllerState, ModelFit, cost_estimates, laplace_costs,
+                                              model_and_cstep_metrics)
 from gps.cli import main
 from gps.config import apply_override, from_mapping, to_mapping
 from gps.dynamics.prior import DynamicsPriorConfig
@@ -212,3 +213,16 @@ def test_step_adaptation_compares_the_right_controllers_under_the_right_models(p
     np.testing.assert_array_equal(local.adapted_step_mult(state, dynamics, costs, achieved=achieved),
                                   adapt_step_mult(state.step_mult, measured.previous, measured.predicted,
                                                   measured.actual, step))
+
+
+def test_a_large_eta_is_a_warning_that_names_the_condition_and_its_bound():
+    fit = ModelFit(priors=(), dynamics=(), regularization=np.zeros(3), spread_ratio=np.full(3, np.nan))
+    quiet = model_and_cstep_metrics(fit, {}, np.array([0.5, LARGE_ETA / 10, 3.0]), np.full(3, 100.0))
+    assert "warnings" not in quiet
+    metrics = model_and_cstep_metrics(fit, {2: "no positive-definite Q_uu"}, np.array([0.5, 1e6, 1e16]),
+                                      np.array([100.0, 1.0, 1.0]))
+    assert metrics["warnings"] == [
+        "condition 2: kept its reference controller: no positive-definite Q_uu",
+        "condition 1: η 1e+06 >= 10000: its KL bound of 1 nats, not its cost, sets its controller, "
+        "which stays at its reference",
+    ]

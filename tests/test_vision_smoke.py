@@ -1,6 +1,7 @@
 """A short end-to-end run of the visuomotor experiment (experiments/arm_reach_vision), then ``gps eval``.
 
-Two training and two test conditions, 20 steps, 32×32 images and 20 S-step gradient steps: it checks
+Two training and two test conditions, 20 steps, 32×32 images, 16 random scenes and 20 S-step gradient
+steps: it checks
 that the image policy trains, is evaluated and writes its metrics and videos, not that it succeeds.
 """
 
@@ -58,6 +59,8 @@ def vision_run(tmp_path_factory) -> Path:
         "task.samples_per_condition=3",
         "algorithm.policy.sstep.iterations=20",
         "algorithm.policy.sstep.batch_size=32",
+        "algorithm.policy.scenes=16",
+        "algorithm.policy.sstep.pretrain_iterations=5",
     ]
     args = ["--quiet", "run", str(EXPERIMENT), "--iterations", "2", "--out", str(run_dir)]
     for override in overrides:

@@ -34,6 +34,9 @@ class PandaAgentConfig:
         camera_pos, camera_lookat, camera_fovy: where the scene's fixed ``workspace`` camera is
             (metres, world), the point it looks at (metres, world) and its vertical field of view
             (degrees); the defaults are :class:`agents.panda.model.PandaSceneConfig`'s.
+        world_points: also read the tracked tool points in the world frame, after the rest of x
+            (the task names the slice): where the arm's forward kinematics puts them, for a policy
+            that sees the goal only in an image (the state's ``ee_points`` are relative to the goal).
     """
 
     T: int = 100
@@ -48,9 +51,12 @@ class PandaAgentConfig:
     camera_pos: tuple[float, float, float] = PandaSceneConfig.camera_pos
     camera_lookat: tuple[float, float, float] = PandaSceneConfig.camera_lookat
     camera_fovy: float = PandaSceneConfig.camera_fovy
+    world_points: bool = False
 
     def __post_init__(self) -> None:
         name_of = type(self).__name__
+        if not isinstance(self.world_points, bool):
+            raise ValueError(f"{name_of}.world_points must be true or false, got {self.world_points!r}")
         if not isinstance(self.T, int) or isinstance(self.T, bool) or self.T <= 0:
             raise ValueError(f"{name_of}.T must be a positive int, got {self.T!r}")
         for name in ("control_period", "physics_timestep", "max_qacc"):

@@ -14,7 +14,6 @@ relative to the hole's bottom (6, metres, world frame), and their velocities (6,
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -135,13 +134,11 @@ class PandaPegConfig(PandaAgentConfig):
 
     Args:
         conditions: initial arm configurations and hole positions.
-        world_points: also read the peg points in the world frame (``peg_points``, 6, m), after
-            the rest of x: where the arm's forward kinematics puts them, for a policy that sees the
-            hole only in an image (the state's ``ee_points`` are relative to the hole).
+
+    With ``world_points`` the peg points' world positions are the slice ``peg_points`` (6, m).
     """
 
     conditions: tuple[PegCondition, ...] = field(default_factory=default_peg_conditions)
-    world_points: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.conditions, tuple) or not self.conditions:
@@ -149,8 +146,6 @@ class PandaPegConfig(PandaAgentConfig):
         for i, condition in enumerate(self.conditions):
             if not isinstance(condition, PegCondition):
                 raise ValueError(f"PandaPegConfig.conditions[{i}] must be a PegCondition, got {type(condition).__name__}")
-        if not isinstance(self.world_points, bool):
-            raise ValueError(f"PandaPegConfig.world_points must be true or false, got {self.world_points!r}")
         super().__post_init__()
 
 
@@ -291,8 +286,7 @@ class PegTask(PandaTask):
             states (n, dX) (joint velocities 0) and camera images (n, 3, H, W) uint8, rendered as the
             rollouts' are (raises ValueError for a task without a camera).
         """
-        camera = self.config.agent.camera
-        if camera is None:
+        if self.config.agent.camera is None:
             raise ValueError("random_scenes renders camera images; the task has no camera (set task.agent.camera)")
         from agents.panda.kinematics import PandaKinematics
 
@@ -310,12 +304,7 @@ class PegTask(PandaTask):
             if residual < 1e-4:
                 q = np.clip(q + rng.normal(0.0, 0.02, 7), lower, upper)
                 scenes.append(PegCondition(tuple(q.tolist()), tuple(hole.tolist())))
-        scenes = tuple(scenes)
-        agent = PandaPegAgent(dataclasses.replace(self.config.agent, conditions=scenes))
-        states = np.stack([agent.initial_state(i) for i in range(n)])
-        images = np.stack([agent.render(i, np.asarray(c.initial_qpos), camera.height, camera.width, camera.camera)
-                           for i, c in enumerate(scenes)])
-        return states, np.ascontiguousarray(images.transpose(0, 3, 1, 2))
+        return self.scene_observations(tuple(scenes))
 
     def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
         """World positions of the peg tip, (N, T, 3), metres."""

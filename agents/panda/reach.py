@@ -2,7 +2,8 @@
 
 State x (dX = 32): joint angles (7, rad), joint velocities (7, rad/s), the three
 end-effector points minus the target (9, metres, world frame) and their
-velocities (9, m/s). Action u (dU = 7): joint torques (N·m) applied on top of
+velocities (9, m/s); with ``world_points``, then the same three points in the world frame
+(``ee_world_points``, 9, metres). Action u (dU = 7): joint torques (N·m) applied on top of
 MuJoCo's exact gravity compensation, clipped to the URDF's effort limits.
 
 A condition is an initial arm configuration and a target (a red, non-colliding
@@ -20,10 +21,11 @@ import numpy as np
 
 from agents.checks import check_condition
 from agents.panda.agent import PandaAgentConfig, joint_centring_cost, joint_limit_cost
-from agents.panda.conditions import ReachCondition, default_reach_conditions, default_test_conditions
+from agents.panda.conditions import (ReachCondition, default_reach_conditions, default_test_conditions,
+                                     solve_tcp_ik)
 from agents.panda.model import EE_SITES, build_panda_spec, urdf_torque_limits
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
-from agents.sensors import JointState, SitePoints
+from agents.sensors import JointState, SitePoints, WorldSitePoints
 from agents.panda.task import PandaTask, build_task, check_task_config
 from gps.costs import EndEffectorCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
@@ -42,6 +44,8 @@ class PandaReachConfig(PandaAgentConfig):
 
     Args:
         conditions: the task's conditions (initial arm configuration and target).
+
+    With ``world_points`` the end-effector points' world positions are the slice ``ee_world_points`` (9, m).
     """
 
     conditions: tuple[ReachCondition, ...] = field(default_factory=default_reach_conditions)
@@ -82,8 +86,10 @@ class PandaReachAgent(MujocoAgent):
         model = physics.model.ptr
         if model.nq != 7 or model.nv != 7 or model.nu != 7:
             raise RuntimeError(f"Panda scene must have nq = nv = nu = 7, got {model.nq}, {model.nv}, {model.nu}")
-        sensors = (JointState(model),
-                   SitePoints(model, [name for name, _ in EE_SITES], TARGET_BODY, "ee_points", "ee_point_vel"))
+        sites = [name for name, _ in EE_SITES]
+        sensors = (JointState(model), SitePoints(model, sites, TARGET_BODY, "ee_points", "ee_point_vel"))
+        if self.config.world_points:
+            sensors += (WorldSitePoints(model, sites, "ee_world_points"),)
         conditions = self.config.conditions
         starts = EpisodeStarts(qpos=np.array([c.initial_qpos for c in conditions]),  # (M, 7), rad
                                mocap_pos=np.array([c.target for c in conditions])[:, None])  # (M, 1, 3), metres
@@ -128,6 +134,9 @@ class ReachTaskConfig:
         test_conditions: held-out conditions (targets not seen in training) for ``gps eval``.
         success_distance: a sample succeeds when its tool centre point ends closer than this to
             the target, metres.
+        scene_targets: the box ((x_min, y_min, z_min), (x_max, y_max, z_max)), metres (world), in
+            which :meth:`ReachTask.random_scenes` places the target (a flat box, min = max in z, for
+            targets on a table); None: the bounding box of the training targets.
     """
 
     agent: PandaReachConfig = field(default_factory=PandaReachConfig)
@@ -142,11 +151,17 @@ class ReachTaskConfig:
     joint_centring_weight: float = 0.0
     test_conditions: tuple[ReachCondition, ...] = field(default_factory=default_test_conditions)
     success_distance: float = 0.05
+    scene_targets: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
 
     def __post_init__(self) -> None:
         check_task_config(self, ("joint_limit_margin", "joint_limit_weight", "joint_centring_weight"))
         if not self.action_weight >= 0:
             raise ValueError(f"action_weight must be non-negative, got {self.action_weight}")
+        if self.scene_targets is not None:
+            box = np.asarray(self.scene_targets, dtype=float) if np.shape(self.scene_targets) == (2, 3) else None
+            if box is None or not (np.all(np.isfinite(box)) and np.all(box[0] <= box[1])):
+                raise ValueError(f"scene_targets must be ((x_min, y_min, z_min), (x_max, y_max, z_max)) with "
+                                 f"min <= max, metres; got {self.scene_targets!r}")
 
     def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
               initial_joint_noise: float = 0.0) -> "ReachTask":
@@ -178,6 +193,47 @@ class ReachTask(PandaTask):
     def success(self, samples: SampleBatch) -> np.ndarray:
         """The tool centre point ends within ``success_distance`` of the target, bool (N,)."""
         return final_distance(samples) < self.config.success_distance
+
+    def random_scenes(self, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` scenes (``gps.task.DrawsScenes``): the target anywhere in ``scene_targets``, the arm
+        where a reach to it goes — from the initial configuration of a training condition drawn at
+        random, a fraction s of the way to an inverse-kinematics solution that puts the tool centre
+        point on the target (s uniform in [0, 1] for three scenes in four, s = 1 for the fourth) —
+        its joints then perturbed by N(0, 0.03²) rad. A target that inverse kinematics cannot reach
+        within the joint limits is drawn again.
+
+        Returns:
+            states (n, dX) (joint velocities 0) and camera images (n, 3, H, W) uint8, rendered as the
+            rollouts' are (raises ValueError for a task without a camera).
+        """
+        if self.config.agent.camera is None:
+            raise ValueError("random_scenes renders camera images; the task has no camera (set task.agent.camera)")
+        from agents.panda.kinematics import PandaKinematics
+
+        kinematics = PandaKinematics()
+        rng = np.random.default_rng(seed)
+        conditions = self.config.agent.conditions
+        if self.config.scene_targets is None:
+            targets = np.array([c.target for c in conditions])
+            low, high = targets.min(axis=0), targets.max(axis=0)
+        else:
+            low, high = np.asarray(self.config.scene_targets, dtype=float)
+        scenes: list[ReachCondition] = []
+        attempts = 0
+        while len(scenes) < n:
+            attempts += 1
+            if attempts > 100 * n:
+                raise ValueError(f"random_scenes: inverse kinematics reaches too few targets in {low}–{high}")
+            target = rng.uniform(low, high)
+            start = np.asarray(conditions[rng.integers(len(conditions))].initial_qpos)
+            goal, residual = solve_tcp_ik(kinematics, start, target)
+            if residual >= 1e-3:
+                continue
+            fraction = 1.0 if rng.random() < 0.25 else rng.random()
+            q = start + fraction * (goal - start) + rng.normal(0.0, 0.03, 7)
+            q = np.clip(q, kinematics.lower_limits, kinematics.upper_limits)
+            scenes.append(ReachCondition(tuple(q.tolist()), tuple(target.tolist())))
+        return self.scene_observations(tuple(scenes))
 
     def target(self, condition: int) -> np.ndarray:
         """The condition's target position in the world, (3,), metres."""

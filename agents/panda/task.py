@@ -81,6 +81,19 @@ class PandaTask:
         """Joint acceleration per unit torque at the condition's start, (7,) (``JointSpaceGains``)."""
         return self._gains(self.agent.config.conditions[condition].initial_qpos)
 
+    def scene_observations(self, scenes: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """States (n, dX), at rest, and camera images (n, C, H, W) uint8, rendered as the rollouts' are,
+        of ``scenes``: conditions of this task's kind (the objects and the arm where they put them).
+        Raises ValueError for a task without a camera."""
+        camera = self.config.agent.camera
+        if camera is None:
+            raise ValueError("random scenes are camera images; the task has no camera (set task.agent.camera)")
+        agent = type(self.agent)(dataclasses.replace(self.config.agent, conditions=tuple(scenes)))
+        states = np.stack([agent.initial_state(i) for i in range(len(scenes))])
+        images = np.stack([agent.render(i, np.asarray(c.initial_qpos), camera.height, camera.width, camera.camera)
+                           for i, c in enumerate(scenes)])
+        return states, np.ascontiguousarray(images.transpose(0, 3, 1, 2))
+
     def write_video(self, batches: list[SampleBatch], conditions: list[int], path: Path,
                     camera: str | None = None, height: int = 240, width: int = 320) -> Path:
         """Render every rollout of ``batches`` offscreen (camera default ``workspace``) into one video."""

@@ -390,7 +390,7 @@ class BADMM(GlobalPolicyAlgorithm):
                    "step_mult": np.asarray(step_mult).tolist(), "cstep_backward_passes": backward_passes.tolist(),
                    "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.sum(axis=1).tolist(),
                    "kl_policy_mean": kl_policy_mean.sum(axis=1).tolist(),
-                   "policy_weight": policy_weight.tolist(), **model_and_cstep_metrics(models.fit, kept_reference)}
+                   "policy_weight": policy_weight.tolist(), **model_and_cstep_metrics(models.fit, kept_reference, eta, targets)}
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
     def cstep(self, dynamics, cost: QuadraticCost, previous: LinearGaussianController, kl_target: float,

@@ -281,12 +281,23 @@ def standard_errors(totals: Sequence[np.ndarray]) -> np.ndarray:
     return np.array([float(t.std(ddof=1) / np.sqrt(t.size)) if t.size > 1 else 0.0 for t in totals])
 
 
-def model_and_cstep_metrics(fit: ModelFit, kept_reference: Mapping[int, str]) -> dict:
+#: η at or above this means a C-step's KL bound, not its cost, set the new controller.
+LARGE_ETA = 1e4
+
+
+def model_and_cstep_metrics(fit: ModelFit, kept_reference: Mapping[int, str], eta: np.ndarray,
+                            kl_target: np.ndarray) -> dict:
     """What every algorithm records of its model fit and C-step: the fit's per-condition figures, and
-    ``warnings`` (only when there are any) for models that failed their check and for conditions
-    whose C-step kept its reference controller."""
+    ``warnings`` (only when there are any) for models that failed their check, for conditions whose
+    C-step kept its reference controller and for conditions whose η (M,) reached ``LARGE_ETA``: their
+    KL bound (``kl_target``, (M,) nats) is far tighter than their cost pulls, so the controller barely
+    leaves its reference (for a GPS algorithm, the linearised global policy) wherever that leads."""
     warnings = list(fit.warnings) + [f"condition {m}: kept its reference controller: {reason}"
                                      for m, reason in sorted(kept_reference.items())]
+    eta, kl_target = np.asarray(eta, dtype=np.float64), np.asarray(kl_target, dtype=np.float64)
+    warnings += [f"condition {m}: η {eta[m]:.3g} >= {LARGE_ETA:g}: its KL bound of {kl_target[m]:.3g} nats, not its "
+                 f"cost, sets its controller, which stays at its reference" for m in np.flatnonzero(eta >= LARGE_ETA)
+                 if m not in kept_reference]
     return {**fit.metrics(), **({"warnings": warnings} if warnings else {})}
 
 

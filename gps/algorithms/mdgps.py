@@ -147,7 +147,7 @@ class MDGPS(GlobalPolicyAlgorithm):
                    "step_mult": np.asarray(step_mult).tolist(),
                    "cstep_backward_passes": np.asarray(result.backward_passes).tolist(),
                    "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.tolist(), **cstep_metrics,
-                   **model_and_cstep_metrics(models.fit, result.kept_reference)}
+                   **model_and_cstep_metrics(models.fit, result.kept_reference, result.eta, targets)}
         if sstep.prediction_error is not None:  # RMS of the image policy's state estimate, normalised units
             metrics["policy_prediction_rms"] = sstep.prediction_error
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)

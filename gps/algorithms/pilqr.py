@@ -221,5 +221,5 @@ class PILQR(ControllersOnlyAlgorithm):
                    "eta": eta.tolist(), "step_mult": np.asarray(step_mult).tolist(),
                    "step_rejected": rejected.tolist(), "residual_share": shares.tolist(),
                    "cstep_backward_passes": np.asarray(result.backward_passes).tolist(),
-                   **pi2_metrics(pi2_results), **model_and_cstep_metrics(models.fit, result.kept_reference)}
+                   **pi2_metrics(pi2_results), **model_and_cstep_metrics(models.fit, result.kept_reference, eta, targets)}
         return new_state, IterationReport(sample_cost=models.sample_cost, metrics=metrics, seconds=seconds)

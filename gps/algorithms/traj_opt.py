@@ -180,7 +180,7 @@ class TrajOpt:
                    "step_mult": np.asarray(step_mult).tolist(), "step_rejected": rejected.tolist(),
                    "exploration_restarted": restart.tolist(),
                    "cstep_backward_passes": np.asarray(result.backward_passes).tolist(),
-                   **model_and_cstep_metrics(models.fit, result.kept_reference)}
+                   **model_and_cstep_metrics(models.fit, result.kept_reference, result.eta, targets)}
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
     def restarted(self, controllers, references, restart: np.ndarray) -> tuple[LinearGaussianController, ...]:
