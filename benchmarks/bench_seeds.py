@@ -124,6 +124,15 @@ def run_environment() -> dict[str, str]:
             "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
 
 
+def announced(result: SeedResult) -> SeedResult:
+    """``result``, after printing one line for it: a long sweep shows each seed as it finishes."""
+    evaluation = "" if result.eval_train is None and result.eval_test is None else (
+        f", eval train {result.eval_train} test {result.eval_test}")
+    print(f"seed {result.seed}: exit {result.exit_status}, {result.iterations} iterations, "
+          f"{result.training_minutes:.1f} min of training{evaluation}", flush=True)
+    return result
+
+
 def print_report(results: list[SeedResult], args: argparse.Namespace) -> None:
     print(f"{'seed':>4} {'exit':>4} {'iters':>5} {'solved@':>7} {'end':>3} {'worst':>8} {'max eta':>9} {'secs':>6} {'train min':>9}"
           + ("  train  test" if args.eval else "") + "  warnings / error")
@@ -173,7 +182,7 @@ def main() -> int:
     print(f"{args.experiment} seeds {args.seeds[0]}..{args.seeds[-1]} ({len(args.seeds)}), "
           f"{args.iterations} iterations, runs under {out}", flush=True)
     with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-        results = list(pool.map(lambda seed: run_seed(seed, args, out), args.seeds))
+        results = list(pool.map(lambda seed: announced(run_seed(seed, args, out)), args.seeds))
     print_report(results, args)
     return 0 if all(r.exit_status == 0 for r in results) else 1
 
