@@ -78,6 +78,14 @@ def gps_command(*args: str) -> list[str]:
     return [sys.executable, "-m", "gps.cli", *args]
 
 
+def last_line(stderr: str, exit_status: int) -> str:
+    """What a failed run said last ('' for a run that succeeded); a killed run may have said nothing."""
+    if not exit_status:
+        return ""
+    lines = stderr.strip().splitlines()
+    return lines[-1] if lines else f"exit status {exit_status}, nothing on stderr"
+
+
 def run_seed(seed: int, args: argparse.Namespace, out: Path) -> SeedResult:
     run_dir = out / f"seed{seed:03d}"
     command = gps_command("--quiet", "run", str(args.experiment), "--seed", str(seed), "--out", str(run_dir),
@@ -86,7 +94,7 @@ def run_seed(seed: int, args: argparse.Namespace, out: Path) -> SeedResult:
     started = time.perf_counter()
     process = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, env=run_environment())
     result = SeedResult(seed=seed, exit_status=process.returncode, seconds=time.perf_counter() - started,
-                        error=process.stderr.strip().splitlines()[-1] if process.returncode else "")
+                        error=last_line(process.stderr, process.returncode))
     metrics = run_dir / "metrics.jsonl"
     records = [json.loads(line) for line in metrics.read_text().splitlines()] if metrics.is_file() else []
     result.iterations = len(records)
