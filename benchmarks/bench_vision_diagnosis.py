@@ -77,7 +77,8 @@ def probe(run_dir: Path, scenes: int, seed: int, iteration: int | None) -> None:
     policy_config = config.algorithm.policy
     train = task_config.build("train")
     test = task_config.build("test")
-    policy = load_trained_policy(run_dir, config, iteration, config.task.build("train"))
+    # The observed slices keep their sizes with the world points added, so the policy fits this task.
+    policy = load_trained_policy(run_dir, config, iteration, train)
     network, normalize = policy.model.network, policy.model.normalize
     layout = train.agent.layout
     states, images = train.random_scenes(scenes, seed)
