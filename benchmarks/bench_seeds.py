@@ -119,7 +119,10 @@ def evaluate(run_dir: Path, conditions: str) -> float | None:
                              env=run_environment())
     if process.returncode != 0:
         return None
-    return float(json.loads((run_dir / "eval.json").read_text())["overall"]["success_rate"])
+    # gps eval writes eval.json each time: keep this evaluation's copy beside it under its own name.
+    report = (run_dir / "eval.json").read_text()
+    (run_dir / f"eval_{conditions}.json").write_text(report)
+    return float(json.loads(report)["overall"]["success_rate"])
 
 
 def _nan_low(value: float) -> float:

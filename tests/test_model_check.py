@@ -9,7 +9,7 @@ from gps.algorithms.local_controllers import DynamicsFitter
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.dynamics.fit import fit_joint
 from gps.dynamics.niw import NormalInverseWishart
-from gps.dynamics.prior import DynamicsPriorConfig
+from gps.dynamics.prior import DynamicsPrior, DynamicsPriorConfig
 from gps.samples import SampleBatch, StateLayout
 from gps.traj_opt.model_check import model_spread_ratio
 from tests.test_traj_opt import double_integrator, make_dynamics, random_controller, simulate
@@ -102,3 +102,37 @@ def test_a_model_no_ridge_can_fix_is_kept_at_its_best_with_a_warning():
 def test_model_check_settings_are_validated(field, value):
     with pytest.raises(ValueError, match=field):
         DynamicsPriorConfig(**{field: value})
+
+
+def test_the_fitter_also_checks_each_model_under_the_c_steps_reference():
+    """MDGPS's C-step works under the linearised policy, not under the controller that drew the
+    samples: a model that explains the samples may still diverge along the states the reference leads
+    it to, and is refitted with a stronger ridge until it does not."""
+    rng = np.random.default_rng(0)
+    A, B = double_integrator()
+    sampled = random_controller(rng, T, 2, 4, gain=0.5, var=0.5)
+    X, U = simulate(make_dynamics(T, A, B, noise=1e-4), sampled, N, rng)
+    batch = SampleBatch(X=X, U=U, noise=np.zeros_like(U), layout=StateLayout((("p", 2), ("v", 2))))
+    reference = LinearGaussianController.from_covariance(sampled.K + rng.normal(0.0, 2.0, sampled.K.shape),
+                                                         sampled.k, sampled.cov)
+    config = DynamicsPriorConfig(prior="none", regularization=1e-6, max_regularization=1e-1)
+    prior = DynamicsPrior(config)
+    joint = fit_joint(X, U, prior.update(X, U, seed=0))
+    weakest = joint.dynamics(config.regularization)
+    assert model_spread_ratio(weakest, sampled, X) <= config.max_model_spread
+    assert model_spread_ratio(weakest, reference, X) > config.max_model_spread
+    fitter = DynamicsFitter(config, per_condition=True)
+
+    sampled_only = fitter.fit((prior,), [batch], seed=0, iteration=0, controllers=[sampled])
+    assert sampled_only.regularization[0] == config.regularization
+
+    both = fitter.fit((prior,), [batch], seed=0, iteration=0, controllers=[sampled], references=[reference])
+    ridge = both.regularization[0]
+    assert config.regularization < ridge <= config.max_regularization and both.warnings == ()
+    model = both.dynamics[0]
+    assert both.spread_ratio[0] == pytest.approx(max(model_spread_ratio(model, c, X) for c in (sampled, reference)))
+    assert both.spread_ratio[0] <= config.max_model_spread
+    assert model_spread_ratio(joint.dynamics(ridge / 10), reference, X) > config.max_model_spread  # the first that passes
+    # Samples of a global policy (no sampled controllers) are still checked under the reference.
+    reference_only = fitter.fit((prior,), [batch], seed=0, iteration=0, references=[reference])
+    assert reference_only.regularization[0] == ridge

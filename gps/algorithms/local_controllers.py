@@ -138,7 +138,8 @@ class ModelFit:
         priors: the updated priors (one per condition, or one shared).
         dynamics: the fitted models, one per condition.
         regularization: (M,) the ridge each model was conditioned with.
-        spread_ratio: (M,) predicted over empirical state spread of the sampled controller
+        spread_ratio: (M,) predicted over empirical state spread, the larger of the sampled controller's
+            and the C-step reference's where both were checked
             (:func:`gps.traj_opt.model_check.model_spread_ratio`); NaN where not checked.
         warnings: one line per condition whose model failed the check even at the strongest ridge.
     """
@@ -160,7 +161,12 @@ class DynamicsFitter:
 
     Given the controllers that produced the samples, each model is checked against its samples and
     refitted with a ten times stronger ridge while it predicts far more state spread than they show
-    (``DynamicsPriorConfig.max_model_spread``, up to ``max_regularization``).
+    (``DynamicsPriorConfig.max_model_spread``, up to ``max_regularization``). Given the C-step's
+    reference controllers too (MDGPS's linearised policies), the model must also keep their predicted
+    spread within that multiple of the samples': the C-step's value function, its KL and the step
+    rule's estimates are all computed under the reference, and a model that is stable along the
+    samples can still diverge along the states a reference leads it to, so that no η short of
+    ~1e4 meets the KL bound.
 
     Args:
         config: the prior and regression settings.
@@ -183,12 +189,15 @@ class DynamicsFitter:
         return tuple(DynamicsPrior(self.config) for _ in range(n_conditions if self.per_condition else 1))
 
     def fit(self, priors: tuple[DynamicsPrior, ...], samples: list[SampleBatch], seed: int, iteration: int,
-            controllers: Sequence[LinearGaussianController] | None = None) -> ModelFit:
+            controllers: Sequence[LinearGaussianController] | None = None,
+            references: Sequence[LinearGaussianController] | None = None) -> ModelFit:
         """New priors and dynamics from this iteration's samples.
 
         Args:
             controllers: the linear-Gaussian controllers the samples were drawn from (one per
-                condition), to check each model against; None skips the check.
+                condition), to check each model against; None skips that check.
+            references: the controllers the C-step will take as its reference (one per condition),
+                checked against the same samples; None skips that check.
         """
         if self.per_condition:
             priors = tuple(prior.update(batch.X, batch.U, seed=_mixture_seed(seed, iteration, m))
@@ -208,14 +217,15 @@ class DynamicsFitter:
             if self.config.uses_physics:  # around the iteration's mean trajectory
                 physics = PhysicsLinearisation(*self.linearise(batch.X.mean(axis=0), batch.U.mean(axis=0), m))
             joint = fit_joint(batch.X, batch.U, prior, physics=physics)
-            if controllers is None:
+            checked = [c[m] for c in (controllers, references) if c is not None]
+            if not checked:
                 dynamics.append(joint.dynamics(self.config.regularization))
                 continue
             # The weakest ridge that explains the samples biases the model least, so stop at the first.
             best = None
             for level in self.config.ridge_schedule():
                 model = joint.dynamics(level)
-                spread = model_spread_ratio(model, controllers[m], batch.X)
+                spread = max((model_spread_ratio(model, c, batch.X) for c in checked), key=_nan_low)
                 if best is None or not spread >= best[2]:  # NaN (nothing to check against) is kept
                     best = (model, level, spread)
                 if not spread > self.config.max_model_spread:
@@ -227,6 +237,11 @@ class DynamicsFitter:
             dynamics.append(model)
         return ModelFit(priors=priors, dynamics=tuple(dynamics), regularization=ridge, spread_ratio=ratio,
                         warnings=tuple(warnings))
+
+
+def _nan_low(ratio: float) -> float:
+    """Sort key: NaN (a check with nothing to compare against) below every ratio."""
+    return float("-inf") if ratio != ratio else ratio
 
 
 def _mixture_seed(seed: int, iteration: int, condition: int) -> int:
@@ -382,16 +397,19 @@ class LocalControllers:
                                     priors=self.fitter.empty_priors(M))
 
     def fit(self, state: LocalControllerState, samples: list[SampleBatch], seed: int, iteration: int,
-            seconds: dict[str, float], sampled: Sequence[LinearGaussianController] | None) -> LocalModels:
+            seconds: dict[str, float], sampled: Sequence[LinearGaussianController] | None,
+            references: Sequence[LinearGaussianController] | None = None) -> LocalModels:
         """Priors and dynamics from this iteration's samples, then their cost expansions.
 
         Args:
             sampled: the controllers the samples came from, to check each model against; None (samples
-                of a global policy) skips the check.
+                of a global policy) skips that check.
+            references: the C-step's reference controllers where they are not ``sampled`` (MDGPS's
+                linearised policies), checked against the same samples; None skips that check.
             seconds: receives ``dynamics`` and ``cost``, seconds each.
         """
         started = time.perf_counter()
-        fit = self.fitter.fit(state.priors, samples, seed, iteration, sampled)
+        fit = self.fitter.fit(state.priors, samples, seed, iteration, sampled, references)
         seconds["dynamics"] = time.perf_counter() - started
         started = time.perf_counter()
         costs, per_step = sample_costs(self.task, samples)

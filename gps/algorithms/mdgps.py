@@ -1,8 +1,9 @@
 """MDGPS (Montgomery & Levine, 2016): mirror-descent guided policy search.
 
-Each iteration: fit dynamics; linearise the global policy around the samples; C-step — improve each
-local controller by KL-constrained LQR with the linearised policy as the reference distribution (the
-same backward pass as TrajOpt); S-step — fit the global policy to the new controllers by
+Each iteration: linearise the global policy around the samples; fit dynamics (each model checked
+under the linearised policy as well as under the controller that drew its samples); C-step — improve
+each local controller by KL-constrained LQR with the linearised policy as the reference distribution
+(the same backward pass as TrajOpt); S-step — fit the global policy to the new controllers by
 precision-weighted regression. The step multiplier is adapted from the predicted versus actual
 improvement of the linearised policy: per condition (as the reference code does), or one shared by all
 conditions from their mean improvements.
@@ -103,9 +104,6 @@ class MDGPS(GlobalPolicyAlgorithm):
                 seed: int, ready: Callable[[list], None] | None = None) -> tuple[MDGPSState, IterationReport]:
         seconds: dict[str, float] = {}
         local = state.local
-        models = self.local.fit(local, samples, seed, iteration, seconds, sampled=self.sampled_controllers(state))
-        dynamics, costs, sample_cost = models.fit.dynamics, models.costs, models.sample_cost
-
         policy, trainer = state.policy, PolicyTrainer(self.config.policy.sstep)
         inputs = policy_inputs(samples, self.observed, policy.uses_images)
         sstep_seconds = 0.0
@@ -119,6 +117,11 @@ class MDGPS(GlobalPolicyAlgorithm):
         policy_prior, linearizations = self.linearize(policy, inputs, samples, state.policy_prior,
                                                       stream_seed(seed, iteration, 2))
         seconds["policy_fit"] = time.perf_counter() - clock
+
+        # The models are checked under the linearised policies too: they are the C-step's reference.
+        models = self.local.fit(local, samples, seed, iteration, seconds, sampled=self.sampled_controllers(state),
+                                references=linearizations)
+        dynamics, costs, sample_cost = models.fit.dynamics, models.costs, models.sample_cost
 
         clock = time.perf_counter()
         step_mult, result, controllers, cstep_metrics = self.cstep(local, models, linearizations, samples)
