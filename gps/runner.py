@@ -30,6 +30,7 @@ from gps.io import remove_temporaries
 from gps.noise import make_noise
 from gps.plots import plot_curves, plot_task_paths
 from gps.progress import ProgressDisplay
+from gps.run_lock import run_folder_lock
 from gps.samples import SampleBatch
 from gps.sampling import sample_conditions
 from gps.task import PlotsPaths, Task, TimesRendering, condition_means
@@ -322,21 +323,20 @@ def _check_new_run_dir(run_dir: Path) -> None:
 
 
 @contextlib.contextmanager
-def _creating(run_dir: Path) -> Iterator[None]:
-    """Create ``run_dir``; if the block fails or is interrupted, remove everything it created.
+def _creating(run_dir: Path, held: contextlib.ExitStack) -> Iterator[None]:
+    """Create ``run_dir`` and take its lock into ``held`` (it outlives the block); if the block fails
+    or is interrupted, remove everything it created.
 
-    An OS error (a read-only folder, a path under a file or under ``/proc``, a full disk) becomes
-    a ``UserError`` naming the path.
+    Another process holding the folder, or having filled it since :func:`_check_new_run_dir`, is a
+    ``UserError`` that removes nothing. An OS error (a read-only folder, a path under a file or under
+    ``/proc``, a full disk) becomes a ``UserError`` naming the path.
     """
     existed = run_dir.is_dir()
     created = run_dir  # the outermost folder this creates
     while not created.parent.exists() and created.parent != created:
         created = created.parent
-    try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        remove_temporaries(run_dir)
-        yield
-    except BaseException as error:
+
+    def remove_what_was_created() -> None:
         if not existed:
             shutil.rmtree(created, ignore_errors=True)
         elif run_dir.is_dir():  # it was empty: empty it again
@@ -345,9 +345,26 @@ def _creating(run_dir: Path) -> Iterator[None]:
                     shutil.rmtree(child, ignore_errors=True)
                 else:
                     child.unlink(missing_ok=True)
+
+    def as_user_error(error: OSError) -> UserError:
+        reason = (error.strerror or str(error)) if error.filename == str(run_dir) else describe_os_error(error)
+        return UserError(f"cannot create run folder {run_dir}: {reason}")
+
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        remove_what_was_created()
+        raise as_user_error(error) from None
+    # Another process may have created the folder too: whatever is in it now is not this one's to remove.
+    held.enter_context(run_folder_lock(run_dir))
+    _check_new_run_dir(run_dir)
+    try:
+        remove_temporaries(run_dir)
+        yield
+    except BaseException as error:
+        remove_what_was_created()
         if isinstance(error, OSError):
-            reason = (error.strerror or str(error)) if error.filename == str(run_dir) else describe_os_error(error)
-            raise UserError(f"cannot create run folder {run_dir}: {reason}") from None
+            raise as_user_error(error) from None
         raise
 
 
@@ -381,15 +398,16 @@ def start_run(config: ExperimentConfig, run_dir: Path, overrides: list[str], exp
     _check_new_run_dir(run_dir)
     run = _build(run_dir, config, display)  # before creating anything, so bad config writes nothing
     state = run.algorithm.initial_state()
-    with _creating(run_dir):
-        atomic_write_json(run_dir / CONFIG_FILE, {**config.to_json(), "overrides": overrides,
-                                                  "experiment": str(Path(exp_dir))})
-    display.message(f"run folder: {run_dir}")
-    display.message(f"task {config.task_name}, algorithm {config.algorithm_name}, seed {config.seed}, "
-                    f"{config.iterations} iterations, {run.task.agent.n_conditions} conditions × "
-                    f"{run.task.samples_per_condition} samples")
-    with _training(run_dir):
-        run.train(state, 0, config.iterations, 0, 0)
+    with contextlib.ExitStack() as held:  # the folder's lock, until training ends
+        with _creating(run_dir, held):
+            atomic_write_json(run_dir / CONFIG_FILE, {**config.to_json(), "overrides": overrides,
+                                                      "experiment": str(Path(exp_dir))})
+        display.message(f"run folder: {run_dir}")
+        display.message(f"task {config.task_name}, algorithm {config.algorithm_name}, seed {config.seed}, "
+                        f"{config.iterations} iterations, {run.task.agent.n_conditions} conditions × "
+                        f"{run.task.samples_per_condition} samples")
+        with _training(run_dir):
+            run.train(state, 0, config.iterations, 0, 0)
     return run_dir
 
 
@@ -432,9 +450,17 @@ def _check_run_writable(run_dir: Path) -> None:
 def resume_run(run_dir: Path, iterations: int | None, display: ProgressDisplay) -> Path:
     """Continue a run from its last completed iteration (from iteration 0 if none completed).
 
-    Temporaries a killed run left are removed first; nothing else is changed before training.
+    Temporaries a killed run left are removed first; nothing else is changed before training. The
+    folder's lock is held throughout: a run or resume still writing it makes this a ``UserError``.
     """
     run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise UserError(f"run folder {run_dir} does not exist")
+    with run_folder_lock(run_dir):
+        return _resume_locked(run_dir, iterations, display)
+
+
+def _resume_locked(run_dir: Path, iterations: int | None, display: ProgressDisplay) -> Path:
     config, last = read_run(run_dir)
     stop = iterations if iterations is not None else config.iterations
     run = _build(run_dir, config, display)

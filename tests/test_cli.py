@@ -446,3 +446,45 @@ def test_deferred_interrupts_hold_a_signal_until_the_block_ends():
     finally:
         signal.signal(signal.SIGINT, previous)
         worker.join()
+
+
+# One writer per run folder.
+
+
+def hold_lock_in_another_process(run_dir: Path):
+    """A process holding ``run_dir``'s lock (as a run still training does), returned once it holds it."""
+    import subprocess
+    import sys
+
+    code = ("import sys, time; from gps.run_lock import run_folder_lock\n"
+            "with run_folder_lock(sys.argv[1]):\n    print('held', flush=True); time.sleep(600)\n")
+    holder = subprocess.Popen([sys.executable, "-c", code, str(run_dir)], stdout=subprocess.PIPE, text=True,
+                              cwd=Path(__file__).resolve().parents[1])
+    assert holder.stdout.readline().strip() == "held"
+    return holder
+
+
+def test_a_second_writer_of_a_run_folder_exits_2_and_changes_nothing(finished_run, tmp_path, capsys):
+    run_dir = copy_run(finished_run, tmp_path / "run")
+    before = tree_digest(run_dir)
+    holder = hold_lock_in_another_process(run_dir)
+    try:
+        code, err = run_cli(["resume", str(run_dir), "--iterations", "4"], capsys)
+        assert code == 2 and "in use by another gps process" in err and len(err.splitlines()) == 1
+        assert tree_digest(run_dir) == before
+        empty = tmp_path / "empty"  # a run starting in a folder another process has just created and holds
+        empty.mkdir()
+        blocked = hold_lock_in_another_process(empty)
+        try:
+            code, err = run_cli(["run", str(write_experiment(tmp_path / "exp")), "--out", str(empty)], capsys)
+            assert code == 2 and "in use by another gps process" in err
+            assert empty.is_dir() and not any(empty.iterdir())
+        finally:
+            blocked.kill()
+            blocked.wait()
+    finally:
+        holder.kill()  # SIGKILL: the kernel drops the lock with the process
+        holder.wait()
+    code, err = run_cli(["--quiet", "resume", str(run_dir), "--iterations", "4"], capsys)
+    assert code == 0, err
+    assert [r["iteration"] for r in read_metrics(run_dir)] == [0, 1, 2, 3]
