@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from gps.algorithms import algorithm_class, build_algorithm
+from gps.algorithms import ALGORITHMS, algorithm_class, build_algorithm
 from gps.algorithms.global_policy import GlobalPolicyAlgorithm, ObservingPolicy, build_global_policy, observed_indices
 from gps.algorithms.global_policy import POLICY_FILE, load_policy_into
 from gps.errors import RunError, UserError, describe_os_error
@@ -33,14 +33,21 @@ def load_run(run_dir: Path) -> tuple[ExperimentConfig, int]:
 
 
 def trains_global_policy(config: ExperimentConfig) -> bool:
-    """Whether the run's algorithm trains a global policy (mdgps, badmm) besides its local controllers."""
+    """Whether the run's algorithm trains a global policy besides its local controllers."""
     return issubclass(algorithm_class(config.algorithm_name), GlobalPolicyAlgorithm)
 
 
-def policy_config(config: ExperimentConfig):
+def global_policy_algorithms() -> str:
+    """The registered algorithms that train a global policy, for messages: ``mdgps, badmm or pilqr_mdgps``."""
+    names = [name for name in ALGORITHMS if issubclass(algorithm_class(name), GlobalPolicyAlgorithm)]
+    return ", ".join(names[:-1]) + " or " + names[-1] if len(names) > 1 else names[0]
+
+
+def policy_config(config: ExperimentConfig, action: str = "evaluate"):
+    """The run's global-policy config; a run without one is a ``UserError`` saying what to ``action``."""
     if not trains_global_policy(config):
         raise UserError(f"run uses algorithm {config.algorithm_name!r}, which trains no global policy; "
-                        "evaluate a run of mdgps or badmm")
+                        f"{action} a run of {global_policy_algorithms()}")
     return config.algorithm.policy
 
 
@@ -67,7 +74,7 @@ def rollout_policies(run_dir: Path, config: ExperimentConfig, iteration: int, ta
     if conditions != "train":
         raise UserError(f"run uses algorithm {config.algorithm_name!r}, which trains no global policy, only one "
                         f"controller per training condition: evaluate it with --conditions train, or train "
-                        f"mdgps or badmm for --conditions {conditions}")
+                        f"{global_policy_algorithms()} for --conditions {conditions}")
     controllers = local_controllers(run_dir, config, iteration)
     return [controllers[c // episodes] for c in range(task.agent.n_conditions)]
 
@@ -122,6 +129,8 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
     config, iteration = load_run(run_dir)
     if not trains_global_policy(config) and conditions != "train":
         rollout_policies(run_dir, config, iteration, None, conditions, episodes)  # refuses, before any work
+    if camera is not None and video is None:
+        raise UserError("--camera names the camera of the video: give --video FILE too")
     if video is not None and video.suffix.lower() not in (".mp4", ".gif"):
         raise UserError(f"--video {video}: the file must end in .mp4 or .gif")
     # Before the rollouts: a file that cannot be written is bad input, not a lost evaluation.
@@ -133,6 +142,13 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
                                  initial_joint_noise=initial_joint_noise)
     except (ValueError, TypeError) as error:
         raise UserError(f"cannot build the task's {conditions} conditions: {error}") from None
+    if video is not None:  # before the rollouts, as every other check of the input
+        if not isinstance(task, RendersVideo):
+            raise UserError(f"--video: task {config.task_name!r} cannot render videos")
+        try:
+            task.check_video_camera(camera)
+        except ValueError as error:
+            raise UserError(f"--camera: {error}") from None
     policies = rollout_policies(run_dir, config, iteration, task, conditions, episodes)
     agent = task.agent
     batches = []
@@ -164,8 +180,6 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
                             costs.ravel()),
     }
     if video is not None:
-        if not isinstance(task, RendersVideo):
-            raise UserError(f"task {config.task_name!r} cannot render videos")
         try:
             task.write_video(batches, list(range(agent.n_conditions)), Path(video), camera=camera)
         except ValueError as error:
@@ -196,7 +210,7 @@ def export_run(run_dir: Path, out: Path | None = None, format: str = "torchscrip
         raise UserError(f"export format must be one of {', '.join(EXPORT_FORMATS)}; got {format!r}")
     run_dir = Path(run_dir)
     config, iteration = load_run(run_dir)
-    policy_config(config)
+    policy_config(config, action="export")
     path = Path(out) if out is not None else run_dir / DEFAULT_FILES[format]
     check_can_create(path, "export file")
     try:

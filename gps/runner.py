@@ -470,10 +470,16 @@ def _resume_locked(run_dir: Path, iterations: int | None, display: ProgressDispl
         state = run.load_checkpoint(last["iteration"])
         start, episodes_total, steps_total = last["iteration"] + 1, last["episodes_total"], last["env_steps_total"]
     if start >= stop:
-        display.message(f"run {run_dir} already has {start} iterations (asked for {stop}); nothing to do")
+        display.message(f"run {run_dir} already has {start} iterations (asked for {stop}); nothing to do"
+                        if iterations is not None else
+                        f"run {run_dir} already has {start} iterations, its target of {stop}; "
+                        f"'gps resume {run_dir} --iterations N' trains it further")
         return run_dir
     _check_run_writable(run_dir)
     remove_temporaries(run_dir)
+    if stop != config.iterations:  # the new target, so that a plain resume after an interrupt goes on to it
+        saved = load_json(run_dir / CONFIG_FILE, "run config")
+        atomic_write_json(run_dir / CONFIG_FILE, {**saved, "iterations": stop})
     display.message(f"resuming {run_dir} at iteration {start} of {stop}" if start
                     else f"restarting {run_dir} at iteration 0 of {stop} (no iteration had completed)")
     with _training(run_dir):

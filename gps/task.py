@@ -144,6 +144,11 @@ class RendersVideo(Protocol):
         ``path`` (``.mp4`` or ``.gif``); ValueError for an unknown camera or a bad path."""
         ...
 
+    def check_video_camera(self, camera: str | None) -> None:
+        """ValueError naming ``camera`` (None: the default) and the scene's cameras if it is not one
+        of them: checked before any rollout, so a typo costs no evaluation."""
+        ...
+
 
 @runtime_checkable
 class PlotsPaths(Protocol):

@@ -1,6 +1,7 @@
 """Camera images of the Panda reach: the renderer, images in rollouts, video frames and files."""
 
 import dataclasses
+import os
 
 import mujoco
 import numpy as np
@@ -172,6 +173,9 @@ def test_write_video_is_readable_with_the_right_frame_count(tmp_path, extension)
     frames = _moving_square_frames()
     path = write_video(frames, tmp_path / f"clip{extension}", fps=10.0)
     assert path.exists() and [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary left behind
+    umask = os.umask(0)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask  # the mode of every other output, not mkstemp's 0o600
     read = iio.imread(path, index=None)
     assert read.shape[0] == len(frames) and read.shape[1:3] == frames.shape[1:3]
     if extension == ".gif":

@@ -488,3 +488,14 @@ def test_a_second_writer_of_a_run_folder_exits_2_and_changes_nothing(finished_ru
     code, err = run_cli(["--quiet", "resume", str(run_dir), "--iterations", "4"], capsys)
     assert code == 0, err
     assert [r["iteration"] for r in read_metrics(run_dir)] == [0, 1, 2, 3]
+
+
+def test_resume_iterations_becomes_the_runs_target(finished_run, tmp_path, capsys):
+    """After 'resume --iterations 4', a plain resume aims at 4, not the 3 the run was started with."""
+    run_dir = copy_run(finished_run, tmp_path / "run")
+    assert main(["--quiet", "resume", str(run_dir), "--iterations", "4"]) == 0
+    assert json.loads((run_dir / "config.json").read_text())["iterations"] == 4
+    capsys.readouterr()
+    assert main(["resume", str(run_dir)]) == 0
+    out = " ".join(capsys.readouterr().out.split())  # the display wraps long lines
+    assert "already has 4 iterations, its target of 4" in out and "--iterations N" in out

@@ -92,3 +92,19 @@ def test_vision_eval_on_test_conditions_and_video(vision_run, tmp_path):
     video = tmp_path / "x.gif"
     assert main(["--quiet", "eval", str(vision_run), "--conditions", "train", "--video", str(video)]) == 0
     assert video.is_file() and video.stat().st_size > 0
+
+
+def test_an_unknown_video_camera_is_refused_before_any_rollout(vision_run, tmp_path, capsys, monkeypatch):
+    from agents.rollout import MujocoAgent
+
+    def no_rollout(*args, **kwargs):
+        raise AssertionError("a rollout ran before the camera was checked")
+
+    monkeypatch.setattr(MujocoAgent, "sample", no_rollout)
+    before = (vision_run / "eval.json").read_bytes() if (vision_run / "eval.json").exists() else None
+    video = tmp_path / "clip.gif"
+    assert main(["eval", str(vision_run), "--video", str(video), "--camera", "nope"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--camera: camera 'nope' is not in the model" in err and "workspace" in err and len(err.splitlines()) == 1
+    assert not video.exists()
+    assert ((vision_run / "eval.json").read_bytes() if before is not None else None) == before

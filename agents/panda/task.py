@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.camera import camera_id
 from agents.panda.agent import JointSpaceGains, choose_conditions
 from agents.panda.model import CAMERA
 from agents.rollout import MujocoAgent
@@ -93,6 +94,9 @@ class PandaTask:
         images = np.stack([agent.render(i, np.asarray(c.initial_qpos), camera.height, camera.width, camera.camera)
                            for i, c in enumerate(scenes)])
         return states, np.ascontiguousarray(images.transpose(0, 3, 1, 2))
+
+    def check_video_camera(self, camera: str | None) -> None:
+        camera_id(self.agent.physics.model.ptr, CAMERA if camera is None else camera)
 
     def write_video(self, batches: list[SampleBatch], conditions: list[int], path: Path,
                     camera: str | None = None, height: int = 240, width: int = 320) -> Path:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -42,10 +41,9 @@ def write_video(frames: np.ndarray, path: Path, fps: float) -> Path:
         raise ValueError(f"write_video: fps must be a positive number, got {fps!r}")
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    # The temporary file keeps the extension: ffmpeg picks the container from it.
-    descriptor, temporary_name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=extension, dir=path.parent)
-    os.close(descriptor)
-    temporary = Path(temporary_name)
+    # The temporary file keeps the extension (ffmpeg picks the container from it), and the writer
+    # creates it, so it gets the mode every other output gets (0o666 less the umask; mkstemp's is 0o600).
+    temporary = path.with_name(f".{path.stem}.tmp-{os.getpid()}{extension}")
     try:
         if extension == ".gif":
             _write_gif(frames, temporary, fps)
