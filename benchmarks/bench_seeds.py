@@ -114,15 +114,13 @@ def run_seed(seed: int, args: argparse.Namespace, out: Path) -> SeedResult:
 
 
 def evaluate(run_dir: Path, conditions: str) -> float | None:
+    out = run_dir / f"eval_{conditions}.json"
     process = subprocess.run(gps_command("--quiet", "eval", str(run_dir), "--conditions", conditions,
-                                         "--episodes", "3"), capture_output=True, text=True, cwd=ROOT,
-                             env=run_environment())
+                                         "--episodes", "3", "--out", str(out)), capture_output=True, text=True,
+                             cwd=ROOT, env=run_environment())
     if process.returncode != 0:
         return None
-    # gps eval writes eval.json each time: keep this evaluation's copy beside it under its own name.
-    report = (run_dir / "eval.json").read_text()
-    (run_dir / f"eval_{conditions}.json").write_text(report)
-    return float(json.loads(report)["overall"]["success_rate"])
+    return float(json.loads(out.read_text())["overall"]["success_rate"])
 
 
 def _nan_low(value: float) -> float:

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 from typing import Iterator, Sequence
 
+from gps import __version__
 from gps.errors import RunError, RunInterrupted, Terminated, UserError, deferred_interrupts, describe_os_error
 from gps.errors import interrupt_handlers, interrupt_signal
 
@@ -56,6 +57,7 @@ def _global_flags(parser: argparse.ArgumentParser, default) -> None:
 def build_parser() -> argparse.ArgumentParser:
     """``gps [--debug] [--quiet] COMMAND ...``; the global flags may also follow the command."""
     parser = _Parser(prog="gps", description="Guided policy search for robot arms.")
+    parser.add_argument("--version", action="version", version=f"gps {__version__}")
     _global_flags(parser, False)
     # The same flags after the command; SUPPRESS leaves the value from before it when absent.
     flags = argparse.ArgumentParser(add_help=False)
@@ -84,6 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--seed", type=_non_negative_int, default=0, help="seeds the start perturbations")
     evaluate.add_argument("--initial-joint-noise", type=float, default=0.02,
                           help="std of the start perturbation of episodes after the first, rad")
+    evaluate.add_argument("--out", type=Path, help="the evaluation's JSON file (default: RUN_DIR/eval.json)")
     evaluate.add_argument("--video", type=Path, help="write the rollouts as an .mp4 or .gif")
     evaluate.add_argument("--camera", help="camera of the video (default: the scene's workspace camera)")
 
@@ -126,9 +129,11 @@ def _command_eval(args) -> None:
     display = ProgressDisplay(quiet=args.quiet)
     with display.phase("evaluating"):
         record = evaluate_run(args.run_dir, conditions=args.conditions, episodes=args.episodes, seed=args.seed,
-                              initial_joint_noise=args.initial_joint_noise, video=args.video, camera=args.camera)
+                              initial_joint_noise=args.initial_joint_noise, video=args.video, camera=args.camera,
+                              out=args.out)
     display.evaluation(record)
-    display.message(f"wrote {args.run_dir / EVAL_FILE}" + (f" and {args.video}" if args.video else ""))
+    written = args.out if args.out is not None else args.run_dir / EVAL_FILE
+    display.message(f"wrote {written}" + (f" and {args.video}" if args.video else ""))
 
 
 def _command_export(args) -> None:

@@ -104,8 +104,9 @@ def _summary(specs: tuple[Metric, ...], metrics: dict[str, np.ndarray], success:
 
 def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, seed: int = 0,
                  initial_joint_noise: float = 0.02, video: Path | None = None,
-                 camera: str | None = None) -> dict:
-    """Roll out the run's global policy without exploration noise and write ``RUN_DIR/eval.json``.
+                 camera: str | None = None, out: Path | None = None) -> dict:
+    """Roll out the run's global policy without exploration noise and write ``out`` (default
+    ``RUN_DIR/eval.json``).
 
     A run of an algorithm without a global policy (``traj_opt``) is evaluated through its local
     controllers' means, each on its own training condition (``conditions="train"`` only).
@@ -117,6 +118,7 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
             ``seed``.
         video: if given, an ``.mp4`` or ``.gif`` of every episode rendered offscreen.
         camera: the camera of the video (default: the task's).
+        out: the JSON file to write; default ``RUN_DIR/eval.json``, which each evaluation replaces.
     Returns:
         The evaluation record: what was rolled out (``evaluated``: ``global_policy`` or
         ``local_controllers``), per condition and overall the task's success rate, the mean and max
@@ -133,8 +135,9 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
         raise UserError("--camera names the camera of the video: give --video FILE too")
     if video is not None and video.suffix.lower() not in (".mp4", ".gif"):
         raise UserError(f"--video {video}: the file must end in .mp4 or .gif")
+    out = run_dir / EVAL_FILE if out is None else Path(out)
     # Before the rollouts: a file that cannot be written is bad input, not a lost evaluation.
-    check_can_create(run_dir / EVAL_FILE, "evaluation file")
+    check_can_create(out, "evaluation file")
     if video is not None:
         check_can_create(video, "--video")
     try:
@@ -188,7 +191,7 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
             raise UserError(f"--video: cannot write {describe_os_error(error)}") from None
         record["video"] = str(video)
     try:
-        atomic_write_json(run_dir / EVAL_FILE, record)
+        atomic_write_json(out, record)
     except OSError as error:
         raise UserError(f"cannot write the evaluation: {describe_os_error(error)}") from None
     return record

@@ -169,6 +169,8 @@ CASES = [
          lambda root, mp: (root / "exp.gif").mkdir()),
     Case("eval --video of a task that renders none", ("eval", "ROOT/policy_run", "--video", "ROOT/clip.gif"),
          "--video: task 'point_mass' cannot render videos"),
+    Case("eval --out an existing folder", ("eval", "ROOT/policy_run", "--out", "ROOT/exp"), "is a folder"),
+    Case("eval --out under a file", ("eval", "ROOT/policy_run", "--out", "ROOT/file/eval.json"), "is not a folder"),
     Case("eval --camera without --video", ("eval", "ROOT/policy_run", "--camera", "workspace"),
          "give --video FILE too"),
     Case("export --out an existing folder", ("export", "ROOT/policy_run", "--out", "ROOT/exp"), "is a folder"),

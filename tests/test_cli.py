@@ -499,3 +499,11 @@ def test_resume_iterations_becomes_the_runs_target(finished_run, tmp_path, capsy
     assert main(["resume", str(run_dir)]) == 0
     out = " ".join(capsys.readouterr().out.split())  # the display wraps long lines
     assert "already has 4 iterations, its target of 4" in out and "--iterations N" in out
+
+
+def test_version(capsys):
+    import gps
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0 and capsys.readouterr().out.strip() == f"gps {gps.__version__}"

@@ -220,3 +220,13 @@ def test_linearisation_recovers_a_linear_policy():
     np.testing.assert_allclose(linearized.K, np.broadcast_to(A, (T, dU, dX)), atol=1e-4)
     np.testing.assert_allclose(linearized.k, np.broadcast_to(b, (T, dU)), atol=1e-4)
     np.testing.assert_allclose(linearized.cov, policy_cov, atol=1e-4)
+
+
+def test_eval_out_writes_its_own_file_and_leaves_eval_json(finished_run, tmp_path):
+    eval_json = finished_run / "eval.json"
+    before = eval_json.read_bytes() if eval_json.exists() else None
+    out = tmp_path / "evals" / "train.json"
+    assert main(["--quiet", "eval", str(finished_run), "--conditions", "train", "--out", str(out)]) == 0
+    record = json.loads(out.read_text())
+    assert record["conditions"] == "train" and record["run"] == str(finished_run)
+    assert (eval_json.read_bytes() if eval_json.exists() else None) == before
