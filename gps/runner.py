@@ -161,7 +161,7 @@ class Run:
                 prefetched.append(list(policies))
         # The control core works on many small matrices, where a second thread only adds
         # synchronisation (see gps.threads); the S-step sets its own torch threads.
-        with self.display.phase(f"iteration {iteration}: dynamics, C-step, S-step"), single_threaded():
+        with self.display.phase(f"iteration {iteration}: {self.algorithm.phases}"), single_threaded():
             if ready is None:
                 state, report = self.algorithm.iterate(state, samples, iteration, self.config.seed)
             else:

@@ -200,3 +200,22 @@ def test_an_exporter_failure_is_one_line_and_writes_nothing(tmp_path, fmt, capfd
     assert "\x1b" not in message
     assert capfd.readouterr() == ("", "")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("kind", list(POLICIES))
+@pytest.mark.parametrize("fmt", ["torchscript"])
+def test_torchscript_takes_float64_observations(tmp_path, kind, fmt):
+    """numpy's default dtype: TorchScript called with float64 state gives the float32 answer (a
+    torch.export program checks its input dtypes itself and names the mismatch; ONNX declares float32)."""
+    policy = POLICIES[kind]()
+    path = export_policy(policy, tmp_path / DEFAULT_FILES[fmt], fmt)
+    inputs = export.check_inputs(policy, num=4, seed=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # torch.jit.load, in recent torch
+        function = torch.jit.load(str(path)) if fmt == "torchscript" else torch.export.load(str(path)).module()
+    state = torch.from_numpy(inputs.obs.astype(np.float64))
+    with torch.inference_mode():
+        arguments = (state,) if inputs.images is None else (torch.from_numpy(inputs.images), state)
+        actions = function(*arguments)
+    assert actions.dtype == torch.float32
+    np.testing.assert_allclose(actions.numpy(), policy.mean_actions(inputs), rtol=0, atol=1e-5)

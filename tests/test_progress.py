@@ -41,3 +41,11 @@ def test_a_metric_must_be_named_as_a_key():
         Metric("final distance", "final distance", "m", "dist")
     with pytest.raises(ValueError, match="threshold"):
         Metric("depth", "depth", "m", "depth", threshold=float("nan"))
+
+
+def test_every_algorithm_names_the_phases_its_spinner_shows():
+    from gps.algorithms import algorithm_class, algorithm_classes
+
+    assert all(isinstance(cls.phases, str) and cls.phases for _, cls in algorithm_classes().values())
+    assert "S-step" not in algorithm_class("traj_opt").phases  # it trains no global policy
+    assert all("S-step" in algorithm_class(name).phases for name in ("mdgps", "badmm", "pilqr_mdgps"))

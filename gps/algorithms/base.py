@@ -37,6 +37,8 @@ class Algorithm(Protocol):
 
     name: str
     config_class: type
+    #: What an iteration does after sampling, for the progress display: e.g. ``"dynamics, C-step"``.
+    phases: str
 
     def initial_state(self) -> Any:
         """The state before iteration 0 (initial controllers, empty priors)."""

@@ -195,6 +195,7 @@ class GlobalPolicyAlgorithm:
     """
 
     name = "global_policy"
+    phases = "dynamics, C-step, S-step"
 
     def __init__(self, config, task: Task) -> None:
         self.config = config

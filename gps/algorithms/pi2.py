@@ -54,6 +54,7 @@ class PI2(ControllersOnlyAlgorithm):
 
     name = "pi2"
     config_class = PI2Config
+    phases = "PI² update"
 
     def iterate(self, state: ControllersState, samples: list[SampleBatch], iteration: int,
                 seed: int) -> tuple[ControllersState, IterationReport]:

@@ -176,6 +176,7 @@ class PILQR(ControllersOnlyAlgorithm):
 
     name = "pilqr"
     config_class = PILQRConfig
+    phases = "dynamics, C-step, PI² correction"
 
     def iterate(self, state: ControllersState, samples: list[SampleBatch], iteration: int,
                 seed: int) -> tuple[ControllersState, IterationReport]:

@@ -124,6 +124,7 @@ class TrajOpt:
 
     name = "traj_opt"
     config_class = TrajOptConfig
+    phases = "dynamics, C-step"
 
     def __init__(self, config: TrajOptConfig, task: Task) -> None:
         self.config = config

@@ -138,7 +138,8 @@ class StatePolicyModel(nn.Module):
         self.network = network
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.network(self.normalize(obs))
+        # float64 observations (numpy's default) are taken too: an exported file is called by users.
+        return self.network(self.normalize(obs.to(torch.float32)))
 
 
 class VisuomotorPolicyModel(nn.Module):
@@ -150,7 +151,7 @@ class VisuomotorPolicyModel(nn.Module):
         self.network = network
 
     def forward(self, image: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        return self.network(image, self.normalize(state))
+        return self.network(image, self.normalize(state.to(torch.float32)))
 
 
 class GlobalPolicy:
