@@ -66,7 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     command = lambda name, **kwargs: commands.add_parser(name, parents=[flags], **kwargs)  # noqa: E731
 
     run = command("run", help="train an experiment in a new run folder")
-    run.add_argument("experiment", type=Path, help="experiment folder holding experiment.toml")
+    run.add_argument("experiment", type=Path, help="experiment folder holding experiment.toml, or the name of "
+                                                   "a shipped one (arm_reach for experiments/arm_reach)")
     run.add_argument("--iterations", type=_positive_int, help="number of iterations (default: the experiment's)")
     run.add_argument("--seed", type=_non_negative_int, help="random seed (default: the experiment's)")
     run.add_argument("--out", type=Path, help="run folder (default: a new folder under EXPERIMENT/runs/)")
@@ -79,8 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     evaluate = command("eval", help="evaluate a run's global policy without exploration noise")
     evaluate.add_argument("run_dir", type=Path)
-    evaluate.add_argument("--conditions", choices=("train", "test", "all"), default="test",
-                          help="training conditions, held-out test conditions (default) or both")
+    evaluate.add_argument("--conditions", choices=("train", "test", "all"),
+                          help="training conditions, held-out test conditions or both (default: test, or train "
+                               "for a run without a global policy)")
     evaluate.add_argument("--episodes", type=_positive_int, default=1,
                           help="episodes per condition; after the first, the start is perturbed")
     evaluate.add_argument("--seed", type=_non_negative_int, default=0, help="seeds the start perturbations")
@@ -102,13 +104,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _command_run(args) -> None:
     with deferred_interrupts():  # see there: heavy extension modules
-        from gps.experiment import load_experiment
+        from gps.experiment import load_experiment, resolve_experiment_dir
         from gps.progress import ProgressDisplay
         from gps.runner import default_run_dir, start_run
 
-    config, applied = load_experiment(args.experiment, args.overrides, args.iterations, args.seed)
-    run_dir = args.out if args.out is not None else default_run_dir(args.experiment, config.seed)
-    start_run(config, run_dir, applied, args.experiment, ProgressDisplay(quiet=args.quiet))
+    experiment = resolve_experiment_dir(args.experiment)
+    config, applied = load_experiment(experiment, args.overrides, args.iterations, args.seed)
+    run_dir = args.out if args.out is not None else default_run_dir(experiment, config.seed)
+    start_run(config, run_dir, applied, experiment, ProgressDisplay(quiet=args.quiet))
 
 
 def _command_resume(args) -> None:

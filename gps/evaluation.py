@@ -102,7 +102,7 @@ def _summary(specs: tuple[Metric, ...], metrics: dict[str, np.ndarray], success:
     return summary
 
 
-def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, seed: int = 0,
+def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1, seed: int = 0,
                  initial_joint_noise: float = 0.02, video: Path | None = None,
                  camera: str | None = None, out: Path | None = None) -> dict:
     """Roll out the run's global policy without exploration noise and write ``out`` (default
@@ -112,7 +112,8 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
     controllers' means, each on its own training condition (``conditions="train"`` only).
 
     Args:
-        conditions: ``train``, ``test`` (held-out targets) or ``all``.
+        conditions: ``train``, ``test`` (held-out targets) or ``all``; None: ``test`` for a run with a
+            global policy, ``train`` for one without (its controllers serve only their own conditions).
         episodes: episodes per condition; the first starts exactly at the condition's initial
             state, the others at joint angles perturbed by N(0, initial_joint_noise²) rad, drawn from
             ``seed``.
@@ -129,6 +130,8 @@ def evaluate_run(run_dir: Path, conditions: str = "test", episodes: int = 1, see
     """
     run_dir = Path(run_dir)
     config, iteration = load_run(run_dir)
+    if conditions is None:
+        conditions = "test" if trains_global_policy(config) else "train"
     if not trains_global_policy(config) and conditions != "train":
         rollout_policies(run_dir, config, iteration, None, conditions, episodes)  # refuses, before any work
     if camera is not None and video is None:

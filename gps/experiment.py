@@ -111,9 +111,33 @@ def hyperparameter_defaults(task_name: str, algorithm_name: str) -> tuple[Any, A
     return task, algorithm
 
 
+#: The experiment folders this repository ships, which ``gps run NAME`` finds by name.
+SHIPPED_EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+
+
+def shipped_experiment_names() -> list[str]:
+    """Names of the shipped experiments (folders under :data:`SHIPPED_EXPERIMENTS` with an experiment file)."""
+    if not SHIPPED_EXPERIMENTS.is_dir():
+        return []
+    return sorted(path.parent.name for path in SHIPPED_EXPERIMENTS.glob(f"*/{EXPERIMENT_FILE}"))
+
+
+def resolve_experiment_dir(exp_dir: Path) -> Path:
+    """``exp_dir`` itself if it exists or is a path; a bare name that is not a folder here names a
+    shipped experiment (``arm_reach`` → ``experiments/arm_reach`` of this repository)."""
+    exp_dir = Path(exp_dir)
+    if exp_dir.exists() or len(exp_dir.parts) != 1:
+        return exp_dir
+    shipped = SHIPPED_EXPERIMENTS / exp_dir.name
+    return shipped if (shipped / EXPERIMENT_FILE).is_file() else exp_dir
+
+
 def read_experiment_file(exp_dir: Path) -> dict:
     exp_dir = Path(exp_dir)
     if not exp_dir.exists():
+        if len(exp_dir.parts) == 1:
+            raise UserError(f"experiment {str(exp_dir)!r} is neither a folder nor a shipped experiment "
+                            f"(shipped: {', '.join(shipped_experiment_names())})")
         raise UserError(f"experiment folder {exp_dir} does not exist")
     if not exp_dir.is_dir():
         raise UserError(f"experiment path {exp_dir} is not a folder")

@@ -507,3 +507,21 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["--version"])
     assert exit_info.value.code == 0 and capsys.readouterr().out.strip() == f"gps {gps.__version__}"
+
+
+def test_a_shipped_experiment_is_found_by_its_name(tmp_path, capsys, monkeypatch):
+    from gps.experiment import SHIPPED_EXPERIMENTS, resolve_experiment_dir
+
+    monkeypatch.chdir(tmp_path)  # no folder called arm_reach here
+    assert resolve_experiment_dir(Path("arm_reach")) == SHIPPED_EXPERIMENTS / "arm_reach"
+    (tmp_path / "arm_reach").mkdir()  # a folder of that name here comes first
+    assert resolve_experiment_dir(Path("arm_reach")) == Path("arm_reach")
+    code, err = run_cli(["run", "no_such_experiment", "--out", str(tmp_path / "out")], capsys)
+    assert code == 2 and "neither a folder nor a shipped experiment" in err and "arm_reach_mdgps" in err
+    assert not (tmp_path / "out").exists()
+    (tmp_path / "arm_reach").rmdir()
+    code, err = run_cli(["--quiet", "run", "arm_reach", "--out", str(tmp_path / "out"), "--iterations", "1",
+                         "--set", "task.samples_per_condition=2"], capsys)
+    assert code == 0, err
+    assert json.loads((tmp_path / "out" / "config.json").read_text())["experiment"] == str(
+        SHIPPED_EXPERIMENTS / "arm_reach")

@@ -174,13 +174,16 @@ def test_eval_of_a_traj_opt_run_rolls_out_its_local_controllers(experiment, tmp_
     assert "--conditions train" in err and len(err.splitlines()) == 1
 
 
-def test_eval_of_a_run_without_policy_is_one_line_exit_2(experiment, tmp_path, capsys):
+def test_eval_of_a_run_without_policy_defaults_to_its_training_conditions(experiment, tmp_path, capsys):
     run_dir = traj_opt_run(tmp_path, iterations=1)
     capsys.readouterr()
-    assert main(["eval", str(run_dir)]) == 2
+    assert main(["eval", str(run_dir), "--conditions", "all"]) == 2
     err = capsys.readouterr().err.strip()
     assert "trains no global policy" in err and len(err.splitlines()) == 1
     assert not (run_dir / "eval.json").exists()
+    assert main(["--quiet", "eval", str(run_dir)]) == 0  # the only conditions its controllers serve
+    record = json.loads((run_dir / "eval.json").read_text())
+    assert record["conditions"] == "train" and record["evaluated"] == "local_controllers"
 
 
 def test_eval_with_corrupt_or_mismatched_policy(finished_run, tmp_path, capsys):
