@@ -30,6 +30,7 @@ from gps.io import remove_temporaries
 from gps.noise import make_noise
 from gps.plots import plot_curves, plot_task_paths
 from gps.progress import ProgressDisplay
+from gps.progress_table import write_progress_csv
 from gps.run_lock import run_folder_lock
 from gps.samples import SampleBatch
 from gps.sampling import sample_conditions
@@ -204,6 +205,7 @@ class Run:
         seconds["total"] = time.perf_counter() - started
         record["seconds"] = {k: round(float(v), 4) for k, v in seconds.items()}
         append_jsonl(self.run_dir / METRICS_FILE, record)
+        write_progress_csv(self.run_dir, METRICS_FILE)
         self.prune_checkpoints(iteration)
         self.display.iteration(record, self.task.metric_specs)
         with deferred_interrupts():  # the first call imports matplotlib's extension modules

@@ -525,3 +525,31 @@ def test_a_shipped_experiment_is_found_by_its_name(tmp_path, capsys, monkeypatch
     assert code == 0, err
     assert json.loads((tmp_path / "out" / "config.json").read_text())["experiment"] == str(
         SHIPPED_EXPERIMENTS / "arm_reach")
+
+
+def test_progress_csv_flattens_every_iteration(finished_run):
+    import csv
+
+    from gps.progress_table import flat_metrics
+
+    rows = list(csv.DictReader((finished_run / "progress.csv").read_text().splitlines()))
+    records = read_metrics(finished_run)
+    assert [int(row["iteration"]) for row in rows] == [0, 1, 2]
+    assert list(rows[0])[:3] == ["iteration", "episodes_total", "env_steps_total"]
+    for row, record in zip(rows, records):
+        assert float(row["cost/mean"]) == pytest.approx(np.mean(record["cost"]), rel=1e-12)
+        assert float(row["cost/max"]) == max(record["cost"]) and float(row["kl/min"]) == min(record["kl"])
+        assert float(row["seconds/total"]) == record["seconds"]["total"]
+        assert set(row) == set(flat_metrics(records[-1])) | set(flat_metrics(record))
+
+
+def test_flat_metrics_of_lists_with_gaps_booleans_and_warnings():
+    from gps.progress_table import flat_metrics, progress_csv
+
+    flat = flat_metrics({"iteration": 4, "model_spread": [None, 2.0, 4.0], "step_rejected": [True, False],
+                         "warnings": ["a", "b"], "seconds": {"total": 1.5}, "note": "text"})
+    assert flat == {"iteration": 4.0, "model_spread/mean": 3.0, "model_spread/min": 2.0, "model_spread/max": 4.0,
+                    "step_rejected/mean": 0.5, "step_rejected/min": 0.0, "step_rejected/max": 1.0,
+                    "warnings": 2.0, "seconds/total": 1.5}
+    text = progress_csv([{"iteration": 0, "eta": [1.0]}, {"iteration": 1, "eta": [2.0], "warnings": ["w"]}])
+    assert text.splitlines() == ["iteration,eta/max,eta/mean,eta/min,warnings", "0,1,1,1,", "1,2,2,2,1"]
