@@ -33,10 +33,10 @@ from gps.errors import UserError, deferred_interrupts
 from gps.sampling import SamplingConfig
 
 EXPERIMENT_FILE = "experiment.toml"
-_EXPERIMENT_KEYS = {"task", "algorithm", "iterations", "seed", "set", "description", "sampling"}
+_EXPERIMENT_KEYS = {"task", "algorithm", "iterations", "seed", "set", "description", "sampling", "tensorboard"}
 # What config.json holds besides the config itself: the overrides applied and the experiment folder.
 _RUN_CONFIG_KEYS = ("task_name", "algorithm_name", "iterations", "seed", "task", "algorithm", "overrides",
-                    "experiment", "sampling")
+                    "experiment", "sampling", "tensorboard")
 # They pick the hyperparameter file and its algorithm entry: an override cannot change them.
 _FIXED_KEYS = {"task_name": "task", "algorithm_name": "algorithm"}
 
@@ -53,6 +53,8 @@ class ExperimentConfig:
         iterations: number of iterations to run.
         seed: the run's seed; every iteration's random draws derive from it.
         sampling: how the rollouts run (batched or one by one, threads); changes no number.
+        tensorboard: also write TensorBoard event files under ``RUN_DIR/tensorboard/``
+            (:mod:`gps.tensorboard_log`; the ``tensorboard`` extra).
     """
 
     task_name: str
@@ -62,6 +64,7 @@ class ExperimentConfig:
     iterations: int = 10
     seed: int = 0
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
+    tensorboard: bool = False
 
     def __post_init__(self) -> None:
         if self.iterations < 1:
@@ -73,7 +76,7 @@ class ExperimentConfig:
         return {"task_name": self.task_name, "algorithm_name": self.algorithm_name,
                 "iterations": self.iterations, "seed": self.seed,
                 "task": to_mapping(self.task), "algorithm": to_mapping(self.algorithm),
-                "sampling": to_mapping(self.sampling)}
+                "sampling": to_mapping(self.sampling), "tensorboard": self.tensorboard}
 
 
 def _import_hyperparams(task_name: str):
@@ -191,7 +194,7 @@ def load_experiment(exp_dir: Path, set_args: Sequence[str] = (), iterations: int
                                   algorithm=algorithm)
     except ValueError as error:
         raise UserError(f"{exp_dir}/{EXPERIMENT_FILE}: {error}") from None
-    file_overrides = [(key, data[key]) for key in ("iterations", "seed", "sampling") if key in data]
+    file_overrides = [(key, data[key]) for key in ("iterations", "seed", "sampling", "tensorboard") if key in data]
     file_overrides += list(data.get("set", {}).items())
     config = apply_overrides(config, file_overrides, f"{exp_dir}/{EXPERIMENT_FILE}")
     cli_overrides = [parse_assignment(text) for text in set_args]
@@ -230,6 +233,9 @@ def config_from_json(data: Mapping[str, Any], where: str = "config.json") -> Exp
     try:
         return ExperimentConfig(task_name=task_name, algorithm_name=algorithm_name, task=task, algorithm=algorithm,
                                 iterations=check_value(data["iterations"], int, f"{where} iterations"),
-                                seed=check_value(data["seed"], int, f"{where} seed"), sampling=sampling)
+                                seed=check_value(data["seed"], int, f"{where} seed"), sampling=sampling,
+                                # Runs recorded before the option have none: off.
+                                tensorboard=check_value(data.get("tensorboard", False), bool,
+                                                        f"{where} tensorboard"))
     except ValueError as error:
         raise UserError(f"{where}: {error}") from None

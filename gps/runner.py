@@ -16,7 +16,7 @@ import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -31,6 +31,7 @@ from gps.noise import make_noise
 from gps.plots import plot_curves, plot_task_paths
 from gps.progress import ProgressDisplay
 from gps.progress_table import write_progress_csv
+from gps.tensorboard_log import TENSORBOARD_DIR, TensorBoardLog, require_tensorboard
 from gps.run_lock import run_folder_lock
 from gps.samples import SampleBatch
 from gps.sampling import sample_conditions
@@ -130,16 +131,23 @@ class Run:
         """
         background = BackgroundSampler(self.config.task, self.config.sampling) if self.overlaps_sampling() else None
         prefetched: list[list] = []  # the policies the background rollouts of the next iteration follow
+        tensorboard = TensorBoardLog(self.run_dir / TENSORBOARD_DIR) if self.config.tensorboard else None
+        # What each completed iteration's record goes to besides metrics.jsonl.
+        recorders = [lambda record: write_progress_csv(self.run_dir, METRICS_FILE)]
+        recorders += [tensorboard] if tensorboard is not None else []
         try:
             for iteration in range(start, stop):
                 state, episodes_total, steps_total = self._iteration(state, iteration, stop, episodes_total,
-                                                                     steps_total, background, prefetched)
+                                                                     steps_total, background, prefetched, recorders)
         finally:
             if background is not None:
                 background.close()
+            if tensorboard is not None:
+                tensorboard.close()
 
     def _iteration(self, state: Any, iteration: int, stop: int, episodes_total: int, steps_total: int,
-                   background: BackgroundSampler | None, prefetched: list[list]) -> tuple[Any, int, int]:
+                   background: BackgroundSampler | None, prefetched: list[list],
+                   recorders: list[Callable[[dict], None]]) -> tuple[Any, int, int]:
         """One iteration of :meth:`train`; returns the new state and totals."""
         started = time.perf_counter()
         timed = isinstance(self.task.agent, TimesRendering)
@@ -205,7 +213,8 @@ class Run:
         seconds["total"] = time.perf_counter() - started
         record["seconds"] = {k: round(float(v), 4) for k, v in seconds.items()}
         append_jsonl(self.run_dir / METRICS_FILE, record)
-        write_progress_csv(self.run_dir, METRICS_FILE)
+        for recorder in recorders:
+            recorder(record)
         self.prune_checkpoints(iteration)
         self.display.iteration(record, self.task.metric_specs)
         with deferred_interrupts():  # the first call imports matplotlib's extension modules
@@ -284,6 +293,8 @@ def _build_now(run_dir: Path, config: ExperimentConfig, display: ProgressDisplay
         raise UserError(f"task {config.task_name!r}: episodes of T={task.agent.T} step(s) are too short to "
                         f"run; fitting dynamics needs T >= {MIN_STEPS}")
     _check_devices(config.algorithm, "algorithm")
+    if config.tensorboard:  # refused before the run folder is written
+        require_tensorboard()
     if config.sampling.backend == "ray":  # refused before the run folder is written
         from gps.ray_sampling import require_ray
 

@@ -553,3 +553,38 @@ def test_flat_metrics_of_lists_with_gaps_booleans_and_warnings():
                     "warnings": 2.0, "seconds/total": 1.5}
     text = progress_csv([{"iteration": 0, "eta": [1.0]}, {"iteration": 1, "eta": [2.0], "warnings": ["w"]}])
     assert text.splitlines() == ["iteration,eta/max,eta/mean,eta/min,warnings", "0,1,1,1,", "1,2,2,2,1"]
+
+
+def test_tensorboard_event_files_hold_every_progress_column(tmp_path, capsys):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run_dir, code, err = start(tmp_path, capsys, "--iterations", "2", "--tensorboard")
+    assert code == 0, err
+    assert json.loads((run_dir / "config.json").read_text())["tensorboard"] is True
+    assert main(["--quiet", "resume", str(run_dir), "--iterations", "3"]) == 0  # a resume logs on
+    records = read_metrics(run_dir)
+    events = EventAccumulator(str(run_dir / "tensorboard"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"cost/mean", "cost/min", "cost/max", "final_distance/max", "eta/mean", "seconds/total"} <= tags
+    for tag, key, reduce in (("cost/mean", "cost", np.mean), ("final_distance/max", "final_distance", np.max)):
+        scalars = events.Scalars(tag)
+        assert [s.step for s in scalars] == [0, 1, 2]
+        np.testing.assert_allclose([s.value for s in scalars], [reduce(r[key]) for r in records], rtol=1e-6)
+
+
+def test_tensorboard_without_its_package_is_refused_before_anything_is_written(tmp_path, capsys, monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def without_tensorboard(name, *args, **kwargs):
+        if name == "tensorboard" or name.startswith("tensorboard."):
+            raise ImportError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", without_tensorboard)
+    run_dir, code, err = start(tmp_path, capsys, "--iterations", "1", "--tensorboard")
+    assert code == 2 and "needs the tensorboard package" in err and len(err.splitlines()) == 1
+    assert not run_dir.exists()
