@@ -104,7 +104,7 @@ def _summary(specs: tuple[Metric, ...], metrics: dict[str, np.ndarray], success:
 
 def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1, seed: int = 0,
                  initial_joint_noise: float = 0.02, video: Path | None = None,
-                 camera: str | None = None, out: Path | None = None) -> dict:
+                 camera: str | None = None, out: Path | None = None, iteration: int | None = None) -> dict:
     """Roll out the run's global policy without exploration noise and write ``out`` (default
     ``RUN_DIR/eval.json``).
 
@@ -120,6 +120,7 @@ def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1
         video: if given, an ``.mp4`` or ``.gif`` of every episode rendered offscreen.
         camera: the camera of the video (default: the task's).
         out: the JSON file to write; default ``RUN_DIR/eval.json``, which each evaluation replaces.
+        iteration: the checkpointed iteration to evaluate; default the latest completed one.
     Returns:
         The evaluation record: what was rolled out (``evaluated``: ``global_policy`` or
         ``local_controllers``), per condition and overall the task's success rate, the mean and max
@@ -129,7 +130,8 @@ def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1
         those figures as metrics, from one such episode per rolled-out condition.
     """
     run_dir = Path(run_dir)
-    config, iteration = load_run(run_dir)
+    config, latest = load_run(run_dir)
+    iteration = latest if iteration is None else iteration
     if conditions is None:
         conditions = "test" if trains_global_policy(config) else "train"
     if not trains_global_policy(config) and conditions != "train":
