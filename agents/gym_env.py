@@ -17,8 +17,9 @@ and the same success test.
   holds ``is_success`` (the task's success test) and the task's metrics. The observation a step
   returns is the state after its action; x_0…x_{T−1}, the states the actions were chosen at, are
   the rollout's states in GPS.
-* Conditions: each reset draws one of the task's training conditions uniformly with the reset's
-  seed (``options={"condition": i}`` picks one).
+* Conditions: each reset draws one of the task's conditions uniformly with the reset's seed
+  (``options={"condition": i}`` picks one): its training conditions, or with ``conditions="test"``
+  (``gymnasium.make(id, conditions="test")``) its held-out ones, ``"all"`` both.
 
 A simulator blow-up raises :class:`agents.errors.SimulationError`, as in GPS's rollouts.
 """
@@ -46,6 +47,9 @@ ENVIRONMENTS = {
     "gps/PegInsertVision-v0": "peg_insert_vision",
     "gps/PushBlock-v0": "push_block",
 }
+#: Each environment's episode length T (its ``spec.max_episode_steps``), stated here because reading it
+#: from the hyperparameter files would import all of them with this module; a test checks them.
+EPISODE_STEPS = {env_id: 100 for env_id in ENVIRONMENTS}
 
 
 def task_observation(hyperparams: Any, algorithm: str | None) -> tuple[str, ...] | None:
@@ -77,6 +81,8 @@ class GPSTaskEnv(gymnasium.Env):
         task_config: a task config to use instead of the file's ``task`` (e.g. changed with
             ``dataclasses.replace``); the file still supplies the observed state.
         algorithm: whose policy config names the observed state (see :func:`task_observation`).
+        conditions: which of the task's conditions episodes start from: ``"train"``, ``"test"`` (held
+            out) or ``"all"``.
         render_mode: None or ``"rgb_array"``.
         width, height: size of ``render()``'s frames, pixels.
         camera: the camera ``render()`` draws from.
@@ -90,12 +96,14 @@ class GPSTaskEnv(gymnasium.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     def __init__(self, hyperparams: str = "arm_reach", task_config: Any = None, algorithm: str | None = None,
-                 render_mode: str | None = None, width: int = 320, height: int = 240,
+                 conditions: str = "train", render_mode: str | None = None, width: int = 320, height: int = 240,
                  camera: str = DEFAULT_CAMERA) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if conditions not in ("train", "test", "all"):
+            raise ValueError(f"conditions must be 'train', 'test' or 'all', got {conditions!r}")
         module = importlib.import_module(f"hyperparams.{hyperparams}")
-        self.task = (module.task if task_config is None else task_config).build()
+        self.task = (module.task if task_config is None else task_config).build(conditions=conditions)
         agent = self.task.agent
         if not isinstance(agent, MujocoAgent):
             raise ValueError(f"hyperparams/{hyperparams}.py's task is not a MuJoCo task "
@@ -136,7 +144,7 @@ class GPSTaskEnv(gymnasium.Env):
                            images=None if self._images is None else self._images[:, :t])
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Start an episode at a training condition: ``options["condition"]``, else one drawn uniformly.
+        """Start an episode at one of the conditions: ``options["condition"]``, else one drawn uniformly.
 
         Returns:
             (observation of x_0, ``{"condition": index}``).
@@ -217,7 +225,8 @@ def register_environments() -> None:
     """Register every entry of :data:`ENVIRONMENTS` with gymnasium (again: a no-op)."""
     for env_id, hyperparams in ENVIRONMENTS.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=GPSTaskEnv, kwargs={"hyperparams": hyperparams})
+            gymnasium.register(id=env_id, entry_point=GPSTaskEnv, kwargs={"hyperparams": hyperparams},
+                               max_episode_steps=EPISODE_STEPS[env_id])
 
 
 register_environments()

@@ -139,3 +139,17 @@ def test_observation_is_what_the_global_policy_sees():
     np.testing.assert_array_equal(obs["image"], env.episode.images[0, 0])
     with pytest.raises(ValueError, match="render_mode"):
         GPSTaskEnv(render_mode="human")
+
+
+def test_held_out_conditions_and_the_registered_episode_length(envs):
+    import hyperparams.arm_reach as reach
+
+    for env_id, env in envs.items():
+        assert env.spec.max_episode_steps == env.unwrapped.agent.T  # EPISODE_STEPS stays true to the files
+    held_out = gymnasium.make("gps/PandaReach-v0", conditions="test").unwrapped
+    assert held_out.agent.n_conditions == len(reach.task.test_conditions)
+    assert held_out.agent.config.conditions == tuple(reach.task.test_conditions)
+    everything = gymnasium.make("gps/PandaReach-v0", conditions="all").unwrapped
+    assert everything.agent.n_conditions == len(reach.task.agent.conditions) + len(reach.task.test_conditions)
+    with pytest.raises(ValueError, match="conditions must be"):
+        gymnasium.make("gps/PandaReach-v0", conditions="held-out")
