@@ -202,6 +202,28 @@ def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1
     return record
 
 
+def run_export_metadata(config: ExperimentConfig, task: Any) -> dict:
+    """What an exported file needs beyond the network to be used on its own: the task and algorithm,
+    the observation's named slices in input order (and the image's shape), and the action's units,
+    torque limits and how the gymnasium environment's action relates to it."""
+    layout = task.agent.layout
+    names = config.algorithm.policy.observed_state or layout.names
+    slices, start = [], 0
+    for name in names:
+        size = len(range(layout.dim)[layout[name]])
+        slices.append({"name": name, "start": start, "size": size})
+        start += size
+    limits = getattr(task.agent, "action_limits", None)
+    image = config.task.agent.camera if getattr(config.algorithm.policy.network, "kind", "") == "visuomotor" else None
+    return {
+        "task": config.task_name, "algorithm": config.algorithm_name,
+        "observation": {"state": slices, "image": None if image is None else list(image.image_shape)},
+        "action": {"units": "N·m", "meaning": "the mean joint torques of the global policy",
+                   "torque_limits": None if limits is None else [float(v) for v in limits],
+                   "gym_action": "torque / torque_limits, clipped to [-1, 1] (agents.gym_env)"},
+    }
+
+
 def export_run(run_dir: Path, out: Path | None = None, format: str = "torchscript") -> Path:
     """Write the run's global policy (normalisation included) as a file that needs no gps package.
 
@@ -227,7 +249,7 @@ def export_run(run_dir: Path, out: Path | None = None, format: str = "torchscrip
         raise UserError(f"cannot build the task: {error}") from None
     policy = load_trained_policy(run_dir, config, iteration, task)
     try:
-        export_policy(policy, path, format)
+        export_policy(policy, path, format, metadata=run_export_metadata(config, task))
     except ImportError as error:
         raise UserError(str(error)) from None
     except ExportError as error:

@@ -219,3 +219,34 @@ def test_torchscript_takes_float64_observations(tmp_path, kind, fmt):
         actions = function(*arguments)
     assert actions.dtype == torch.float32
     np.testing.assert_allclose(actions.numpy(), policy.mean_actions(inputs), rtol=0, atol=1e-5)
+
+
+def test_every_exported_file_names_its_observation_and_action(policy_run, tmp_path):
+    import onnx
+
+    from gps.api import load_run
+
+    run = load_run(policy_run)
+    task = run.config.task.build()
+    for fmt in EXPORT_FORMATS:
+        path = tmp_path / DEFAULT_FILES[fmt]
+        assert main(["--quiet", "export", str(policy_run), "--format", fmt, "--out", str(path)]) == 0
+        if fmt == "onnx":
+            properties = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+            metadata = json.loads(properties["gps_policy"])
+        else:
+            extra = {"gps_policy.json": ""}
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)
+                if fmt == "torchscript":
+                    torch.jit.load(str(path), _extra_files=extra)
+                else:
+                    torch.export.load(str(path), extra_files=extra)
+            metadata = json.loads(extra["gps_policy.json"])
+        assert metadata["task"] == run.config.task_name and metadata["algorithm"] == "mdgps"
+        slices = metadata["observation"]["state"]
+        assert [s["name"] for s in slices] == list(run.config.algorithm.policy.observed_state or
+                                                   task.agent.layout.names)
+        assert [s["start"] for s in slices] == list(np.cumsum([0] + [s["size"] for s in slices[:-1]]))
+        assert sum(s["size"] for s in slices) == metadata["obs_dim"] and metadata["observation"]["image"] is None
+        assert metadata["action"]["units"] == "N·m" and "horizon" in metadata and "covariance" in metadata

@@ -23,7 +23,7 @@ import logging
 import re
 import warnings
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 import torch
@@ -112,7 +112,7 @@ def _check(policy: GlobalPolicy, inputs: PolicyInputs, actions: np.ndarray, what
     return float(error.max())
 
 
-def onnx_bytes(policy: GlobalPolicy) -> tuple[bytes, float]:
+def onnx_bytes(policy: GlobalPolicy, metadata: Mapping[str, Any] | None = None) -> tuple[bytes, float]:
     """μ_θ as an ONNX model, checked in onnxruntime: (the serialised model, its largest deviation).
 
     Raises:
@@ -134,14 +134,14 @@ def onnx_bytes(policy: GlobalPolicy) -> tuple[bytes, float]:
                                         dynamo=True, verbose=False)
     except Exception as error:  # the exporter raises its own error types
         raise ExportError(f"torch.onnx.export failed: {_first_line(error)}") from None
-    program.model.metadata_props[METADATA_KEY] = policy.export_metadata()
+    program.model.metadata_props[METADATA_KEY] = policy.export_metadata(metadata)
     data = program.model_proto.SerializeToString()
     session = onnxruntime.InferenceSession(data, providers=["CPUExecutionProvider"])
     feeds = dict(zip(input_names(policy), (a.numpy() for a in _arguments(policy, inputs))))
     return data, _check(policy, inputs, session.run(["action"], feeds)[0], "ONNX")
 
 
-def torch_export_bytes(policy: GlobalPolicy) -> tuple[bytes, float]:
+def torch_export_bytes(policy: GlobalPolicy, metadata: Mapping[str, Any] | None = None) -> tuple[bytes, float]:
     """μ_θ as a ``torch.export`` program (``.pt2``), checked after a reload: (the file's bytes, its
     largest deviation).
 
@@ -155,7 +155,7 @@ def torch_export_bytes(policy: GlobalPolicy) -> tuple[bytes, float]:
         with _quiet_exporter():
             program = torch.export.export(model, arguments, dynamic_shapes=_dynamic_batch(policy))
             buffer = io.BytesIO()
-            torch.export.save(program, buffer, extra_files={f"{METADATA_KEY}.json": policy.export_metadata()})
+            torch.export.save(program, buffer, extra_files={f"{METADATA_KEY}.json": policy.export_metadata(metadata)})
     except Exception as error:  # torch.export raises its own error types
         raise ExportError(f"torch.export failed: {_first_line(error)}") from None
     data = buffer.getvalue()
@@ -165,8 +165,10 @@ def torch_export_bytes(policy: GlobalPolicy) -> tuple[bytes, float]:
     return data, _check(policy, inputs, actions, "torch.export")
 
 
-def export_policy(policy: GlobalPolicy, path: str | Path, format: str = "torchscript") -> Path:
-    """Write μ_θ (normalisation included) to ``path`` in ``format`` (one of :data:`EXPORT_FORMATS`).
+def export_policy(policy: GlobalPolicy, path: str | Path, format: str = "torchscript",
+                  metadata: Mapping[str, Any] | None = None) -> Path:
+    """Write μ_θ (normalisation included) to ``path`` in ``format`` (one of :data:`EXPORT_FORMATS`),
+    with ``metadata`` added to the file's JSON metadata.
 
     Raises:
         ValueError: an unknown format.
@@ -176,12 +178,12 @@ def export_policy(policy: GlobalPolicy, path: str | Path, format: str = "torchsc
     """
     path = Path(path)
     if format == "torchscript":
-        policy.export_torchscript(path)
+        policy.export_torchscript(path, metadata)
         return path
     if format == "onnx":
-        data, _ = onnx_bytes(policy)
+        data, _ = onnx_bytes(policy, metadata)
     elif format == "torch-export":
-        data, _ = torch_export_bytes(policy)
+        data, _ = torch_export_bytes(policy, metadata)
     else:
         raise ValueError(f"export format must be one of {', '.join(EXPORT_FORMATS)}; got {format!r}")
     atomic_write_bytes(path, data)

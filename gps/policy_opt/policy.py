@@ -457,13 +457,13 @@ class GlobalPolicy:
         policy._assign(tensors, metadata, Path(path))
         return policy
 
-    def export_torchscript(self, path: str | Path) -> None:
+    def export_torchscript(self, path: str | Path, metadata: Mapping[str, Any] | None = None) -> None:
         """Write μ_θ (normalisation included) as a TorchScript module that needs torch alone.
 
         The module's ``forward`` is ``(obs (B, dO)) → (B, dU)`` for a state policy and
         ``(image (B, C, H, W) uint8, state (B, dS)) → (B, dU)`` for a visuomotor one.
         The metadata and Σ_t (T, dU, dU) ride along as the extra file ``gps_policy.json``
-        (``torch.jit.load(path, _extra_files={"gps_policy.json": ""})``).
+        (``torch.jit.load(path, _extra_files={"gps_policy.json": ""})``), with ``metadata`` added.
         """
         self.model.cpu().eval()
         with warnings.catch_warnings():
@@ -471,10 +471,11 @@ class GlobalPolicy:
             warnings.simplefilter("ignore", DeprecationWarning)
             scripted = torch.jit.script(self.model)
             buffer = io.BytesIO()
-            torch.jit.save(scripted, buffer, _extra_files={"gps_policy.json": self.export_metadata()})
+            torch.jit.save(scripted, buffer, _extra_files={"gps_policy.json": self.export_metadata(metadata)})
         atomic_write_bytes(Path(path), buffer.getvalue())
 
-    def export_metadata(self) -> str:
+    def export_metadata(self, metadata: Mapping[str, Any] | None = None) -> str:
         """What an exported file carries besides μ_θ, as JSON: the checkpoint metadata (network config,
-        shapes, horizon) and ``covariance``, Σ_t as nested lists (T, dU, dU)."""
-        return json.dumps(dict(self._metadata(), covariance=self._covariance.tolist()))
+        shapes, horizon), ``covariance``, Σ_t as nested lists (T, dU, dU), and ``metadata`` (what the
+        run knows of the observation and the action: :func:`gps.evaluation.run_export_metadata`)."""
+        return json.dumps({**self._metadata(), "covariance": self._covariance.tolist(), **(metadata or {})})
