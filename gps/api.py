@@ -149,7 +149,8 @@ class LocalControllerPolicy:
     def torques(self, obs: Any, t: int, condition: int) -> np.ndarray:
         """The mean action K_t x + k_t of ``condition``'s controller at step ``t``, N·m, (dU,)."""
         if not 0 <= condition < len(self.controllers):
-            raise UserError(f"condition {condition} is not one of the run's {len(self.controllers)} training conditions")
+            raise UserError(f"condition {condition} is not one of the run's {len(self.controllers)} "
+                            "training conditions")
         controller = self.controllers[condition]
         if not 0 <= t < controller.T:
             raise UserError(f"time step {t} is outside [0, {controller.T})")

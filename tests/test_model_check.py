@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -95,6 +97,7 @@ def test_a_model_no_ridge_can_fix_is_kept_at_its_best_with_a_warning():
                                                          controllers=[sampled])
     assert fit.spread_ratio[0] > config.max_model_spread
     assert len(fit.warnings) == 1 and "condition 0" in fit.warnings[0]
+    assert "under the controller that drew them" in fit.warnings[0]
 
 
 @pytest.mark.parametrize("field,value", [("max_model_spread", 1.0), ("max_model_spread", float("inf")),
@@ -132,7 +135,12 @@ def test_the_fitter_also_checks_each_model_under_the_c_steps_reference():
     model = both.dynamics[0]
     assert both.spread_ratio[0] == pytest.approx(max(model_spread_ratio(model, c, X) for c in (sampled, reference)))
     assert both.spread_ratio[0] <= config.max_model_spread
-    assert model_spread_ratio(joint.dynamics(ridge / 10), reference, X) > config.max_model_spread  # the first that passes
+    weaker = joint.dynamics(ridge / 10)
+    assert model_spread_ratio(weaker, reference, X) > config.max_model_spread  # the first level that passes
     # Samples of a global policy (no sampled controllers) are still checked under the reference.
     reference_only = fitter.fit((prior,), [batch], seed=0, iteration=0, references=[reference])
     assert reference_only.regularization[0] == ridge
+    # No ridge up to this one explains the reference's states: the best model, and a warning naming the check.
+    capped = DynamicsFitter(dataclasses.replace(config, max_regularization=1e-4), per_condition=True)
+    fit = capped.fit((prior,), [batch], seed=0, iteration=0, controllers=[sampled], references=[reference])
+    assert len(fit.warnings) == 1 and "under the C-step's reference" in fit.warnings[0]

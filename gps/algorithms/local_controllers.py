@@ -217,7 +217,8 @@ class DynamicsFitter:
             if self.config.uses_physics:  # around the iteration's mean trajectory
                 physics = PhysicsLinearisation(*self.linearise(batch.X.mean(axis=0), batch.U.mean(axis=0), m))
             joint = fit_joint(batch.X, batch.U, prior, physics=physics)
-            checked = [c[m] for c in (controllers, references) if c is not None]
+            checked = [(c[m], under) for c, under in ((controllers, "the controller that drew them"),
+                                                       (references, "the C-step's reference")) if c is not None]
             if not checked:
                 dynamics.append(joint.dynamics(self.config.regularization))
                 continue
@@ -225,15 +226,16 @@ class DynamicsFitter:
             best = None
             for level in self.config.ridge_schedule():
                 model = joint.dynamics(level)
-                spread = max((model_spread_ratio(model, c, batch.X) for c in checked), key=_nan_low)
+                spread, under = max(((model_spread_ratio(model, c, batch.X), under) for c, under in checked),
+                                    key=lambda pair: _nan_low(pair[0]))
                 if best is None or not spread >= best[2]:  # NaN (nothing to check against) is kept
-                    best = (model, level, spread)
+                    best = (model, level, spread, under)
                 if not spread > self.config.max_model_spread:
                     break
-            model, ridge[m], ratio[m] = best
+            model, ridge[m], ratio[m], under = best
             if ratio[m] > self.config.max_model_spread:
                 warnings.append(f"condition {m}: the fitted dynamics predict {ratio[m]:.3g}x the state spread of "
-                                f"their samples even with ridge {ridge[m]:g}")
+                                f"their samples under {under} even with ridge {ridge[m]:g}")
             dynamics.append(model)
         return ModelFit(priors=priors, dynamics=tuple(dynamics), regularization=ridge, spread_ratio=ratio,
                         warnings=tuple(warnings))
