@@ -76,6 +76,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a hyperparameter, e.g. --set algorithm.local.step_size.base_kl_step=0.5")
 
+    show = command("config", help="print an experiment's resolved configuration: every key, its type and value")
+    show.add_argument("experiment", type=Path, help="experiment folder, or the name of a shipped one")
+    show.add_argument("--iterations", type=_positive_int, help="as gps run's")
+    show.add_argument("--seed", type=_non_negative_int, help="as gps run's")
+    show.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                      help="as gps run's")
+
     resume = command("resume", help="continue a run from its last completed iteration")
     resume.add_argument("run_dir", type=Path)
     resume.add_argument("--iterations", type=_positive_int, help="total iterations to reach")
@@ -117,6 +124,18 @@ def _command_run(args) -> None:
     start_run(config, run_dir, applied, experiment, ProgressDisplay(quiet=args.quiet))
 
 
+def _command_config(args) -> None:
+    with deferred_interrupts():
+        from gps.config import config_rows
+        from gps.experiment import load_experiment, resolve_experiment_dir
+
+    config, _ = load_experiment(resolve_experiment_dir(args.experiment), args.overrides, args.iterations, args.seed)
+    rows = config_rows(config)
+    key_width = max(len(key) for key, _, _ in rows)
+    type_width = min(max(len(kind) for _, kind, _ in rows), 24)  # a long union type overflows its column
+    print("\n".join(f"{key:<{key_width}}  {kind:<{type_width}}  {value}" for key, kind, value in rows))
+
+
 def _command_resume(args) -> None:
     with deferred_interrupts():
         from gps.progress import ProgressDisplay
@@ -154,7 +173,7 @@ def _command_export(args) -> None:
         print(f"wrote {path} ({how}, normalisation included)")
 
 
-COMMANDS = {"run": _command_run, "resume": _command_resume, "eval": _command_eval, "export": _command_export}
+COMMANDS = {"run": _command_run, "config": _command_config, "resume": _command_resume, "eval": _command_eval, "export": _command_export}
 
 
 def _on_signal(number: int, frame) -> None:
@@ -189,6 +208,9 @@ def _run_command(argv: list[str]) -> int:
             raise
         print(f"gps: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:  # the output piped into a reader that stopped (gps config EXP | head)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # nothing more to flush at exit
+        return EXIT_OK
     except OSError as error:  # a path that cannot be read or written, outside a run's training
         if debug:
             raise

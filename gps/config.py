@@ -158,6 +158,26 @@ def to_mapping(config: Any) -> Any:
     return config
 
 
+def config_rows(config: Any, prefix: str = "") -> list[tuple[str, str, str]]:
+    """Every leaf of a dataclass tree as ``(dotted key, type, value)``, the keys ``--set`` takes: nested
+    configs, and tuples of them (``task.agent.conditions.0.target``), are entered; other values shown
+    as their repr."""
+    rows = []
+    hints = _hints(type(config))
+    for f in dataclasses.fields(config):
+        if not f.init:
+            continue
+        value, key = getattr(config, f.name), f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            rows += config_rows(value, f"{key}.")
+        elif isinstance(value, tuple) and value and all(dataclasses.is_dataclass(v) for v in value):
+            for index, item in enumerate(value):
+                rows += config_rows(item, f"{key}.{index}.")
+        else:
+            rows.append((key, _type_name(hints.get(f.name, type(value))), repr(to_mapping(value))))
+    return rows
+
+
 def parse_literal(text: str) -> Any:
     """Parse an override's value: a Python/JSON literal, or else the bare string.
 

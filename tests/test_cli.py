@@ -588,3 +588,21 @@ def test_tensorboard_without_its_package_is_refused_before_anything_is_written(t
     run_dir, code, err = start(tmp_path, capsys, "--iterations", "1", "--tensorboard")
     assert code == 2 and "needs the tensorboard package" in err and len(err.splitlines()) == 1
     assert not run_dir.exists()
+
+
+def test_config_prints_every_key_with_its_type_and_value_as_set_takes_them(tmp_path, capsys):
+    from gps.config import apply_override, parse_literal
+    from gps.experiment import load_experiment
+
+    exp = write_experiment(tmp_path / "exp")
+    assert main(["config", str(exp), "--set", "task.samples_per_condition=7", "--seed", "4"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    import re
+
+    rows = {match[1]: list(match.groups()) for match in (re.match(r"(\S+) {2,}(.+?) {2,}(.*)$", line) for line in lines)}
+    assert rows["task.samples_per_condition"][1:] == ["int", "7"] and rows["seed"][1:] == ["int", "4"]
+    assert rows["iterations"][2] == "3" and rows["algorithm_name"][2] == "'traj_opt'"
+    config, _ = load_experiment(exp, ["task.samples_per_condition=7"], None, 4)
+    for key, _, value in rows.values():  # each printed key and value goes back through --set unchanged
+        if key not in ("task_name", "algorithm_name"):
+            assert apply_override(config, key, parse_literal(value)) == config, key
