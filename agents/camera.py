@@ -12,6 +12,7 @@ frame straight into a channels-first batch buffer with one copy.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import mujoco
 import numpy as np
@@ -101,7 +102,7 @@ class CameraRenderer:
             names the system packages to install.
     """
 
-    def __init__(self, model: mujoco.MjModel, config: CameraConfig = CameraConfig()) -> None:
+    def __init__(self, model: mujoco.MjModel, config: CameraConfig = CameraConfig(), extra_geoms: int = 0) -> None:
         self.config = config
         self.height, self.width = config.height, config.width
         self._model = model
@@ -124,14 +125,15 @@ class CameraRenderer:
         except Exception as error:  # the GL stack raises many types (ImportError, RuntimeError, OSError, GLError)
             self.close()
             raise rendering_error(error) from error
-        self._scene = mujoco.MjvScene(model, maxgeom=max(100, 2 * model.ngeom + 2 * model.nsite))
+        self._scene = mujoco.MjvScene(model, maxgeom=max(100, 2 * model.ngeom + 2 * model.nsite) + int(extra_geoms))
         for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_FOG):
             self._scene.flags[flag] = 0
         self._option = mujoco.MjvOption()
         self._viewport = mujoco.MjrRect(0, 0, self.width, self.height)
         self._bottom_up = np.empty((self.height, self.width, 3), dtype=np.uint8)  # OpenGL's row order
 
-    def render(self, data: mujoco.MjData, out: np.ndarray | None = None) -> np.ndarray:
+    def render(self, data: mujoco.MjData, out: np.ndarray | None = None,
+               decorate: Callable[[mujoco.MjvScene], None] | None = None) -> np.ndarray:
         """The camera image of ``data``'s current kinematics (``xpos``/``xmat``; run ``mj_kinematics`` first).
 
         Camera and light poses are refreshed here (``mj_camlight``, a few µs),
@@ -140,6 +142,9 @@ class CameraRenderer:
         Args:
             out: optional destination, uint8, (H, W, 3) or channels-first (3, H, W),
                 e.g. a slice of a batch buffer; written with one copy.
+            decorate: adds drawing-only geoms to the scene before it is drawn (a video's floor grid,
+                a success radius): the model, and so the physics and every policy image, stay as
+                they are.
         Returns:
             ``out``, or a new uint8 (H, W, 3) array; rows top to bottom.
         """
@@ -149,6 +154,8 @@ class CameraRenderer:
         self._gl_context.make_current()  # another renderer's context may be current
         mujoco.mjv_updateScene(self._model, data, self._option, None, self._camera,
                                mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        if decorate is not None:
+            decorate(self._scene)
         mujoco.mjr_render(self._viewport, self._scene, self._context)
         mujoco.mjr_readPixels(self._bottom_up, None, self._viewport, self._context)
         image = self._bottom_up[::-1]

@@ -26,6 +26,7 @@ import numpy as np
 
 from agents.batch_rollout import batch_rollouts
 from agents.camera import DEFAULT_CAMERA, CameraConfig, CameraRenderer, camera_id
+from agents.video_scene import VIDEO_DECORATION_GEOMS
 from agents.checks import check_condition, checked_noise
 from agents.errors import SimulationError
 from agents.rendering import select_gl_backend
@@ -407,7 +408,7 @@ class MujocoAgent:
         return qpos
 
     def render_frames(self, X: np.ndarray, condition: int, height: int = 240, width: int = 320,
-                      camera: str = DEFAULT_CAMERA) -> np.ndarray:
+                      camera: str = DEFAULT_CAMERA, decorate=None) -> np.ndarray:
         """Images replaying the joint angles of states X in the condition's scene, for videos.
 
         Kinematics only (qpos set, ``mj_kinematics``): velocities and contacts do not matter to a
@@ -419,6 +420,8 @@ class MujocoAgent:
             condition: index of the condition (its objects are drawn where it puts them).
             height, width: image size, pixels (at most the model's offscreen buffer).
             camera: name of a camera of the model.
+            decorate: drawing-only additions to each frame's scene
+                (:meth:`agents.camera.CameraRenderer.render`), e.g. :func:`agents.video_scene.floor_grid`.
         Returns:
             uint8 (T, H, W, 3) or (N, T, H, W, 3).
         Raises:
@@ -434,7 +437,8 @@ class MujocoAgent:
         renderer = self._frame_renderers.get(key)
         if renderer is None:
             camera_id(model, camera)  # a clear ValueError before any GL work
-            renderer = CameraRenderer(model, CameraConfig(height=key[0], width=key[1], camera=key[2]))
+            renderer = CameraRenderer(model, CameraConfig(height=key[0], width=key[1], camera=key[2]),
+                                      extra_geoms=VIDEO_DECORATION_GEOMS)
             self._frame_renderers[key] = renderer
         joint_angles = self.replay_qpos(X.reshape(-1, self.dX), condition)
         frames = np.empty((joint_angles.shape[0], key[0], key[1], 3), dtype=np.uint8)
@@ -443,5 +447,5 @@ class MujocoAgent:
         for frame, q in zip(frames, joint_angles):  # one draw call per frame: the GL context is sequential
             data.qpos[:] = q
             mujoco.mj_kinematics(model, data)
-            renderer.render(data, out=frame)
+            renderer.render(data, out=frame, decorate=decorate)
         return frames.reshape(*X.shape[:-1], key[0], key[1], 3)

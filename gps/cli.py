@@ -49,6 +49,17 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
+def _video_size(text: str) -> tuple[int, int]:
+    width, _, height = text.lower().partition("x")
+    try:
+        size = (int(width), int(height))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels, e.g. 640x480, got {text!r}") from None
+    if min(size) < 16:
+        raise argparse.ArgumentTypeError(f"expected a width and height of at least 16 pixels, got {text!r}")
+    return size
+
+
 def _global_flags(parser: argparse.ArgumentParser, default) -> None:
     parser.add_argument("--debug", action="store_true", default=default, help="show tracebacks on errors")
     parser.add_argument("--quiet", action="store_true", default=default, help="print only errors")
@@ -100,6 +111,10 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--out", type=Path, help="the evaluation's JSON file (default: RUN_DIR/eval.json)")
     evaluate.add_argument("--video", type=Path, help="write the rollouts as an .mp4 or .gif")
     evaluate.add_argument("--camera", help="camera of the video (default: the scene's workspace camera)")
+    evaluate.add_argument("--video-size", type=_video_size, default=(320, 240), metavar="WxH",
+                          help="the video's width and height in pixels (default 320x240)")
+    evaluate.add_argument("--video-layout", choices=("sequence", "grid"), default="sequence",
+                          help="the episodes one after another (default) or side by side")
 
     export = command("export", help="write the run's global policy as TorchScript, ONNX or a torch.export program")
     export.add_argument("run_dir", type=Path)
@@ -155,7 +170,7 @@ def _command_eval(args) -> None:
     with display.phase("evaluating"):
         record = evaluate_run(args.run_dir, conditions=args.conditions, episodes=args.episodes, seed=args.seed,
                               initial_joint_noise=args.initial_joint_noise, video=args.video, camera=args.camera,
-                              out=args.out)
+                              out=args.out, video_size=args.video_size, video_layout=args.video_layout)
     display.evaluation(record)
     written = args.out if args.out is not None else args.run_dir / EVAL_FILE
     display.message(f"wrote {written}" + (f" and {args.video}" if args.video else ""))

@@ -104,7 +104,8 @@ def _summary(specs: tuple[Metric, ...], metrics: dict[str, np.ndarray], success:
 
 def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1, seed: int = 0,
                  initial_joint_noise: float = 0.02, video: Path | None = None,
-                 camera: str | None = None, out: Path | None = None, iteration: int | None = None) -> dict:
+                 camera: str | None = None, out: Path | None = None, iteration: int | None = None,
+                 video_size: tuple[int, int] = (320, 240), video_layout: str = "sequence") -> dict:
     """Roll out the run's global policy without exploration noise and write ``out`` (default
     ``RUN_DIR/eval.json``).
 
@@ -119,6 +120,10 @@ def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1
             ``seed``.
         video: if given, an ``.mp4`` or ``.gif`` of every episode rendered offscreen.
         camera: the camera of the video (default: the task's).
+        video_size: its (width, height), pixels; video_layout: ``sequence`` (one episode after
+            another) or ``grid`` (side by side). Each episode is captioned (experiment, condition,
+            training or held-out, step, and its outcome at the end), and its last frame also written
+            as ``<video stem>_episodeNN.png``.
         out: the JSON file to write; default ``RUN_DIR/eval.json``, which each evaluation replaces.
         iteration: the checkpointed iteration to evaluate; default the latest completed one.
     Returns:
@@ -154,9 +159,9 @@ def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1
         if not isinstance(task, RendersVideo):
             raise UserError(f"--video: task {config.task_name!r} cannot render videos")
         try:
-            task.check_video_camera(camera)
+            task.check_video(camera, height=video_size[1], width=video_size[0])
         except ValueError as error:
-            raise UserError(f"--camera: {error}") from None
+            raise UserError(f"--video: {error}") from None
     policies = rollout_policies(run_dir, config, iteration, task, conditions, episodes)
     agent = task.agent
     batches = []
@@ -189,7 +194,9 @@ def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1
     }
     if video is not None:
         try:
-            task.write_video(batches, list(range(agent.n_conditions)), Path(video), camera=camera)
+            captions = _captions(config, conditions, episodes, task, figures)
+            task.write_video(batches, list(range(agent.n_conditions)), Path(video), camera=camera,
+                             width=video_size[0], height=video_size[1], captions=captions, layout=video_layout)
         except ValueError as error:
             raise UserError(f"--video: {error}") from None
         except OSError as error:
@@ -222,6 +229,24 @@ def run_export_metadata(config: ExperimentConfig, task: Any) -> dict:
                    "torque_limits": None if limits is None else [float(v) for v in limits],
                    "gym_action": "torque / torque_limits, clipped to [-1, 1] (agents.gym_env)"},
     }
+
+
+def _captions(config: ExperimentConfig, conditions: str, episodes: int, task: Any, figures: list) -> list:
+    """(title, outcome, success) of each evaluated episode, for the video's overlay."""
+    n_train = len(config.task.agent.conditions)
+    metric = next((m for m in task.metric_specs if m.threshold is not None), task.metric_specs[0])
+    captions = []
+    for c, (values, success) in enumerate(figures):
+        base, repeat = divmod(c, episodes)
+        held_out = conditions == "test" or (conditions == "all" and base >= n_train)
+        index = base - n_train if conditions == "all" and held_out else base
+        title = f"{config.task_name}  condition {index} ({'held-out' if held_out else 'training'})"
+        if episodes > 1:
+            title += f"  episode {repeat + 1}/{episodes}"
+        value = float(values[metric.name][0])
+        shown = f"{100 * value:.1f} cm" if metric.unit == "m" else f"{value:.3g} {metric.unit}"
+        captions.append((title, f"{'success' if success[0] else 'miss'}: {metric.label} {shown}", bool(success[0])))
+    return captions
 
 
 def export_run(run_dir: Path, out: Path | None = None, format: str = "torchscript") -> Path:

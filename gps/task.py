@@ -139,14 +139,19 @@ class RendersVideo(Protocol):
     """A task that can render rollouts offscreen and write them as a video."""
 
     def write_video(self, batches: list[SampleBatch], conditions: list[int], path: Path,
-                    camera: str | None = None) -> Path:
-        """Write every rollout of ``batches`` (sampled from ``conditions``) one after another to
-        ``path`` (``.mp4`` or ``.gif``); ValueError for an unknown camera or a bad path."""
+                    camera: str | None = None, height: int = 240, width: int = 320,
+                    captions: list[tuple[str, str, bool]] | None = None, layout: str = "sequence") -> Path:
+        """Write every rollout of ``batches`` (sampled from ``conditions``) to ``path`` (``.mp4`` or
+        ``.gif``), one after another or, with ``layout="grid"``, side by side, at ``width`` × ``height``
+        pixels; ``captions`` (title, outcome, success), one per rollout, are drawn on its frames, and
+        each rollout's last frame is also written as a PNG beside the video. ValueError for an unknown
+        camera, a bad size or a bad path."""
         ...
 
-    def check_video_camera(self, camera: str | None) -> None:
+    def check_video(self, camera: str | None, height: int = 240, width: int = 320) -> None:
         """ValueError naming ``camera`` (None: the default) and the scene's cameras if it is not one
-        of them: checked before any rollout, so a typo costs no evaluation."""
+        of them, or the size if the renderer cannot draw it: checked before any rollout, so a typo
+        costs no evaluation."""
         ...
 
 

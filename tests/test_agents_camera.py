@@ -208,3 +208,23 @@ def test_the_camera_pose_is_part_of_the_agent_config(agent):
             dataclasses.replace(config, **{field: value})
     with pytest.raises(ValueError, match="camera_fovy"):
         dataclasses.replace(config, camera_fovy=200.0)
+
+
+def test_video_decorations_draw_on_the_frames_only(agent):
+    """The floor grid and a goal sphere change a video frame, not the model or the policy's image."""
+    from agents.video_scene import decoration
+
+    x = np.zeros((1, agent.dX))
+    x[0, :7] = default_reach_conditions()[0].initial_qpos
+    plain = agent.render_frames(x, 0, height=120, width=160)
+    target = default_reach_conditions()[0].target
+    decorated = agent.render_frames(x, 0, height=120, width=160, decorate=decoration([(target, 0.05)]))
+    changed = np.any(plain != decorated, axis=-1)
+    assert changed.mean() > 0.02  # the grid covers the floor
+    ngeom = agent.physics.model.ptr.ngeom
+    agent.start_episode(0)
+    image = agent.camera_renderer.render(agent.physics.data.ptr).copy()
+    agent.render_frames(x, 0, height=120, width=160, decorate=decoration([(target, 0.05)]))
+    agent.start_episode(0)
+    assert agent.physics.model.ptr.ngeom == ngeom
+    np.testing.assert_array_equal(agent.camera_renderer.render(agent.physics.data.ptr), image)

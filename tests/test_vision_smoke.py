@@ -105,6 +105,49 @@ def test_an_unknown_video_camera_is_refused_before_any_rollout(vision_run, tmp_p
     video = tmp_path / "clip.gif"
     assert main(["eval", str(vision_run), "--video", str(video), "--camera", "nope"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "--camera: camera 'nope' is not in the model" in err and "workspace" in err and len(err.splitlines()) == 1
+    assert "--video: camera 'nope' is not in the model" in err and "workspace" in err and len(err.splitlines()) == 1
     assert not video.exists()
     assert ((vision_run / "eval.json").read_bytes() if before is not None else None) == before
+
+
+def test_videos_are_captioned_per_episode_with_posters_and_a_grid(vision_run, tmp_path):
+    import imageio.v3 as iio
+
+    from agents.panda.video import poster_paths
+
+    pytest.importorskip("imageio_ffmpeg")
+    video = tmp_path / "clip.mp4"  # every frame kept (a GIF merges the identical ones of the outcome)
+    assert main(["--quiet", "eval", str(vision_run), "--conditions", "train", "--video", str(video),
+                 "--video-size", "160x120"]) == 0
+    frames = iio.imread(video, index=None)[..., :3]
+    T, hold = 20, 20  # the smoke run's episodes, and a second (20 steps of 0.05 s) of the outcome
+    assert frames.shape == (2 * (T + hold), 120, 160, 3)
+    first, second = frames[0].astype(int), frames[T + hold].astype(int)  # the two episodes' first frames
+    bar = slice(0, 12)
+    assert np.abs(first[bar] - second[bar]).max() > 100  # the title names the condition
+    assert np.abs(first[bar, :, 0] - 20).mean() < 40  # on a dark bar
+    end = frames[T - 1]  # the outcome banner at the bottom of the episode's last frame, green or red
+    colour = end[-3, 2].astype(int)
+    assert (colour[1] > 120 and colour[0] < 80) or (colour[0] > 150 and colour[1] < 80)
+    posters = poster_paths(video, 2)
+    assert all(p.is_file() and p.stat().st_mode & 0o777 == 0o644 & ~_umask() for p in posters)
+    side_by_side = tmp_path / "grid.gif"
+    assert main(["--quiet", "eval", str(vision_run), "--conditions", "train", "--video", str(side_by_side),
+                 "--video-size", "64x48", "--video-layout", "grid"]) == 0
+    assert iio.imread(side_by_side, index=None).shape[1:3] == (48, 128)  # two episodes in one row
+
+
+def test_a_video_larger_than_the_renderer_is_refused_before_any_rollout(vision_run, tmp_path, capsys, monkeypatch):
+    from agents.rollout import MujocoAgent
+
+    monkeypatch.setattr(MujocoAgent, "sample", lambda *a, **k: (_ for _ in ()).throw(AssertionError("rolled out")))
+    assert main(["eval", str(vision_run), "--video", str(tmp_path / "big.gif"), "--video-size", "4000x3000"]) == 2
+    assert "exceeds the scene's offscreen buffer of 640x480" in capsys.readouterr().err
+
+
+def _umask() -> int:
+    import os
+
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask

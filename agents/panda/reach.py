@@ -194,6 +194,10 @@ class ReachTask(PandaTask):
         """The tool centre point ends within ``success_distance`` of the target, bool (N,)."""
         return final_distance(samples) < self.config.success_distance
 
+    def video_goals(self, condition: int) -> list[tuple[tuple[float, ...], float]]:
+        """The sphere of ``success_distance`` around the condition's target."""
+        return [(tuple(self.agent.config.conditions[condition].target), self.config.success_distance)]
+
     def random_scenes(self, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
         """``n`` scenes (``gps.task.DrawsScenes``): the target anywhere in ``scene_targets``, the arm
         where a reach to it goes — from the initial configuration of a training condition drawn at

@@ -95,13 +95,27 @@ class PandaTask:
                            for i, c in enumerate(scenes)])
         return states, np.ascontiguousarray(images.transpose(0, 3, 1, 2))
 
-    def check_video_camera(self, camera: str | None) -> None:
-        camera_id(self.agent.physics.model.ptr, CAMERA if camera is None else camera)
+    def check_video(self, camera: str | None, height: int = 240, width: int = 320) -> None:
+        model = self.agent.physics.model.ptr
+        camera_id(model, CAMERA if camera is None else camera)
+        buffer = (model.vis.global_.offwidth, model.vis.global_.offheight)
+        if width > buffer[0] or height > buffer[1]:
+            raise ValueError(f"a {width}x{height} video exceeds the scene's offscreen buffer of "
+                             f"{buffer[0]}x{buffer[1]} pixels")
 
     def write_video(self, batches: list[SampleBatch], conditions: list[int], path: Path,
-                    camera: str | None = None, height: int = 240, width: int = 320) -> Path:
-        """Render every rollout of ``batches`` offscreen (camera default ``workspace``) into one video."""
-        from agents.panda.video import write_rollout_video
+                    camera: str | None = None, height: int = 240, width: int = 320,
+                    captions: list | None = None, layout: str = "sequence") -> Path:
+        """Render every rollout of ``batches`` offscreen (camera default ``workspace``) into one video
+        (:func:`agents.panda.video.write_rollout_video`: captions, layout, posters)."""
+        from agents.panda.video import Caption, write_rollout_video
+        from agents.video_scene import decoration
 
+        captions = None if captions is None else [Caption(*c) for c in captions]
         return write_rollout_video(self.agent, batches, conditions, path, CAMERA if camera is None else camera,
-                                   height, width)
+                                   height, width, captions=captions, layout=layout,
+                                   decorations=lambda condition: decoration(self.video_goals(condition)))
+
+    def video_goals(self, condition: int) -> list[tuple[tuple[float, ...], float]]:
+        """The goals a video marks in ``condition``'s frames, ``(position (3,), radius)`` in metres; none here."""
+        return []
