@@ -31,12 +31,26 @@ def _save(fig, path: Path) -> None:
     tmp.replace(path)
 
 
+def condition_colours(count: int) -> list:
+    """One distinct colour per condition: tab10 up to 10, tab20 up to 20, then evenly along viridis
+    (the default cycle's 10 colours would repeat past the tenth condition)."""
+    from matplotlib import colormaps
+
+    if count <= 10:
+        return [colormaps["tab10"](m) for m in range(count)]
+    if count <= 20:
+        return [colormaps["tab20"](m) for m in range(count)]
+    return [colormaps["viridis"](x) for x in np.linspace(0.0, 1.0, count)]
+
+
 def plot_curves(records: Sequence[dict], plots_dir: Path, metrics: Sequence[Metric] = ()) -> None:
     """Write ``cost.png``, ``success_rate.png`` and one ``<metric>.png`` per task metric from
     ``metrics.jsonl`` records, one line per condition (and the global policy's mean, when recorded)."""
     if not records:
         return
     plt = _pyplot()
+    from matplotlib.ticker import MaxNLocator
+
     iterations = np.array([r["iteration"] for r in records])
     curves = [("cost", "mean total cost", None, False), ("success_rate", "success rate", None, False)]
     curves += [(m.name, f"{m.label} [{m.unit}]" if m.unit else m.label, m.threshold, m.log_scale) for m in metrics]
@@ -46,8 +60,9 @@ def plot_curves(records: Sequence[dict], plots_dir: Path, metrics: Sequence[Metr
         values = np.array([r[key] for r in records], dtype=float)  # (iterations, M)
         fig, ax = plt.subplots(figsize=(6, 4))
         if values.shape[1] <= MAX_LEGEND_CONDITIONS:
+            colours = condition_colours(values.shape[1])
             for m in range(values.shape[1]):
-                ax.plot(iterations, values[:, m], marker="o", label=f"condition {m}")
+                ax.plot(iterations, values[:, m], marker="o", color=colours[m], label=f"condition {m}")
         else:
             lines = ax.plot(iterations, values, color="grey", alpha=0.3, linewidth=0.8)
             lines[0].set_label(f"{values.shape[1]} conditions")
@@ -61,6 +76,7 @@ def plot_curves(records: Sequence[dict], plots_dir: Path, metrics: Sequence[Metr
         if (key == "cost" or log_scale) and np.all(values > 0):
             ax.set_yscale("log")
         ax.set_xlabel("iteration")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # no ticks between iterations
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
@@ -82,7 +98,7 @@ def plot_task_paths(paths: Sequence[np.ndarray], goals: Sequence[np.ndarray], pl
     from matplotlib.collections import LineCollection
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colours = condition_colours(len(paths))
     labelled = len(paths) <= MAX_LEGEND_CONDITIONS
     for view, (i, j) in zip(axes, ((0, 1), (0, 2))):
         # One collection per view: a 100-condition task draws 500 paths without 500 artists.
