@@ -10,6 +10,7 @@ import numpy as np
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
+from rich.text import Text
 
 from gps.task import Metric
 
@@ -46,19 +47,19 @@ class ProgressDisplay:
             metrics: the task's metrics, shown per condition (and the global policy's, when recorded).
         """
         if not self.quiet:
-            self.console.print(self._iteration_table(record, metrics))
+            self.console.print(self._iteration_table(record, metrics), crop=False)
         for warning in record.get("warnings", []):
             self.warning(f"iteration {record['iteration']}: {warning}")
 
     def _iteration_table(self, record: dict, metrics: Sequence[Metric]) -> Table:
         seconds = record["seconds"]
         M = len(record["cost"])
+        # name=value: a wrapped title never parts a phase from its seconds.
         title = (f"iteration {record['iteration']} · {record['episodes_total']} episodes · "
-                 + " ".join(f"{name} {value:.2f}s" for name, value in seconds.items()))
+                 + " ".join(f"{name}={value:.2f}s" for name, value in seconds.items()))
         if M > MAX_TABLE_CONDITIONS:
             title += (f"\n{M} conditions: the {WORST_CONDITIONS} costliest, then the mean, min and max "
                       "over all")
-        table = Table(title=title, title_justify="left", show_edge=False, pad_edge=False)
         shown = [m for m in metrics if m.name in record]
         policy = [m for m in shown if f"policy_{m.name}" in record]
         # (header, record key, format of one value); kl/target is two keys in one cell.
@@ -67,9 +68,7 @@ class ProgressDisplay:
         columns += [("kl/target", ("kl", "kl_target"), "{:.1f}/{:.1f}"), ("eta", "eta", "{:.2g}"),
                     ("step", "step_mult", "{:.2g}")]
         columns += [(f"policy {_header(m)}", f"policy_{m.name}", "{:.4f}") for m in policy]
-        table.add_column("cond", justify="right")
-        for header, _, _ in columns:
-            table.add_column(header, justify="right")
+        headers = ["cond"] + [header for header, _, _ in columns]
         values = {key: np.asarray(record[key], dtype=float) for _, keys, _ in columns
                   for key in (keys if isinstance(keys, tuple) else (keys,))}
 
@@ -79,14 +78,12 @@ class ProgressDisplay:
                     .replace("%", " %") for _, keys, form in columns]
 
         if M <= MAX_TABLE_CONDITIONS:
-            for m in range(M):
-                table.add_row(str(m), *cells(lambda v: v[m]))
-            return table
-        for m in np.argsort(-values["cost"], kind="stable")[:WORST_CONDITIONS]:
-            table.add_row(str(m), *cells(lambda v: v[m]))
-        for name, reduce in (("mean", np.mean), ("min", np.min), ("max", np.max)):
-            table.add_row(name, *cells(reduce))
-        return table
+            rows = [[str(m), *cells(lambda v: v[m])] for m in range(M)]
+        else:
+            worst = np.argsort(-values["cost"], kind="stable")[:WORST_CONDITIONS]
+            rows = [[str(m), *cells(lambda v: v[m])] for m in worst]
+            rows += [[name, *cells(reduce)] for name, reduce in (("mean", np.mean), ("min", np.min), ("max", np.max))]
+        return _table(title, headers, rows)
 
     def warning(self, text: str) -> None:
         """A line on stderr, shown even when quiet: something worked around that the user should know."""
@@ -98,23 +95,34 @@ class ProgressDisplay:
         if self.quiet:
             return
         evaluated = record.get("evaluated", "global_policy").replace("_", " ")
-        table = Table(title=f"{evaluated} at iteration {record['iteration']}, {record['conditions']} conditions, "
-                            f"{record['episodes_per_condition']} episode(s) each", title_justify="left",
-                      show_edge=False, pad_edge=False)
+        title = (f"{evaluated} at iteration {record['iteration']}, {record['conditions']} conditions, "
+                 f"{record['episodes_per_condition']} episode(s) each")
         metrics = [Metric(**spec) for spec in record["metrics"]]
-        columns = ["condition", "success"]
+        headers = ["condition", "success"]
         for metric in metrics:
-            columns += [f"mean {_header(metric)}", f"max {_header(metric)}"]
-        for column in columns + ["cost"]:
-            table.add_column(column, justify="right")
-        rows = [(str(m), summary) for m, summary in enumerate(record["per_condition"])]
-        rows.append(("all", record["overall"]))
-        for name, summary in rows:
+            headers += [f"mean {_header(metric)}", f"max {_header(metric)}"]
+        headers.append("cost")
+        summaries = [(str(m), summary) for m, summary in enumerate(record["per_condition"])]
+        summaries.append(("all", record["overall"]))
+        rows = []
+        for name, summary in summaries:
             cells = [name, f"{100 * summary['success_rate']:.0f} %"]
             for metric in metrics:
                 cells += [f"{summary[f'mean_{metric.name}']:.4f}", f"{summary[f'max_{metric.name}']:.4f}"]
-            table.add_row(*cells, f"{summary['mean_cost']:.2f}")
-        self.console.print(table)
+            rows.append([*cells, f"{summary['mean_cost']:.2f}"])
+        self.console.print(_table(title, headers, rows), crop=False)
+
+
+def _table(title: str, headers: list[str], rows: list[list[str]]) -> Table:
+    """A right-aligned table whose columns never shrink below their widest cell: on a narrow
+    terminal or a log (80 columns) a row runs long rather than printing ``986.0…``."""
+    table = Table(title=title, title_justify="left", show_edge=False, pad_edge=False)
+    for i, header in enumerate(headers):
+        width = max([len(Text.from_markup(header).plain)] + [len(row[i]) for row in rows])
+        table.add_column(header, justify="right", no_wrap=True, min_width=width)
+    for row in rows:
+        table.add_row(*row)
+    return table
 
 
 def _header(metric: Metric) -> str:

@@ -49,3 +49,30 @@ def test_every_algorithm_names_the_phases_its_spinner_shows():
     assert all(isinstance(cls.phases, str) and cls.phases for _, cls in algorithm_classes().values())
     assert "S-step" not in algorithm_class("traj_opt").phases  # it trains no global policy
     assert all("S-step" in algorithm_class(name).phases for name in ("mdgps", "badmm", "pilqr_mdgps"))
+
+
+def test_tables_on_an_80_column_log_keep_every_digit_and_label():
+    import io
+
+    from rich.console import Console
+
+    from gps.progress import ProgressDisplay
+
+    buffer = io.StringIO()
+    display = ProgressDisplay(console=Console(file=buffer, width=80, highlight=False))
+    metrics = [{"name": "suite_return", "label": "suite return", "unit": "", "column": "suite return",
+                "threshold": None, "log_scale": False},
+               {"name": "final_distance", "label": "final distance", "unit": "m", "column": "dist",
+                "threshold": 0.05, "log_scale": False}]
+    summary = {"success_rate": 1.0, "mean_suite_return": 986.0123, "max_suite_return": 990.5,
+               "mean_final_distance": 0.0123, "max_final_distance": 0.0234, "mean_cost": 12345.67}
+    display.evaluation({"evaluated": "global_policy", "iteration": 14, "conditions": "test",
+                        "episodes_per_condition": 3, "metrics": metrics, "per_condition": [summary],
+                        "overall": summary})
+    display.iteration({"iteration": 3, "episodes_total": 40, "cost": [1.5], "kl": [1.0], "kl_target": [1.0],
+                       "eta": [0.1], "step_mult": [1.0],
+                       "seconds": {"sampling": 12.34, "dynamics": 2.4, "cstep": 0.8, "sstep": 50.12, "policy_eval": 5.0,
+                                   "checkpoint": 0.4, "total": 71.06}})
+    text = buffer.getvalue()
+    assert "986.0123" in text and "12345.67" in text and "…" not in text
+    assert all(f"{name}={value}" in text for name, value in (("sampling", "12.34s"), ("policy_eval", "5.00s")))
