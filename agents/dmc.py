@@ -420,6 +420,46 @@ class SuiteTask:
         """The last step is where the suite rewards (within ``success_radius``), bool (N,)."""
         return self.final_distances(samples) <= self.success_radius
 
+    def check_video(self, camera: str | None, height: int = 240, width: int = 320) -> None:
+        """ValueError unless ``camera`` (None: the suite's first camera) is one of the suite model's and
+        the size fits its offscreen buffer."""
+        self._video_camera(camera)
+        model = self.agent.environments[0].physics.model.ptr
+        buffer = (model.vis.global_.offwidth, model.vis.global_.offheight)
+        if width > buffer[0] or height > buffer[1]:
+            raise ValueError(f"a {width}x{height} video exceeds the suite model's offscreen buffer of "
+                             f"{buffer[0]}x{buffer[1]} pixels")
+
+    def _video_camera(self, camera: str | None) -> int:
+        model = self.agent.environments[0].physics.model.ptr
+        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+        if camera is None:
+            return 0 if model.ncam else -1  # -1: the free camera
+        if camera not in names:
+            raise ValueError(f"camera {camera!r} is not in the suite model; its cameras are {names}")
+        return names.index(camera)
+
+    def write_video(self, batches: list[SampleBatch], conditions: list[int], path, camera: str | None = None,
+                    height: int = 240, width: int = 320, captions: list | None = None, layout: str = "sequence"):
+        """Replay every rollout's joint positions and velocities in its condition's suite physics and
+        draw it with the suite's own ``physics.render`` (:func:`agents.video.write_clips`)."""
+        from agents.video import Caption, write_clips
+
+        camera_id = self._video_camera(camera)
+        clips = []
+        for batch, condition in zip(batches, conditions):
+            physics = self.agent.environments[condition].physics
+            for n in range(batch.N):
+                frames = np.empty((batch.T, height, width, 3), dtype=np.uint8)
+                for t in range(batch.T):
+                    with physics.reset_context():  # the suite's forward pass on exit
+                        physics.data.qpos[:] = batch.X[n, t, self.layout["joint_pos"]]
+                        physics.data.qvel[:] = batch.X[n, t, self.layout["joint_vel"]]
+                    frames[t] = physics.render(height=height, width=width, camera_id=camera_id)
+                clips.append(frames)
+        captions = None if captions is None else [Caption(*c) for c in captions]
+        return write_clips(clips, path, 1.0 / self.agent.dt, captions=captions, layout=layout)
+
     def score_episode(self, policy: Policy, condition: int) -> dict[str, float]:
         """The suite's own episode from ``condition`` (see :meth:`SuiteAgent.suite_episode`):
         ``suite_return`` (the sum of its rewards) and ``suite_final_reward``."""

@@ -233,7 +233,8 @@ def run_export_metadata(config: ExperimentConfig, task: Any) -> dict:
 
 def _captions(config: ExperimentConfig, conditions: str, episodes: int, task: Any, figures: list) -> list:
     """(title, outcome, success) of each evaluated episode, for the video's overlay."""
-    n_train = len(config.task.agent.conditions)
+    # Of "all", the training conditions come first.
+    n_train = config.task.build(conditions="train").agent.n_conditions if conditions == "all" else 0
     metric = next((m for m in task.metric_specs if m.threshold is not None), task.metric_specs[0])
     captions = []
     for c, (values, success) in enumerate(figures):

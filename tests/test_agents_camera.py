@@ -11,7 +11,7 @@ from agents.panda import PandaReachAgent, PandaReachConfig, default_reach_condit
 from agents.camera import CameraConfig, CameraRenderer, project_to_pixels
 from agents.panda.model import CAMERA
 from agents.panda.reach import TARGET_RADIUS
-from agents.panda.video import write_video
+from agents.video import write_video
 from agents.rendering import RenderingUnavailableError
 from gps.noise import make_noise
 

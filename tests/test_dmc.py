@@ -179,3 +179,20 @@ def test_a_non_finite_action_is_a_simulation_error(task):
     actions[3, 1] = np.nan
     with pytest.raises(SimulationError, match="condition 1, sample 0, step 3: the policy returned a non-finite action"):
         task.agent.sample(FixedActions(actions), 1, np.zeros((1, task.agent.T, task.agent.dU)))
+
+
+def test_eval_video_renders_through_the_suites_physics(tmp_path):
+    import imageio.v3 as iio
+
+    from agents.video import poster_paths
+
+    run_dir = tmp_path / "run"
+    sets = ["--set", "task.agent.T=10", "--set", "task.agent.seeds=[0,1]", "--set", "task.samples_per_condition=2"]
+    assert main(["--quiet", "run", str(ROOT / "experiments" / "dmc_reacher_hard"), "--iterations", "1",
+                 "--out", str(run_dir), *sets]) == 0
+    video = tmp_path / "clip.gif"
+    assert main(["--quiet", "eval", str(run_dir), "--video", str(video), "--video-size", "96x64"]) == 0
+    frames = iio.imread(video, index=None)
+    assert frames.shape[1:3] == (64, 96) and frames.shape[0] >= 2
+    assert all(path.is_file() for path in poster_paths(video, 2))
+    assert main(["eval", str(run_dir), "--video", str(tmp_path / "x.gif"), "--camera", "nope"]) == 2

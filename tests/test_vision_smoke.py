@@ -113,7 +113,7 @@ def test_an_unknown_video_camera_is_refused_before_any_rollout(vision_run, tmp_p
 def test_videos_are_captioned_per_episode_with_posters_and_a_grid(vision_run, tmp_path):
     import imageio.v3 as iio
 
-    from agents.panda.video import poster_paths
+    from agents.video import poster_paths
 
     pytest.importorskip("imageio_ffmpeg")
     video = tmp_path / "clip.mp4"  # every frame kept (a GIF merges the identical ones of the outcome)

@@ -108,7 +108,8 @@ class PandaTask:
                     captions: list | None = None, layout: str = "sequence") -> Path:
         """Render every rollout of ``batches`` offscreen (camera default ``workspace``) into one video
         (:func:`agents.panda.video.write_rollout_video`: captions, layout, posters)."""
-        from agents.panda.video import Caption, write_rollout_video
+        from agents.panda.video import write_rollout_video
+        from agents.video import Caption
         from agents.video_scene import decoration
 
         captions = None if captions is None else [Caption(*c) for c in captions]
