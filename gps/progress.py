@@ -66,8 +66,10 @@ class ProgressDisplay:
         columns = [("cost", "cost", "{:.2f}"), *((_header(m), m.name, "{:.4f}") for m in shown)]
         columns += [("success", "success_rate", "{:.0%}")] if "success_rate" in record else []
         columns += [("kl/target", ("kl", "kl_target"), "{:.1f}/{:.1f}"), ("eta", "eta", "{:.2g}"),
-                    ("step", "step_mult", "{:.2g}")]
+                    ("step", "step_mult", "{:.2g}"), ("PI² KL", "pi2_weight_kl", "{:.2g}")]
         columns += [(f"policy {_header(m)}", f"policy_{m.name}", "{:.4f}") for m in policy]
+        # An algorithm shows what it records: PI² has no C-step (no kl, eta or step multiplier).
+        columns = [c for c in columns if all(k in record for k in (c[1] if isinstance(c[1], tuple) else (c[1],)))]
         headers = ["cond"] + [header for header, _, _ in columns]
         values = {key: np.asarray(record[key], dtype=float) for _, keys, _ in columns
                   for key in (keys if isinstance(keys, tuple) else (keys,))}

@@ -76,3 +76,13 @@ def test_tables_on_an_80_column_log_keep_every_digit_and_label():
     text = buffer.getvalue()
     assert "986.0123" in text and "12345.67" in text and "…" not in text
     assert all(f"{name}={value}" in text for name, value in (("sampling", "12.34s"), ("policy_eval", "5.00s")))
+
+
+def test_an_iteration_of_pi2_shows_what_it_records(capsys):
+    """PI² fits no model and runs no C-step: its records have no kl, eta or step multiplier."""
+    from gps.progress import ProgressDisplay
+
+    ProgressDisplay().iteration({"iteration": 0, "episodes_total": 10, "cost": [3.0, 4.0], "success_rate": [0.0, 0.5],
+                                 "pi2_weight_kl": [1.0, 1.0], "seconds": {"sampling": 1.0, "total": 2.0}})
+    out = capsys.readouterr().out
+    assert "PI² KL" in out and "eta" not in out and "50 %" in out
