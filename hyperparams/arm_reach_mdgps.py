@@ -58,8 +58,11 @@ LOCAL = dataclasses.replace(
 # every condition; at 10 (1000 nats per trajectory) the C-step then leaves the region its fitted
 # models describe, the controllers fall apart, the multiplier drops tenfold, and so on. Capped at 2
 # (200 nats) the controllers converge with the policy instead of oscillating around it.
+# Each fitted model is also checked under the linearised policy, the C-step's reference: a model that
+# explains its samples can still diverge along the states the policy leads it to (docs/mdgps.md).
 _mdgps_local = dataclasses.replace(
-    LOCAL, step_size=dataclasses.replace(LOCAL.step_size, max_step_mult=MDGPS_MAX_STEP_MULT))
+    LOCAL, step_size=dataclasses.replace(LOCAL.step_size, max_step_mult=MDGPS_MAX_STEP_MULT),
+    dynamics=dataclasses.replace(LOCAL.dynamics, check_under_reference=True))
 _policy = GlobalPolicyConfig(
     network=NetworkConfig(kind="mlp", hidden=(128, 128)),
     sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=1500, num_threads=1),

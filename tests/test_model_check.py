@@ -118,7 +118,7 @@ def test_the_fitter_also_checks_each_model_under_the_c_steps_reference():
     batch = SampleBatch(X=X, U=U, noise=np.zeros_like(U), layout=StateLayout((("p", 2), ("v", 2))))
     reference = LinearGaussianController.from_covariance(sampled.K + rng.normal(0.0, 2.0, sampled.K.shape),
                                                          sampled.k, sampled.cov)
-    config = DynamicsPriorConfig(prior="none", regularization=1e-6, max_regularization=1e-1)
+    config = DynamicsPriorConfig(prior="none", regularization=1e-6, max_regularization=1e-1, check_under_reference=True)
     prior = DynamicsPrior(config)
     joint = fit_joint(X, U, prior.update(X, U, seed=0))
     weakest = joint.dynamics(config.regularization)
@@ -140,6 +140,10 @@ def test_the_fitter_also_checks_each_model_under_the_c_steps_reference():
     # Samples of a global policy (no sampled controllers) are still checked under the reference.
     reference_only = fitter.fit((prior,), [batch], seed=0, iteration=0, references=[reference])
     assert reference_only.regularization[0] == ridge
+    # Off (the default), the reference is not checked.
+    off = DynamicsFitter(dataclasses.replace(config, check_under_reference=False), per_condition=True)
+    unchecked = off.fit((prior,), [batch], seed=0, iteration=0, controllers=[sampled], references=[reference])
+    assert unchecked.regularization[0] == config.regularization
     # No ridge up to this one explains the reference's states: the best model, and a warning naming the check.
     capped = DynamicsFitter(dataclasses.replace(config, max_regularization=1e-4), per_condition=True)
     fit = capped.fit((prior,), [batch], seed=0, iteration=0, controllers=[sampled], references=[reference])

@@ -162,8 +162,8 @@ class DynamicsFitter:
     Given the controllers that produced the samples, each model is checked against its samples and
     refitted with a ten times stronger ridge while it predicts far more state spread than they show
     (``DynamicsPriorConfig.max_model_spread``, up to ``max_regularization``). Given the C-step's
-    reference controllers too (MDGPS's linearised policies), the model must also keep their predicted
-    spread within that multiple of the samples': the C-step's value function, its KL and the step
+    reference controllers too (MDGPS's linearised policies) and ``check_under_reference``, the model
+    must also keep their predicted spread within that multiple of the samples': the C-step's value function, its KL and the step
     rule's estimates are all computed under the reference, and a model that is stable along the
     samples can still diverge along the states a reference leads it to, so that no η short of
     ~1e4 meets the KL bound.
@@ -197,8 +197,11 @@ class DynamicsFitter:
             controllers: the linear-Gaussian controllers the samples were drawn from (one per
                 condition), to check each model against; None skips that check.
             references: the controllers the C-step will take as its reference (one per condition),
-                checked against the same samples; None skips that check.
+                checked against the same samples when ``config.check_under_reference``; None skips
+                that check.
         """
+        if not self.config.check_under_reference:
+            references = None
         if self.per_condition:
             priors = tuple(prior.update(batch.X, batch.U, seed=_mixture_seed(seed, iteration, m))
                            for m, (prior, batch) in enumerate(zip(priors, samples)))

@@ -51,6 +51,10 @@ class DynamicsPriorConfig(MixturePriorConfig):
             that produced them (:func:`gps.traj_opt.model_check.model_spread_ratio`).
         max_regularization: the strongest ridge that fallback tries; if the model still fails the
             check there, the best-explaining fit is used and a warning is logged.
+        check_under_reference: also hold each model to ``max_model_spread`` under the C-step's
+            reference where it is not the sampling controller (MDGPS's linearised policy). Off by
+            default: it removes η blow-ups on the reach and changes how other tasks train, which
+            was measured for some of them only (docs/mdgps.md).
     """
 
     prior: str = "gmm"
@@ -58,6 +62,7 @@ class DynamicsPriorConfig(MixturePriorConfig):
     max_trajectories: int = 20
     max_model_spread: float = 5.0
     max_regularization: float = 1e-2
+    check_under_reference: bool = False
 
     PRIORS: ClassVar[tuple[str, ...]] = ("gmm", "none", "physics", "gmm+physics")
 
