@@ -215,11 +215,11 @@ def run_export_metadata(config: ExperimentConfig, task: Any) -> dict:
     torque limits and how the gymnasium environment's action relates to it."""
     layout = task.agent.layout
     names = config.algorithm.policy.observed_state or layout.names
+    sizes = dict(layout.fields)
     slices, start = [], 0
     for name in names:
-        size = len(range(layout.dim)[layout[name]])
-        slices.append({"name": name, "start": start, "size": size})
-        start += size
+        slices.append({"name": name, "start": start, "size": int(sizes[name])})
+        start += int(sizes[name])
     limits = getattr(task.agent, "action_limits", None)
     image = config.task.agent.camera if getattr(config.algorithm.policy.network, "kind", "") == "visuomotor" else None
     return {

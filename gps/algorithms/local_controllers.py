@@ -163,10 +163,10 @@ class DynamicsFitter:
     refitted with a ten times stronger ridge while it predicts far more state spread than they show
     (``DynamicsPriorConfig.max_model_spread``, up to ``max_regularization``). Given the C-step's
     reference controllers too (MDGPS's linearised policies) and ``check_under_reference``, the model
-    must also keep their predicted spread within that multiple of the samples': the C-step's value function, its KL and the step
-    rule's estimates are all computed under the reference, and a model that is stable along the
-    samples can still diverge along the states a reference leads it to, so that no η short of
-    ~1e4 meets the KL bound.
+    must also keep their predicted spread within that multiple of the samples': the C-step's value
+    function, its KL and the step rule's estimates are all computed under the reference, and a model
+    that is stable along the samples can still diverge along the states a reference leads it to, so
+    that no η short of ~1e4 meets the KL bound.
 
     Args:
         config: the prior and regression settings.
@@ -410,7 +410,8 @@ class LocalControllers:
             sampled: the controllers the samples came from, to check each model against; None (samples
                 of a global policy) skips that check.
             references: the C-step's reference controllers where they are not ``sampled`` (MDGPS's
-                linearised policies), checked against the same samples; None skips that check.
+                linearised policies), checked against the same samples with
+                ``check_under_reference``; None skips that check.
             seconds: receives ``dynamics`` and ``cost``, seconds each.
         """
         started = time.perf_counter()

@@ -1,7 +1,8 @@
 """MDGPS (Montgomery & Levine, 2016): mirror-descent guided policy search.
 
-Each iteration: linearise the global policy around the samples; fit dynamics (each model checked
-under the linearised policy as well as under the controller that drew its samples); C-step — improve
+Each iteration: linearise the global policy around the samples; fit dynamics (each model checked under
+the controller that drew its samples and, with ``local.dynamics.check_under_reference``, under the
+linearised policy too); C-step — improve
 each local controller by KL-constrained LQR with the linearised policy as the reference distribution
 (the same backward pass as TrajOpt); S-step — fit the global policy to the new controllers by
 precision-weighted regression. The step multiplier is adapted from the predicted versus actual
@@ -118,7 +119,7 @@ class MDGPS(GlobalPolicyAlgorithm):
                                                       stream_seed(seed, iteration, 2))
         seconds["policy_fit"] = time.perf_counter() - clock
 
-        # The models are checked under the linearised policies too: they are the C-step's reference.
+        # The C-step's reference, for the model check under it (``local.dynamics.check_under_reference``).
         models = self.local.fit(local, samples, seed, iteration, seconds, sampled=self.sampled_controllers(state),
                                 references=linearizations)
         dynamics, costs, sample_cost = models.fit.dynamics, models.costs, models.sample_cost
