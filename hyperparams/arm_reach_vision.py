@@ -52,6 +52,8 @@ X_RANGE = (0.35, 0.55)
 Y_RANGE = (-0.25, 0.25)
 NUM_TRAIN = 16
 NUM_TEST = 8
+#: How far from its target a random scene's arm may be headed, metres (``ReachTaskConfig.scene_aim_spread``).
+SCENE_AIM_SPREAD = 0.10
 
 _train = planar_reach_conditions(NUM_TRAIN, seed=7, height=PLANE_HEIGHT, x_range=X_RANGE, y_range=Y_RANGE)
 _test = planar_reach_conditions(NUM_TEST, seed=1234, height=PLANE_HEIGHT, x_range=X_RANGE, y_range=Y_RANGE,
@@ -64,6 +66,7 @@ task = dataclasses.replace(
     samples_per_condition=5,
     test_conditions=_test,
     scene_targets=((X_RANGE[0], Y_RANGE[0], PLANE_HEIGHT), (X_RANGE[1], Y_RANGE[1], PLANE_HEIGHT)),
+    scene_aim_spread=SCENE_AIM_SPREAD,
 )
 
 algorithms = {

@@ -103,10 +103,28 @@ def test_random_scenes_show_the_target_where_it_projects(small_task):
     assert located >= 20
 
 
+def test_scene_aim_spread_heads_the_arm_beside_the_target(small_task):
+    """With ``scene_aim_spread`` the arm reaches toward points around the target instead of the
+    target itself, so the arm's pose no longer tells where the target is: the scenes nearest their
+    targets end farther from them than without it."""
+    assert small_task.config.scene_aim_spread > 0
+    aimed = dataclasses.replace(small_task.config, scene_aim_spread=0.0).build()
+
+    def nearest_quarter(task) -> float:
+        states, _ = task.random_scenes(120, seed=3)
+        distance = np.linalg.norm(states[:, task.layout["ee_points"]][:, :3], axis=1)
+        return float(np.sort(distance)[:30].mean())
+
+    assert nearest_quarter(aimed) < 0.7 * nearest_quarter(small_task)
+
+
 def test_scene_targets_must_be_a_box():
     for bad in (((0.5, 0.0, 0.3), (0.4, 0.1, 0.3)), ((0.0, 0.0), (1.0, 1.0)), ((0, 0, float("nan")), (1, 1, 1))):
         with pytest.raises(ValueError, match="scene_targets must be"):
             ReachTaskConfig(scene_targets=bad)
+    for bad in (-0.01, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="scene_aim_spread must be a finite number >= 0"):
+            ReachTaskConfig(scene_aim_spread=bad)
 
 
 def test_the_image_policy_estimates_the_tool_relative_to_the_target(vision):

@@ -137,6 +137,13 @@ class ReachTaskConfig:
         scene_targets: the box ((x_min, y_min, z_min), (x_max, y_max, z_max)), metres (world), in
             which :meth:`ReachTask.random_scenes` places the target (a flat box, min = max in z, for
             targets on a table); None: the bounding box of the training targets.
+        scene_aim_spread: how far from the target the arm of a random scene may be headed, metres:
+            it reaches toward the target moved horizontally by a distance uniform in
+            [0, scene_aim_spread] in a uniform direction. With 0 (the default) every scene's arm
+            heads for its target, so the arm's pose alone tells where the target is, and a network
+            regressed on such scenes can read the target from the arm instead of from the image:
+            once a policy's arm settles short of a held-out target, the estimate then says it has
+            arrived.
     """
 
     agent: PandaReachConfig = field(default_factory=PandaReachConfig)
@@ -152,9 +159,11 @@ class ReachTaskConfig:
     test_conditions: tuple[ReachCondition, ...] = field(default_factory=default_test_conditions)
     success_distance: float = 0.05
     scene_targets: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    scene_aim_spread: float = 0.0
 
     def __post_init__(self) -> None:
-        check_task_config(self, ("joint_limit_margin", "joint_limit_weight", "joint_centring_weight"))
+        check_task_config(self, ("joint_limit_margin", "joint_limit_weight", "joint_centring_weight",
+                                 "scene_aim_spread"))
         if not self.action_weight >= 0:
             raise ValueError(f"action_weight must be non-negative, got {self.action_weight}")
         if self.scene_targets is not None:
@@ -200,11 +209,12 @@ class ReachTask(PandaTask):
 
     def random_scenes(self, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
         """``n`` scenes (``gps.task.DrawsScenes``): the target anywhere in ``scene_targets``, the arm
-        where a reach to it goes — from the initial configuration of a training condition drawn at
-        random, a fraction s of the way to an inverse-kinematics solution that puts the tool centre
-        point on the target (s uniform in [0, 1] for three scenes in four, s = 1 for the fourth) —
-        its joints then perturbed by N(0, 0.03²) rad. A target that inverse kinematics cannot reach
-        within the joint limits is drawn again.
+        where a reach toward it goes — from the initial configuration of a training condition drawn
+        at random, a fraction s of the way to an inverse-kinematics solution that puts the tool
+        centre point on the aim point (s uniform in [0, 1] for three scenes in four, s = 1 for the
+        fourth) — its joints then perturbed by N(0, 0.03²) rad. The aim point is the target, or with
+        ``scene_aim_spread`` > 0 the target moved up to that far on its horizontal plane. A draw
+        that inverse kinematics cannot reach within the joint limits is drawn again.
 
         Returns:
             states (n, dX) (joint velocities 0) and camera images (n, 3, H, W) uint8, rendered as the
@@ -230,7 +240,11 @@ class ReachTask(PandaTask):
                 raise ValueError(f"random_scenes: inverse kinematics reaches too few targets in {low}–{high}")
             target = rng.uniform(low, high)
             start = np.asarray(conditions[rng.integers(len(conditions))].initial_qpos)
-            goal, residual = solve_tcp_ik(kinematics, start, target)
+            aim = target
+            if self.config.scene_aim_spread > 0:
+                distance, angle = self.config.scene_aim_spread * rng.random(), rng.uniform(0.0, 2 * np.pi)
+                aim = target + distance * np.array([np.cos(angle), np.sin(angle), 0.0])
+            goal, residual = solve_tcp_ik(kinematics, start, aim)
             if residual >= 1e-3:
                 continue
             fraction = 1.0 if rng.random() < 0.25 else rng.random()
