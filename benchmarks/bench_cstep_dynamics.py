@@ -38,7 +38,9 @@ if __package__ in (None, ""):  # run as a script: make the repository root impor
 
 from gps.algorithms import build_algorithm  # noqa: E402
 from gps.progress import ProgressDisplay  # noqa: E402
-from gps.runner import Run, checkpoint_path, read_run  # noqa: E402
+from gps.run_folder import RunFolder, checkpoint_path, read_run  # noqa: E402
+from gps.runner import Run  # noqa: E402
+from gps.sampling import LocalSampler  # noqa: E402
 from gps.traj_opt import KLConstrainedLQR  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,8 +74,11 @@ def iteration_inputs(run_dir: Path):
     algorithm = build_algorithm(config.algorithm_name, config.algorithm, task)
     state = algorithm.load_checkpoint(checkpoint_path(run_dir, CHECKPOINT))
     iteration = CHECKPOINT + 1
-    run = Run(run_dir=run_dir, config=config, task=task, algorithm=algorithm, display=ProgressDisplay(quiet=True))
-    samples = run.sample(state, iteration)
+    run = Run(folder=RunFolder(run_dir), config=config, task=task, algorithm=algorithm,
+              display=ProgressDisplay(quiet=True))
+    policies = algorithm.sampling_policies(state)
+    with LocalSampler(task.agent, config.sampling) as sampler:  # the samples any backend gives
+        samples = sampler.sample(policies, list(range(len(policies))), run.noises(iteration, len(policies)))
     lqr = algorithm.config.local.lqr
     recorder = RecordingLQR(**{f.name: getattr(lqr, f.name) for f in dataclasses.fields(KLConstrainedLQR)})
     local = dataclasses.replace(algorithm.config.local, lqr=recorder)

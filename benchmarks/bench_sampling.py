@@ -36,7 +36,7 @@ from gps.algorithms import build_algorithm  # noqa: E402
 from gps.experiment import load_experiment  # noqa: E402
 from gps.noise import make_noise  # noqa: E402
 from gps.runner import iteration_rng  # noqa: E402
-from gps.sampling import SamplingConfig, sample_conditions  # noqa: E402
+from gps.sampling import RaySampler, SamplingConfig  # noqa: E402
 from gps.threads import single_threaded  # noqa: E402
 
 
@@ -107,16 +107,17 @@ def main() -> None:
                 os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"  # a loopback cluster
                 for workers in (1, 2):
                     name = f"ray, {workers} worker{'s' if workers > 1 else ''}"
-                    config = SamplingConfig(backend="ray", workers=workers)
-                    batches = sample_conditions(agent, policies, conditions, noises, config, task_config)  # warm-up
-                    if not all(np.array_equal(a.X, b.X) and np.array_equal(a.U, b.U) for a, b in zip(reference, batches)):
-                        raise SystemExit(f"{name}: the samples differ from the per-rollout loop's")
-                    times[name] = []
-                    for _ in range(args.repeats):
-                        start = time.perf_counter()
-                        sample_conditions(agent, policies, conditions, noises, config, task_config)
-                        times[name].append(time.perf_counter() - start)
-                        loads.append(os.getloadavg()[0])
+                    with RaySampler(task_config, SamplingConfig(backend="ray", workers=workers)) as sampler:
+                        batches = sampler.sample(policies, conditions, noises)  # warm-up
+                        if not all(np.array_equal(a.X, b.X) and np.array_equal(a.U, b.U)
+                                   for a, b in zip(reference, batches)):
+                            raise SystemExit(f"{name}: the samples differ from the per-rollout loop's")
+                        times[name] = []
+                        for _ in range(args.repeats):
+                            start = time.perf_counter()
+                            sampler.sample(policies, conditions, noises)
+                            times[name].append(time.perf_counter() - start)
+                            loads.append(os.getloadavg()[0])
 
     medians = {name: statistics.median(values) for name, values in times.items()}
     raw = statistics.median(replay)

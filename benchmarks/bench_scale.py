@@ -129,8 +129,6 @@ def main() -> None:
         print(f"metrics (all keys but seconds) identical across the runs: {'yes' if same else 'NO'}")
     if args.eval:
         evaluate(runs[0][1])
-    if "gps.ray_sampling" in sys.modules:
-        sys.modules["gps.ray_sampling"].shutdown()
     print(f"cores: {os.cpu_count()}; load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 

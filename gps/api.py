@@ -82,7 +82,7 @@ def load_run(run_dir: str | Path, iteration: int | None = None) -> TrainedRun:
             run keeps the latest two).
     """
     from gps.evaluation import load_run as load_latest
-    from gps.runner import METRICS_FILE, checkpoint_path
+    from gps.run_folder import METRICS_FILE, checkpoint_path
 
     folder = Path(run_dir)
     config, latest = load_latest(folder)

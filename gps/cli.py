@@ -14,6 +14,7 @@ import os
 import signal
 import sys
 from pathlib import Path
+from types import MappingProxyType
 from typing import Iterator, Sequence
 
 from gps import __version__
@@ -130,7 +131,8 @@ def _command_run(args) -> None:
     with deferred_interrupts():  # see there: heavy extension modules
         from gps.experiment import load_experiment, resolve_experiment_dir
         from gps.progress import ProgressDisplay
-        from gps.runner import default_run_dir, start_run
+        from gps.run_folder import default_run_dir
+        from gps.runner import start_run
 
     experiment = resolve_experiment_dir(args.experiment)
     overrides = args.overrides + (["tensorboard=true"] if args.tensorboard else [])
@@ -188,7 +190,8 @@ def _command_export(args) -> None:
         print(f"wrote {path} ({how}, normalisation included)")
 
 
-COMMANDS = {"run": _command_run, "config": _command_config, "resume": _command_resume, "eval": _command_eval, "export": _command_export}
+COMMANDS = MappingProxyType({"run": _command_run, "config": _command_config, "resume": _command_resume,
+                             "eval": _command_eval, "export": _command_export})
 
 
 def _on_signal(number: int, frame) -> None:

@@ -17,7 +17,7 @@ from gps.errors import RunError, UserError, describe_os_error
 from gps.experiment import ExperimentConfig
 from gps.io import atomic_write_json, check_can_create
 from gps.policy_opt.export import DEFAULT_FILES, EXPORT_FORMATS, ExportError, export_policy
-from gps.runner import checkpoint_path, read_run
+from gps.run_folder import checkpoint_path, read_run
 from gps.task import Metric, RendersVideo, ScoresEpisodes, task_figures
 from gps.threads import single_threaded
 

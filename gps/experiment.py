@@ -25,6 +25,7 @@ import importlib
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, Mapping, Sequence
 
 from gps.config import apply_override, check_dataclass, check_value, from_mapping, parse_assignment, split_key
@@ -33,12 +34,13 @@ from gps.errors import UserError, deferred_interrupts
 from gps.sampling import SamplingConfig
 
 EXPERIMENT_FILE = "experiment.toml"
-_EXPERIMENT_KEYS = {"task", "algorithm", "iterations", "seed", "set", "description", "sampling", "tensorboard"}
+_EXPERIMENT_KEYS = frozenset({"task", "algorithm", "iterations", "seed", "set", "description", "sampling",
+                              "tensorboard"})
 # What config.json holds besides the config itself: the overrides applied and the experiment folder.
 _RUN_CONFIG_KEYS = ("task_name", "algorithm_name", "iterations", "seed", "task", "algorithm", "overrides",
                     "experiment", "sampling", "tensorboard")
 # They pick the hyperparameter file and its algorithm entry: an override cannot change them.
-_FIXED_KEYS = {"task_name": "task", "algorithm_name": "algorithm"}
+_FIXED_KEYS = MappingProxyType({"task_name": "task", "algorithm_name": "algorithm"})
 
 
 @dataclass(frozen=True)

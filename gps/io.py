@@ -11,6 +11,7 @@ from __future__ import annotations
 import errno
 import io
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -215,3 +216,12 @@ def read_jsonl(path: Path) -> list[dict]:
 
 def write_lines(path: Path, lines: Iterable[str]) -> None:
     atomic_write_bytes(path, ("\n".join(lines) + "\n").encode())
+
+
+def non_finite_key(record: dict) -> str | None:
+    """The first metric of ``record`` holding NaN or inf (which JSON cannot hold), or None."""
+    for key, value in record.items():
+        values = value if isinstance(value, (list, tuple)) else [value]
+        if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+            return key
+    return None

@@ -17,9 +17,8 @@ import hyperparams.arm_reach_vision as vision  # noqa: E402
 from agents.camera import CameraConfig  # noqa: E402
 from agents.errors import SimulationError  # noqa: E402
 from agents.rendering import RenderingUnavailableError  # noqa: E402
-from gps.background_sampling import BackgroundSampler  # noqa: E402
 from gps.cli import main  # noqa: E402
-from gps.sampling import SamplingConfig, sample_conditions  # noqa: E402
+from gps.sampling import BackgroundSampler, LocalSampler, SamplingConfig  # noqa: E402
 from tests.random_controllers import random_controllers  # noqa: E402
 
 EXPERIMENT = Path(__file__).resolve().parents[1] / "experiments" / "arm_reach_vision"
@@ -44,7 +43,7 @@ def test_background_samples_and_errors_are_the_drivers():
     rng = np.random.default_rng(3)
     controllers = random_controllers(agent, rng, count=3, cov_offset=0.0)
     noises = [agent.make_noise(rng, n) for n in (2, 1, 2)]
-    here = sample_conditions(agent, controllers, [0, 1, 2], noises, SamplingConfig())
+    here = LocalSampler(agent).sample(controllers, [0, 1, 2], noises)
     background = BackgroundSampler(task_config, SamplingConfig())
     try:
         background.submit(controllers, [0, 1, 2], noises)
@@ -59,12 +58,12 @@ def test_background_samples_and_errors_are_the_drivers():
         k[4] = np.nan
         controllers[1] = dataclasses.replace(controllers[1], k=k)
         with pytest.raises(SimulationError) as expected:
-            sample_conditions(agent, controllers, [0, 1, 2], noises, SamplingConfig())
+            LocalSampler(agent).sample(controllers, [0, 1, 2], noises)
         background.submit(controllers, [0, 1, 2], noises)
         with pytest.raises(SimulationError) as got:
             background.result()
         assert str(got.value) == str(expected.value)
-        with pytest.raises(RuntimeError, match="no background sampling request is pending"):
+        with pytest.raises(RuntimeError, match="no sampling request is pending"):
             background.result()
         # Closing with a request pending discards it and stops the worker at once.
         background.submit(controllers[:1], [0], noises[:1])

@@ -25,7 +25,7 @@ from gps.controllers import LinearGaussianController
 from gps.controllers.stacked import StackedControllers
 from gps.errors import UserError
 from gps.experiment import config_from_json, load_experiment
-from gps.sampling import SamplingConfig, sample_conditions
+from gps.sampling import LocalSampler, SamplingConfig
 from tests.random_controllers import random_controllers
 
 
@@ -135,7 +135,7 @@ def test_policies_that_are_not_controllers_roll_out_one_by_one():
 
     agent = PandaReachAgent(PandaReachConfig(T=10))
     noises = [np.zeros((2, 10, 7))] * 2
-    batched = sample_conditions(agent, [Hold(), Hold()], [0, 1], noises, SamplingConfig(threads=2))
+    batched = LocalSampler(agent, SamplingConfig(threads=2)).sample([Hold(), Hold()], [0, 1], noises)
     assert_identical([agent.sample(Hold(), m, noises[m]) for m in (0, 1)], batched)
 
 

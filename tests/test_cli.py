@@ -324,16 +324,16 @@ def test_interrupt_before_iteration_0_completes_is_resumable(tmp_path, capsys, m
 def test_sigterm_while_saving_a_checkpoint_is_a_clean_exit(tmp_path, capsys, monkeypatch, finished_run):
     import signal
 
-    import gps.runner
+    import gps.run_folder
 
-    real = gps.runner.atomic_write_json
+    real = gps.run_folder.atomic_write_json
 
     def terminated(path, obj):  # the checkpoint's arrays are written, its marker is next
         if Path(path).parent.name == "iteration_0001.tmp":
             signal.raise_signal(signal.SIGTERM)
         return real(path, obj)
 
-    monkeypatch.setattr(gps.runner, "atomic_write_json", terminated)
+    monkeypatch.setattr(gps.run_folder, "atomic_write_json", terminated)
     run_dir, code, err = start(tmp_path, capsys)
     monkeypatch.undo()
     assert code == 143 and len(err.splitlines()) == 1, err

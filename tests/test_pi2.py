@@ -128,7 +128,7 @@ def test_bad_pi2_settings_are_refused(kwargs, message):
 def test_pi2_lowers_the_point_mass_cost_with_its_gains_fixed(tmp_path):
     from gps.algorithms.pi2 import PI2
     from gps.experiment import load_experiment
-    from gps.runner import checkpoint_path
+    from gps.run_folder import checkpoint_path
 
     exp = point_mass_experiment(tmp_path, "pi2", 8)
     run_dir = tmp_path / "run"

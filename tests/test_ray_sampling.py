@@ -1,6 +1,6 @@
 """The Ray backend against the local one: the same samples, metrics and errors on 2 loopback workers.
 
-The cluster is a local one on 127.0.0.1 with usage statistics off (``gps.ray_sampling``): nothing
+The cluster is a local one on 127.0.0.1 with usage statistics off (``gps.sampling.RaySampler``): nothing
 reaches the network. Skipped where the ``ray`` extra is not installed.
 """
 
@@ -18,9 +18,9 @@ ray = pytest.importorskip("ray", reason="the Ray backend needs the 'ray' extra: 
 
 import hyperparams.arm_reach  # noqa: E402
 from agents.errors import SimulationError  # noqa: E402
-from gps import ray_sampling  # noqa: E402
 from gps.cli import main  # noqa: E402
-from gps.sampling import SamplingConfig, sample_conditions  # noqa: E402
+from gps.sampling import LocalSampler, RaySampler, SamplingConfig  # noqa: E402
+from gps.sampling.ray_backend import chunks  # noqa: E402
 from tests.random_controllers import random_controllers  # noqa: E402
 
 RAY = SamplingConfig(backend="ray", workers=2)
@@ -32,7 +32,6 @@ def loopback_cluster():
     mp.delenv("RAY_ADDRESS", raising=False)  # never an outside cluster
     mp.setenv("RAY_USAGE_STATS_ENABLED", "0")
     yield
-    ray_sampling.shutdown()
     mp.undo()
 
 
@@ -41,15 +40,17 @@ def test_the_cluster_is_on_the_loopback_interface():
                                       agent=dataclasses.replace(hyperparams.arm_reach.task.agent, T=30))
     agent = task_config.build().agent
     controllers = random_controllers(agent, np.random.default_rng(0), count=1, cov_offset=0.0)
-    sample_conditions(agent, controllers, [0], [np.zeros((2, 30, 7))], RAY, task_config)
-    assert ray.util.get_node_ip_address() == "127.0.0.1"
-    assert all(node["NodeManagerAddress"] == "127.0.0.1" for node in ray.nodes())
+    with RaySampler(task_config, RAY) as sampler:
+        sampler.sample(controllers, [0], [np.zeros((2, 30, 7))])
+        assert ray.util.get_node_ip_address() == "127.0.0.1"
+        assert all(node["NodeManagerAddress"] == "127.0.0.1" for node in ray.nodes())
+    assert not ray.is_initialized()  # the sampler stopped the local cluster it started
 
 
 def test_chunks_split_rollouts_in_order_and_evenly():
-    assert ray_sampling.chunks([5, 5, 5, 5], 2) == [[(0, 0, 5), (1, 0, 5)], [(2, 0, 5), (3, 0, 5)]]
-    assert ray_sampling.chunks([3, 4], 3) == [[(0, 0, 2)], [(0, 2, 3), (1, 0, 1)], [(1, 1, 4)]]
-    assert ray_sampling.chunks([1], 2) == [[], [(0, 0, 1)]]
+    assert chunks([5, 5, 5, 5], 2) == [[(0, 0, 5), (1, 0, 5)], [(2, 0, 5), (3, 0, 5)]]
+    assert chunks([3, 4], 3) == [[(0, 0, 2)], [(0, 2, 3), (1, 0, 1)], [(1, 1, 4)]]
+    assert chunks([1], 2) == [[], [(0, 0, 1)]]
 
 
 def test_ray_samples_are_the_local_ones():
@@ -59,8 +60,9 @@ def test_ray_samples_are_the_local_ones():
     rng = np.random.default_rng(5)
     controllers = random_controllers(agent, rng, count=4, cov_offset=0.0)
     noises = [agent.make_noise(rng, n) for n in (3, 2, 3, 1)]  # 9 rollouts: a condition split between workers
-    local = sample_conditions(agent, controllers, [0, 1, 2, 3], noises, SamplingConfig(batch=False))
-    remote = sample_conditions(agent, controllers, [0, 1, 2, 3], noises, RAY, task_config)
+    local = LocalSampler(agent, SamplingConfig(batch=False)).sample(controllers, [0, 1, 2, 3], noises)
+    sampler = RaySampler(task_config, RAY)
+    remote = sampler.sample(controllers, [0, 1, 2, 3], noises)
     for a, b in zip(local, remote):
         for name in ("X", "U", "noise", "ee_jacobians"):
             np.testing.assert_array_equal(getattr(b, name), getattr(a, name), strict=True, err_msg=name)
@@ -70,9 +72,9 @@ def test_ray_samples_are_the_local_ones():
         k[step] = np.nan
         controllers[m] = dataclasses.replace(controllers[m], k=k)
     with pytest.raises(SimulationError) as expected:
-        sample_conditions(agent, controllers, [0, 1, 2, 3], noises, SamplingConfig())
-    with pytest.raises(SimulationError) as got:
-        sample_conditions(agent, controllers, [0, 1, 2, 3], noises, RAY, task_config)
+        LocalSampler(agent).sample(controllers, [0, 1, 2, 3], noises)
+    with sampler, pytest.raises(SimulationError) as got:
+        sampler.sample(controllers, [0, 1, 2, 3], noises)
     assert str(got.value) == str(expected.value)
     assert str(expected.value).startswith("condition 1, sample 0, step 20")
 

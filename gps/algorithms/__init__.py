@@ -8,19 +8,20 @@ config and state and adds only what is its own; adding one is a module whose cla
 from __future__ import annotations
 
 import importlib
+from types import MappingProxyType
 from typing import Any
 
 from gps.errors import UserError
 
 #: Algorithm name → ``"module:Class"``, imported only when asked for (the policy algorithms need torch).
-ALGORITHMS = {
+ALGORITHMS = MappingProxyType({
     "traj_opt": "gps.algorithms.traj_opt:TrajOpt",
     "mdgps": "gps.algorithms.mdgps:MDGPS",
     "badmm": "gps.algorithms.badmm:BADMM",
     "pi2": "gps.algorithms.pi2:PI2",
     "pilqr": "gps.algorithms.pilqr:PILQR",
     "pilqr_mdgps": "gps.algorithms.pilqr_mdgps:PILQRMDGPS",
-}
+})
 
 
 def algorithm_class(name: str) -> type:

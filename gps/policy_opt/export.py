@@ -23,6 +23,7 @@ import logging
 import re
 import warnings
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, Iterator, Mapping
 
 import numpy as np
@@ -33,7 +34,8 @@ from gps.policy_opt.policy import GlobalPolicy, PolicyInputs
 
 EXPORT_FORMATS = ("torchscript", "onnx", "torch-export")
 #: The file each format is written to in a run folder by default.
-DEFAULT_FILES = {"torchscript": "policy_torchscript.pt", "onnx": "policy.onnx", "torch-export": "policy.pt2"}
+DEFAULT_FILES = MappingProxyType({"torchscript": "policy_torchscript.pt", "onnx": "policy.onnx",
+                                  "torch-export": "policy.pt2"})
 #: The metadata's key: an ONNX metadata property, and (with ``.json``) the torch formats' extra file.
 METADATA_KEY = "gps_policy"
 #: |exported − policy| ≤ TOLERANCE · (1 + |policy|) on the check batch, element-wise (N·m for torques).

@@ -1,18 +1,19 @@
-"""The next iteration's rollouts in a worker process while this iteration finishes (``sampling.overlap``).
+"""Rollouts in a worker process of their own (``sampling.overlap``): the sampler that lets the next
+iteration's rollouts run while this one finishes.
 
 In off-policy MDGPS the samples of iteration i + 1 come from the local controllers of C-step i, which
 the S-step of iteration i does not change; the algorithm hands them over as soon as they are final
-(``ready`` of ``iterate``, see :class:`gps.algorithms.base.Algorithm`) and the runner starts the
-rollouts here, on the other core, while the S-step trains. A process, not a thread: the rollout loop
-is many short Python and C calls, and under the GIL a thread beside the S-step's torch thread ran at
-about half speed (the S-step barely slower, so the two overlapped little).
+(``ready`` of ``iterate``, see :class:`gps.algorithms.base.Algorithm`) and the runner submits them
+here at once, so that they run on the other core while the S-step trains. A process, not a thread:
+the rollout loop is many short Python and C calls, and under the GIL a thread beside the S-step's
+torch thread ran at about half speed (the S-step barely slower, so the two overlapped little).
 
 The worker builds its own agent from the task config (``task_config.build().agent``, as a Ray worker
-does) and rolls out through :func:`gps.sampling.sample_conditions` with one BLAS thread, as the
-runner does; the driver draws the noise from the iteration's own streams. A rollout depends only on
-its policy, condition and noise and the simulator is deterministic, so the samples are bit-identical
-to sampling in the driver. A failure (a ``SimulationError``) is raised in the driver when it asks
-for the samples, where the sequential run would have raised it.
+does) and rolls out as :class:`~gps.sampling.LocalSampler` does, single-threaded (one BLAS and one
+torch thread) as the runner is; the driver draws the noise from the iteration's own streams. A
+rollout depends only on its policy, condition and noise and the simulator is deterministic, so the
+samples are bit-identical to sampling in the driver. A failure (a ``SimulationError``) is raised in
+the driver when it asks for the samples, where the sequential run would have raised it.
 
 The worker starts at the first request and lives until :meth:`BackgroundSampler.close`; it ignores
 SIGINT (the driver's interrupt handling closes it) and exits when the driver's end of the pipe closes.
@@ -24,14 +25,13 @@ import multiprocessing
 import pickle
 import signal
 import time
-from typing import Any, Sequence
-
-import numpy as np
+from typing import Any
 
 from gps.errors import RunError
-from gps.policy import Policy
 from gps.samples import SampleBatch
-from gps.sampling import SamplingConfig, sample_conditions
+from gps.sampling.base import Request, Sampler
+from gps.sampling.config import SamplingConfig
+from gps.sampling.local import LocalSampler
 
 _CLOSE_SECONDS = 10.0  # how long close() waits for the worker to exit before terminating it
 
@@ -40,12 +40,12 @@ def _serve(connection, task_config: Any, config: SamplingConfig) -> None:
     """The worker's loop: build the agent, then answer ``(policies, conditions, noises)`` requests with
     ``("ok", batches, seconds)`` or ``("error", exception)``; stop at ``None`` or a closed pipe."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from threadpoolctl import threadpool_limits
+    from gps.threads import single_threaded
 
     try:
-        agent: Any = task_config.build().agent
+        sampler: Any = LocalSampler(task_config.build().agent, config)
     except Exception as error:  # reported at the first request, raised where sampling would raise it
-        agent = error
+        sampler = error
     while True:
         try:
             request = connection.recv()
@@ -53,17 +53,14 @@ def _serve(connection, task_config: Any, config: SamplingConfig) -> None:
             return
         if request is None:
             return
-        policies, conditions, noises = request
         try:
-            if isinstance(agent, Exception):
-                raise agent
-            rendering_before = getattr(agent, "rendering_seconds", 0.0)
+            if isinstance(sampler, Exception):
+                raise sampler
             clock = time.perf_counter()
-            with threadpool_limits(limits=1, user_api="blas"):
-                batches = sample_conditions(agent, policies, conditions, noises, config, task_config)
-            seconds = {"sampling_background": time.perf_counter() - clock,
-                       "rendering": getattr(agent, "rendering_seconds", 0.0) - rendering_before}
-            reply: tuple = ("ok", batches, seconds)
+            with single_threaded():  # as the runner samples in the driver
+                sampler.submit(*request)
+                batches, seconds = sampler.result()
+            reply: tuple = ("ok", batches, {"sampling_background": time.perf_counter() - clock, **seconds})
         except Exception as error:
             reply = ("error", error)
         try:
@@ -75,32 +72,27 @@ def _serve(connection, task_config: Any, config: SamplingConfig) -> None:
             return
 
 
-class BackgroundSampler:
-    """One :func:`~gps.sampling.sample_conditions` call at a time, in a worker process of its own.
+class BackgroundSampler(Sampler):
+    """Each request rolled out in a worker process, begun at ``submit``.
 
     Args:
         task_config: the config that built the driver's task (picklable; the worker builds it again).
-        config: the run's sampling settings; only the local backend is run in the background.
+        config: the run's sampling settings (``batch`` and ``threads`` apply in the worker); the
+            local backend only.
     """
+
+    runs_elsewhere = True
 
     def __init__(self, task_config: Any, config: SamplingConfig) -> None:
         if config.backend != "local":
             raise ValueError(f"background sampling runs the local backend only, got {config.backend!r}")
+        super().__init__()
         self.task_config = task_config
         self.config = config
         self._process = None
         self._connection = None
-        self._pending = False
 
-    @property
-    def pending(self) -> bool:
-        """Whether a submitted request has not been collected yet."""
-        return self._pending
-
-    def submit(self, policies: Sequence[Policy], conditions: Sequence[int], noises: Sequence[np.ndarray]) -> None:
-        """Start rolling out ``policies[i]`` from ``conditions[i]`` with ``noises[i]`` (N_i, T, dU); returns at once."""
-        if self._pending:
-            raise RuntimeError("a background sampling request is still pending; collect it with result() first")
+    def _start(self, request: Request) -> None:
         if self._process is None:
             context = multiprocessing.get_context("spawn")  # no fork of torch's or OpenGL's threads
             self._connection, child = context.Pipe()
@@ -108,22 +100,11 @@ class BackgroundSampler:
                                             name="gps-background-sampling", daemon=True)
             self._process.start()
             child.close()
-        self._connection.send((list(policies), list(conditions), [np.asarray(n, dtype=np.float64) for n in noises]))
-        self._pending = True
+        self._connection.send(request)
 
-    def result(self) -> tuple[list[SampleBatch], dict[str, float]]:
-        """Wait for the submitted rollouts.
-
-        Returns:
-            the SampleBatches, as ``sample_conditions`` in this process would give them, and the
-            worker's seconds: ``sampling_background`` (its rollouts, wall) and ``rendering`` (their
-            camera images; 0 without a camera).
-        Raises:
-            what the rollouts raised (``SimulationError`` for a blow-up); RunError: the worker died.
-        """
-        if not self._pending:
-            raise RuntimeError("no background sampling request is pending")
-        self._pending = False
+    def _finish(self) -> tuple[list[SampleBatch], dict[str, float]]:
+        """The samples, and the worker's seconds: ``sampling_background`` (its rollouts, wall) and,
+        with a camera, ``rendering`` (their images, part of it)."""
         try:
             reply = self._connection.recv()
         except (EOFError, OSError):
@@ -137,8 +118,9 @@ class BackgroundSampler:
 
     def close(self) -> None:
         """Stop the worker, discarding a pending request's rollouts; safe to call twice."""
-        process, connection, pending = self._process, self._connection, self._pending
-        self._process, self._connection, self._pending = None, None, False
+        process, connection, pending = self._process, self._connection, self.pending
+        self._process, self._connection = None, None
+        super().close()
         if process is None:
             return
         if not pending:
