@@ -11,8 +11,7 @@ from typing import Any
 import numpy as np
 
 from gps.algorithms import ALGORITHMS, algorithm_class, build_algorithm
-from gps.algorithms.global_policy import GlobalPolicyAlgorithm, ObservingPolicy, build_global_policy, observed_indices
-from gps.algorithms.global_policy import POLICY_FILE, load_policy_into
+from gps.algorithms.base import Algorithm
 from gps.errors import RunError, UserError, describe_os_error
 from gps.experiment import ExperimentConfig
 from gps.io import atomic_write_json, check_can_create
@@ -34,12 +33,12 @@ def load_run(run_dir: Path) -> tuple[ExperimentConfig, int]:
 
 def trains_global_policy(config: ExperimentConfig) -> bool:
     """Whether the run's algorithm trains a global policy besides its local controllers."""
-    return issubclass(algorithm_class(config.algorithm_name), GlobalPolicyAlgorithm)
+    return algorithm_class(config.algorithm_name).trains_global_policy
 
 
 def global_policy_algorithms() -> str:
     """The registered algorithms that train a global policy, for messages: ``mdgps, badmm or pilqr_mdgps``."""
-    names = [name for name in ALGORITHMS if issubclass(algorithm_class(name), GlobalPolicyAlgorithm)]
+    names = [name for name in ALGORITHMS if algorithm_class(name).trains_global_policy]
     return ", ".join(names[:-1]) + " or " + names[-1] if len(names) > 1 else names[0]
 
 
@@ -51,12 +50,21 @@ def policy_config(config: ExperimentConfig, action: str = "evaluate"):
     return config.algorithm.policy
 
 
+def run_algorithm(config: ExperimentConfig, task: Any) -> Algorithm:
+    """The run's algorithm, built for ``task`` (the run's, or its held-out conditions)."""
+    try:
+        return build_algorithm(config.algorithm_name, config.algorithm, task)
+    except (ValueError, TypeError) as error:
+        raise UserError(f"cannot build the task: {error}") from None
+
+
 def local_controllers(run_dir: Path, config: ExperimentConfig, iteration: int) -> tuple:
     """The local controllers (one per training condition) saved at ``iteration``."""
     try:
-        algorithm = build_algorithm(config.algorithm_name, config.algorithm, config.task.build())
+        task = config.task.build()
     except (ValueError, TypeError) as error:
         raise UserError(f"cannot build the task: {error}") from None
+    algorithm = run_algorithm(config, task)
     return algorithm.load_checkpoint(checkpoint_path(Path(run_dir), iteration)).local.controllers
 
 
@@ -68,9 +76,7 @@ def rollout_policies(run_dir: Path, config: ExperimentConfig, iteration: int, ta
     (condition c of the built task is training condition c // episodes).
     """
     if trains_global_policy(config):
-        policy = load_trained_policy(run_dir, config, iteration, task)
-        observing = ObservingPolicy(policy, observed_indices(task.agent.layout, config.algorithm.policy.observed_state))
-        return [observing] * task.agent.n_conditions
+        return [trained_policy(run_dir, config, iteration, task)] * task.agent.n_conditions
     if conditions != "train":
         raise UserError(f"run uses algorithm {config.algorithm_name!r}, which trains no global policy, only one "
                         f"controller per training condition: evaluate it with --conditions train, or train "
@@ -79,16 +85,19 @@ def rollout_policies(run_dir: Path, config: ExperimentConfig, iteration: int, ta
     return [controllers[c // episodes] for c in range(task.agent.n_conditions)]
 
 
+def trained_policy(run_dir: Path, config: ExperimentConfig, iteration: int, task: Any):
+    """The global policy saved at ``iteration``, rebuilt for ``task`` (its shapes must match), as the
+    agent rolls it out (``Algorithm.load_policy``; its network is ``.policy``)."""
+    policy_config(config)
+    path = checkpoint_path(Path(run_dir), iteration)
+    if not path.is_dir():
+        raise UserError(f"run {run_dir} has no checkpoint at iteration {iteration} ({path} is missing)")
+    return run_algorithm(config, task).load_policy(path)
+
+
 def load_trained_policy(run_dir: Path, config: ExperimentConfig, iteration: int, task: Any):
-    """The global policy saved at ``iteration``, rebuilt for ``task`` (its shapes must match)."""
-    path = checkpoint_path(Path(run_dir), iteration) / POLICY_FILE
-    if not path.is_file():
-        raise UserError(f"run {run_dir} has no trained policy at iteration {iteration} ({path} is missing)")
-    try:
-        policy = build_global_policy(policy_config(config), task)
-    except ValueError as error:
-        raise UserError(str(error)) from None
-    return load_policy_into(policy, path)
+    """The network of :func:`trained_policy`."""
+    return trained_policy(run_dir, config, iteration, task).policy
 
 
 def _summary(specs: tuple[Metric, ...], metrics: dict[str, np.ndarray], success: np.ndarray, costs: np.ndarray) -> dict:

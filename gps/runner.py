@@ -82,7 +82,7 @@ class Run:
         which also says what the ``sampling*`` seconds then mean). Every other phase, and
         ``total``, is wall time in this process.
         """
-        announces = getattr(self.algorithm, "announces_sampling", False)
+        announces = self.algorithm.announces_sampling
         sampler = make_sampler(self.config.sampling, self.task.agent, self.config.task, submits_early=announces)
         ahead = announces and self.config.sampling.overlap and sampler.runs_elsewhere
         self.rollouts = IterationRollouts(sampler, self.noises, (self.task.agent.T, self.task.agent.dU), ahead)
@@ -145,7 +145,7 @@ class Run:
     def _policy_metrics(self, state: Any, iteration: int, seconds: dict[str, float]) -> dict:
         """The global policy's noiseless figures (:meth:`evaluate_policy`), {} for an algorithm without
         one; adds their ``policy_eval`` seconds to ``seconds``."""
-        policy = getattr(self.algorithm, "global_policy", lambda state: None)(state)
+        policy = self.algorithm.global_policy(state)
         if policy is None:
             return {}
         clock = time.perf_counter()

@@ -49,7 +49,6 @@ cost's predicted versus actual improvement of the sampled controllers (Laplace e
 from __future__ import annotations
 
 import dataclasses
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -61,7 +60,7 @@ from gps.algorithms.checkpoint import require
 from gps.algorithms.global_policy import (GlobalPolicyAlgorithm, GlobalPolicyConfig, controller_targets,
                                           linearize_global_policy, policy_inputs, row_time_steps, stream_seed)
 from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig, LocalControllerState,
-                                              model_and_cstep_metrics)
+                                              cstep_metrics)
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.mixture_prior import NormalisedMixture
@@ -70,6 +69,7 @@ from gps.policy_opt.linearization import PolicyLinearizationConfig
 from gps.policy_opt.policy import GlobalPolicy
 from gps.policy_opt.trainer import PolicyTrainer
 from gps.samples import SampleBatch
+from gps.timing import timed
 from gps.traj_opt.batch import ControllerBatch
 from gps.traj_opt.forward import Marginals
 from gps.traj_opt.kl import trajectory_kl
@@ -319,16 +319,15 @@ class BADMM(GlobalPolicyAlgorithm):
         sstep_streams = config.inner_iterations + 1
         if not policy.normalization_fitted:
             # The first iteration catches the untrained policy up with the initial controllers (λ = 0).
-            clock = time.perf_counter()
-            mean, precision = controller_targets(samples, local.controllers)
-            trainer.train(policy, inputs, mean, precision, time_steps, iteration=sstep_streams * iteration,
-                          prediction=prediction)
-            seconds["sstep"] += time.perf_counter() - clock
+            with timed(seconds, "sstep"):
+                mean, precision = controller_targets(samples, local.controllers)
+                trainer.train(policy, inputs, mean, precision, time_steps, iteration=sstep_streams * iteration,
+                              prediction=prediction)
 
-        clock = time.perf_counter()
-        policy_prior, linearizations = linearize_global_policy(policy, inputs, samples, state.policy_prior,
-                                                               stream_seed(seed, iteration, 2), config.policy_linearization)
-        seconds["policy_fit"] += time.perf_counter() - clock
+        with timed(seconds, "policy_fit"):
+            policy_prior, linearizations = linearize_global_policy(policy, inputs, samples, state.policy_prior,
+                                                                   stream_seed(seed, iteration, 2),
+                                                                   config.policy_linearization)
 
         # Per condition, as TrajOpt: the task cost's predicted versus actual improvement of the
         # controllers sampled this iteration over those sampled the iteration before.
@@ -340,42 +339,40 @@ class BADMM(GlobalPolicyAlgorithm):
         dual, policy_weight, eta = state.dual, state.policy_weight, local.eta
         backward_passes = np.zeros(self.n_conditions, dtype=int)
         for inner in range(config.inner_iterations):
-            clock = time.perf_counter()
-            augmented = [augmented_cost(cost, linearization, weight, multiplier)
-                         for cost, linearization, weight, multiplier in zip(costs, linearizations, policy_weight, dual)]
-            results = [self.cstep(dynamics[m], augmented[m], local.controllers[m], targets[m], eta[m],
-                                  policy_weight[m]) for m in range(self.n_conditions)]
-            controllers = tuple(result.controllers[0] for result in results)
-            kept_reference.update({m: reason for m, result in enumerate(results)
-                                   for reason in result.kept_reference.values()})
-            eta = np.concatenate([result.eta for result in results])
-            kl = np.concatenate([result.kl for result in results])
-            marginals = Marginals(mean=np.concatenate([result.marginals.mean for result in results]),
-                                  cov=np.concatenate([result.marginals.cov for result in results]),
-                                  dX=results[0].marginals.dX)
-            backward_passes += np.concatenate([result.backward_passes for result in results])
-            seconds["cstep"] += time.perf_counter() - clock
+            with timed(seconds, "cstep"):
+                augmented = [augmented_cost(cost, linearization, weight, multiplier)
+                             for cost, linearization, weight, multiplier
+                             in zip(costs, linearizations, policy_weight, dual)]
+                results = [self.cstep(dynamics[m], augmented[m], local.controllers[m], targets[m], eta[m],
+                                      policy_weight[m]) for m in range(self.n_conditions)]
+                controllers = tuple(result.controllers[0] for result in results)
+                kept_reference.update({m: reason for m, result in enumerate(results)
+                                       for reason in result.kept_reference.values()})
+                eta = np.concatenate([result.eta for result in results])
+                kl = np.concatenate([result.kl for result in results])
+                marginals = Marginals(mean=np.concatenate([result.marginals.mean for result in results]),
+                                      cov=np.concatenate([result.marginals.cov for result in results]),
+                                      dX=results[0].marginals.dX)
+                backward_passes += np.concatenate([result.backward_passes for result in results])
 
-            clock = time.perf_counter()
-            mean, precision, weights = dual_targets(samples, controllers, dual, policy_weight,
-                                                    config.max_weight_ratio)
-            inner_trainer = trainer
-            if inner == config.inner_iterations - 1 and config.final_sstep_iterations is not None:
-                inner_trainer = PolicyTrainer(dataclasses.replace(config.policy.sstep,
-                                                                  iterations=config.final_sstep_iterations))
-            sstep = inner_trainer.train(policy, inputs, mean, precision, time_steps, weights,
-                                        iteration=sstep_streams * iteration + 1 + inner, prediction=prediction)
-            seconds["sstep"] += time.perf_counter() - clock
+            with timed(seconds, "sstep"):
+                mean, precision, weights = dual_targets(samples, controllers, dual, policy_weight,
+                                                        config.max_weight_ratio)
+                inner_trainer = trainer
+                if inner == config.inner_iterations - 1 and config.final_sstep_iterations is not None:
+                    inner_trainer = PolicyTrainer(dataclasses.replace(config.policy.sstep,
+                                                                      iterations=config.final_sstep_iterations))
+                sstep = inner_trainer.train(policy, inputs, mean, precision, time_steps, weights,
+                                            iteration=sstep_streams * iteration + 1 + inner, prediction=prediction)
 
-            clock = time.perf_counter()
-            policy_mean = policy.mean_actions(inputs)
-            _, linearizations = linearize_global_policy(policy, inputs, samples, policy_prior, None,
-                                                        config.policy_linearization, policy_mean)
-            controller_batch = ControllerBatch.stack(controllers)
-            linearization_batch = ControllerBatch.stack(linearizations)
-            dual = dual_step(dual, policy_weight, controller_batch.inv_cov,
-                             action_mismatch(samples, controllers, policy_mean), config.dual_step)
-            seconds["policy_fit"] += time.perf_counter() - clock
+            with timed(seconds, "policy_fit"):
+                policy_mean = policy.mean_actions(inputs)
+                _, linearizations = linearize_global_policy(policy, inputs, samples, policy_prior, None,
+                                                            config.policy_linearization, policy_mean)
+                controller_batch = ControllerBatch.stack(controllers)
+                linearization_batch = ControllerBatch.stack(linearizations)
+                dual = dual_step(dual, policy_weight, controller_batch.inv_cov,
+                                 action_mismatch(samples, controllers, policy_mean), config.dual_step)
 
         # How far the trained policy is from the final controllers, per step, under their marginals.
         kl_policy = trajectory_kl(marginals, controller_batch, linearization_batch, per_step=True)
@@ -386,11 +383,9 @@ class BADMM(GlobalPolicyAlgorithm):
             local=LocalControllerState(controllers=controllers, eta=eta, step_mult=step_mult, priors=models.fit.priors,
                                        last=LastCStep(reference=local.controllers, dynamics=dynamics, costs=costs)),
             policy=policy, dual=dual, policy_weight=new_policy_weight, policy_prior=policy_prior)
-        metrics = {"kl": kl.tolist(), "kl_target": targets.tolist(), "eta": eta.tolist(),
-                   "step_mult": np.asarray(step_mult).tolist(), "cstep_backward_passes": backward_passes.tolist(),
+        metrics = {**cstep_metrics(models.fit, kl, targets, eta, step_mult, backward_passes, kept_reference),
                    "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.sum(axis=1).tolist(),
-                   "kl_policy_mean": kl_policy_mean.sum(axis=1).tolist(),
-                   "policy_weight": policy_weight.tolist(), **model_and_cstep_metrics(models.fit, kept_reference, eta, targets)}
+                   "kl_policy_mean": kl_policy_mean.sum(axis=1).tolist(), "policy_weight": policy_weight.tolist()}
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
     def cstep(self, dynamics, cost: QuadraticCost, previous: LinearGaussianController, kl_target: float,

@@ -1,4 +1,9 @@
-"""The iteration interface every algorithm (TrajOpt, MDGPS, BADMM) exposes to the runner."""
+"""The interface every algorithm exposes to the runner, ``gps eval`` and ``gps export``.
+
+Two bases implement it: :class:`~gps.algorithms.local_algorithm.LocalControllerAlgorithm` (TrajOpt,
+PI², PILQR) and :class:`~gps.algorithms.global_policy.GlobalPolicyAlgorithm` (MDGPS, BADMM,
+PILQR-MDGPS), which extends it; the first holds the defaults of the optional members.
+"""
 
 from __future__ import annotations
 
@@ -39,6 +44,10 @@ class Algorithm(Protocol):
     config_class: type
     #: What an iteration does after sampling, for the progress display: e.g. ``"dynamics, C-step"``.
     phases: str
+    #: Whether ``iterate`` takes ``ready`` (see there); False by default.
+    announces_sampling: bool
+    #: Whether the algorithm trains a global policy besides its local controllers; False by default.
+    trains_global_policy: bool
 
     def initial_state(self) -> Any:
         """The state before iteration 0 (initial controllers, empty priors)."""
@@ -57,6 +66,16 @@ class Algorithm(Protocol):
         not at all. The runner then rolls the next iteration out while the iteration finishes
         (``sampling.overlap``), and samples again itself if the new state's policies are not those.
         """
+        ...
+
+    def global_policy(self, state: Any) -> Policy | None:
+        """The trained global policy as the agent rolls it out (the runner evaluates it after each
+        iteration); None before it is trained, and always for an algorithm without one."""
+        ...
+
+    def load_policy(self, folder: Path) -> Policy:
+        """The global policy saved in the checkpoint ``folder``, as the agent rolls it out, its network
+        as ``.policy``; a ``UserError`` for an algorithm without one, or a missing or corrupt file."""
         ...
 
     def save_checkpoint(self, state: Any, folder: Path) -> None:

@@ -9,7 +9,7 @@ from typing import Sequence
 import numpy as np
 
 from gps.algorithms.checkpoint import read_state, write_state
-from gps.algorithms.local_controllers import LocalControllers
+from gps.algorithms.local_algorithm import LocalControllerAlgorithm
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.dynamics.mixture_prior import NormalisedMixture
 from gps.errors import UserError
@@ -186,8 +186,10 @@ def load_policy_into(policy: GlobalPolicy, path: Path) -> GlobalPolicy:
     return policy
 
 
-class GlobalPolicyAlgorithm:
-    """What MDGPS and BADMM share: the local-controller layer, a global policy, their checkpoints.
+class GlobalPolicyAlgorithm(LocalControllerAlgorithm):
+    """The second algorithm base, what MDGPS, BADMM and PILQR-MDGPS share: the local-controller
+    layer (:class:`~gps.algorithms.local_algorithm.LocalControllerAlgorithm`), a global policy,
+    their checkpoints.
 
     Subclasses set ``name`` and ``config_class`` and implement ``initial_state`` and ``iterate``; their
     configs carry ``local``, ``policy`` and ``sample_on_policy``, their states the fields ``local``
@@ -196,12 +198,10 @@ class GlobalPolicyAlgorithm:
 
     name = "global_policy"
     phases = "dynamics, C-step, S-step"
+    trains_global_policy = True
 
     def __init__(self, config, task: Task) -> None:
-        self.config = config
-        self.task = task
-        self.n_conditions = task.agent.n_conditions
-        self.local = LocalControllers(config.local, task)
+        super().__init__(config, task)
         try:
             self.observed = observed_indices(task.agent.layout, config.policy.observed_state)
         except ValueError as error:
@@ -241,6 +241,14 @@ class GlobalPolicyAlgorithm:
     def global_policy(self, state) -> ObservingPolicy | None:
         """The trained global policy as the agent rolls it out; None before the first S-step."""
         return ObservingPolicy(state.policy, self.observed) if state.policy.normalization_fitted else None
+
+    def load_policy(self, folder: Path) -> ObservingPolicy:
+        """The global policy saved in the checkpoint ``folder``, as the agent rolls it out (its network:
+        ``.policy``); a missing, corrupt or misfitting file is a ``UserError``."""
+        path = Path(folder) / POLICY_FILE
+        if not path.is_file():
+            raise UserError(f"checkpoint {folder} has no trained policy ({path.name} is missing)")
+        return ObservingPolicy(load_policy_into(self.new_policy(), path), self.observed)
 
     def sampling_policies(self, state):
         policy = self.global_policy(state)

@@ -321,6 +321,17 @@ def model_and_cstep_metrics(fit: ModelFit, kept_reference: Mapping[int, str], et
     return {**fit.metrics(), **({"warnings": warnings} if warnings else {})}
 
 
+def cstep_metrics(fit: ModelFit, kl: np.ndarray, kl_target: np.ndarray, eta: np.ndarray, step_mult: np.ndarray,
+                  backward_passes: np.ndarray, kept_reference: Mapping[int, str]) -> dict:
+    """An iteration's C-step record, per condition (M,): the KL reached (``kl``, nats) and its bound
+    (``kl_target``), η, the step multiplier, the LQR's backward passes, and the model fit's figures
+    and warnings (:func:`model_and_cstep_metrics`)."""
+    return {"kl": np.asarray(kl).tolist(), "kl_target": np.asarray(kl_target).tolist(),
+            "eta": np.asarray(eta).tolist(), "step_mult": np.asarray(step_mult).tolist(),
+            "cstep_backward_passes": np.asarray(backward_passes).tolist(),
+            **model_and_cstep_metrics(fit, kept_reference, eta, kl_target)}
+
+
 # -- step adaptation ---------------------------------------------------------------------------------------------
 
 

@@ -12,7 +12,6 @@ conditions from their mean improvements.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -24,13 +23,14 @@ from gps.algorithms.global_policy import (POLICY_FILE, GlobalPolicyAlgorithm, Gl
                                           controller_targets, linearize_global_policy, load_policy_into,
                                           policy_inputs, row_time_steps, stream_seed)
 from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig, LocalControllerState, LocalModels,
-                                              cost_estimates, model_and_cstep_metrics)
+                                              cost_estimates, cstep_metrics)
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.dynamics.mixture_prior import NormalisedMixture
 from gps.policy_opt.linearization import PolicyLinearizationConfig
 from gps.policy_opt.policy import GlobalPolicy
 from gps.policy_opt.trainer import PolicyTrainer
 from gps.samples import SampleBatch
+from gps.timing import timed
 from gps.traj_opt.batch import ControllerBatch
 from gps.traj_opt.dual import TrajOptResult
 from gps.traj_opt.kl import trajectory_kl
@@ -107,51 +107,43 @@ class MDGPS(GlobalPolicyAlgorithm):
         local = state.local
         policy, trainer = state.policy, PolicyTrainer(self.config.policy.sstep)
         inputs = policy_inputs(samples, self.observed, policy.uses_images)
-        sstep_seconds = 0.0
         if not policy.normalization_fitted:
             # The first iteration catches the untrained policy up with the initial controllers.
-            clock = time.perf_counter()
-            self.sstep(trainer, policy, inputs, samples, local.controllers, iteration, stream=0, seed=seed)
-            sstep_seconds += time.perf_counter() - clock
+            with timed(seconds, "sstep"):
+                self.sstep(trainer, policy, inputs, samples, local.controllers, iteration, stream=0, seed=seed)
 
-        clock = time.perf_counter()
-        policy_prior, linearizations = self.linearize(policy, inputs, samples, state.policy_prior,
-                                                      stream_seed(seed, iteration, 2))
-        seconds["policy_fit"] = time.perf_counter() - clock
+        with timed(seconds, "policy_fit"):
+            policy_prior, linearizations = self.linearize(policy, inputs, samples, state.policy_prior,
+                                                          stream_seed(seed, iteration, 2))
 
         # The C-step's reference, for the model check under it (``local.dynamics.check_under_reference``).
         models = self.local.fit(local, samples, seed, iteration, seconds, sampled=self.sampled_controllers(state),
                                 references=linearizations)
         dynamics, costs, sample_cost = models.fit.dynamics, models.costs, models.sample_cost
 
-        clock = time.perf_counter()
-        step_mult, result, controllers, cstep_metrics = self.cstep(local, models, linearizations, samples)
-        targets = self.local.kl_targets(step_mult)
-        seconds["cstep"] = time.perf_counter() - clock
+        with timed(seconds, "cstep"):
+            step_mult, result, controllers, own_metrics = self.cstep(local, models, linearizations, samples)
+            targets = self.local.kl_targets(step_mult)
         if ready is not None and not self.config.sample_on_policy:
             ready(list(controllers))  # the next iteration's sampling policies, final before the S-step
 
-        clock = time.perf_counter()
-        sstep = self.sstep(trainer, policy, inputs, samples, controllers, iteration, stream=1, seed=seed)
-        sstep_seconds += time.perf_counter() - clock
-        seconds["sstep"] = sstep_seconds
+        with timed(seconds, "sstep"):
+            sstep = self.sstep(trainer, policy, inputs, samples, controllers, iteration, stream=1, seed=seed)
 
         # How far the trained policy is from the new controllers, under their own marginals.
-        clock = time.perf_counter()
-        _, after = self.linearize(policy, inputs, samples, policy_prior, seed=None, policy_mean=sstep.mean_actions)
-        kl_policy = trajectory_kl(result.marginals, ControllerBatch.stack(controllers), ControllerBatch.stack(after))
-        seconds["policy_fit"] += time.perf_counter() - clock
+        with timed(seconds, "policy_fit"):
+            _, after = self.linearize(policy, inputs, samples, policy_prior, seed=None, policy_mean=sstep.mean_actions)
+            kl_policy = trajectory_kl(result.marginals, ControllerBatch.stack(controllers),
+                                      ControllerBatch.stack(after))
 
         new_state = MDGPSState(
             local=LocalControllerState(controllers=controllers, eta=result.eta, step_mult=step_mult,
                                        priors=models.fit.priors,
                                        last=LastCStep(reference=linearizations, dynamics=dynamics, costs=costs)),
             policy=policy, policy_prior=policy_prior)
-        metrics = {"kl": result.kl.tolist(), "kl_target": targets.tolist(), "eta": result.eta.tolist(),
-                   "step_mult": np.asarray(step_mult).tolist(),
-                   "cstep_backward_passes": np.asarray(result.backward_passes).tolist(),
-                   "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.tolist(), **cstep_metrics,
-                   **model_and_cstep_metrics(models.fit, result.kept_reference, result.eta, targets)}
+        metrics = {**cstep_metrics(models.fit, result.kl, targets, result.eta, step_mult, result.backward_passes,
+                                   result.kept_reference),
+                   "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.tolist(), **own_metrics}
         if sstep.prediction_error is not None:  # RMS of the image policy's state estimate, normalised units
             metrics["policy_prediction_rms"] = sstep.prediction_error
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)

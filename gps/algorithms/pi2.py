@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gps.algorithms.base import IterationReport
-from gps.algorithms.controllers_only import ControllersOnlyAlgorithm, ControllersState
+from gps.algorithms.local_algorithm import ControllersState, LocalControllerAlgorithm
 from gps.algorithms.local_controllers import (LocalControllerConfig, LocalControllerState,
                                               sample_costs)
 from gps.controllers.linear_gaussian import LinearGaussianController
@@ -49,7 +49,7 @@ def pi2_metrics(results: list[PathIntegralResult]) -> dict:
             "pi2_temperature": [float(np.median(r.temperature)) for r in results]}
 
 
-class PI2(ControllersOnlyAlgorithm):
+class PI2(LocalControllerAlgorithm):
     """PI² on each condition's time-varying linear-Gaussian controller, K fixed."""
 
     name = "pi2"

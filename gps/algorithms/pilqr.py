@@ -38,9 +38,9 @@ from typing import Sequence
 import numpy as np
 
 from gps.algorithms.base import IterationReport
-from gps.algorithms.controllers_only import ControllersOnlyAlgorithm, ControllersState
+from gps.algorithms.local_algorithm import ControllersState, LocalControllerAlgorithm
 from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig,
-                                              LocalControllerState, LocalModels, model_and_cstep_metrics)
+                                              LocalControllerState, LocalModels, cstep_metrics)
 from gps.algorithms.pi2 import pi2_metrics
 from gps.algorithms.traj_opt import ReferenceSamples, kept_reference_samples
 from gps.controllers.linear_gaussian import LinearGaussianController
@@ -171,7 +171,7 @@ def step_kl(dynamics: Sequence[LinearGaussianDynamics], new: Sequence[LinearGaus
     return trajectory_kl(marginals, new_batch, ControllerBatch.stack(reference))
 
 
-class PILQR(ControllersOnlyAlgorithm):
+class PILQR(LocalControllerAlgorithm):
     """LQR on the fitted model plus PI² on its residual, under one KL bound per step."""
 
     name = "pilqr"
@@ -218,9 +218,8 @@ class PILQR(ControllersOnlyAlgorithm):
             controllers=tuple(controllers), eta=eta, step_mult=step_mult, priors=models.fit.priors,
             last=LastCStep(reference=local.controllers, dynamics=dynamics, costs=costs)),
             reference_samples=reference_samples)
-        metrics = {"kl": result.kl.tolist(), "kl_target": targets.tolist(), "kl_total": kl_total.tolist(),
-                   "eta": eta.tolist(), "step_mult": np.asarray(step_mult).tolist(),
-                   "step_rejected": rejected.tolist(), "residual_share": shares.tolist(),
-                   "cstep_backward_passes": np.asarray(result.backward_passes).tolist(),
-                   **pi2_metrics(pi2_results), **model_and_cstep_metrics(models.fit, result.kept_reference, eta, targets)}
+        metrics = {**cstep_metrics(models.fit, result.kl, targets, eta, step_mult, result.backward_passes,
+                                   result.kept_reference),
+                   "kl_total": kl_total.tolist(), "step_rejected": rejected.tolist(), "residual_share": shares.tolist(),
+                   **pi2_metrics(pi2_results)}
         return new_state, IterationReport(sample_cost=models.sample_cost, metrics=metrics, seconds=seconds)

@@ -11,19 +11,18 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from gps.algorithms.base import IterationReport
-from gps.algorithms.checkpoint import read_state, require, write_state
-from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig, LocalControllers,
-                                              LocalControllerState, model_and_cstep_metrics)
+from gps.algorithms.local_algorithm import (ControllersState, LocalControllerAlgorithm, ReferenceSamples,
+                                            reference_samples_from_arrays)
+from gps.algorithms.local_controllers import LastCStep, LocalControllerConfig, LocalControllerState
+from gps.algorithms.local_controllers import cstep_metrics
 from gps.controllers.linear_gaussian import LinearGaussianController
-from gps.errors import UserError
 from gps.samples import SampleBatch
 from gps.task import Task
-from gps.traj_opt.step_size import StepSizeConfig, rejected_step_mult, rejected_steps
+from gps.traj_opt.step_size import rejected_step_mult
 
 
 @dataclass(frozen=True)
@@ -42,58 +41,8 @@ class TrajOptConfig:
             raise TypeError(f"local must be a LocalControllerConfig, got {self.local!r}")
 
 
-@dataclass(frozen=True)
-class ReferenceSamples:
-    """How the last C-step's reference controllers did on their own samples, per condition: what step
-    rejection compares the next samples with.
-
-    Args:
-        cost: (M,) mean total cost of the reference controllers' samples.
-        cost_se: (M,) its standard error.
-        restarted: (M,) bool, conditions whose last iteration restarted exploration instead of a C-step
-            (their next step is neither adapted nor judged).
-    """
-
-    cost: np.ndarray
-    cost_se: np.ndarray
-    restarted: np.ndarray
-
-    def rejected(self, sample_cost: np.ndarray, sample_cost_se: np.ndarray, step_size: StepSizeConfig) -> np.ndarray:
-        """(M,) bool: the conditions whose new samples (mean cost and its standard error) are significantly
-        worse than these (:func:`gps.traj_opt.step_size.rejected_steps`); a ``restarted`` one is never."""
-        return rejected_steps(sample_cost, sample_cost_se, self.cost, self.cost_se, step_size) & ~self.restarted
-
-
-def reference_samples_to_arrays(reference: ReferenceSamples) -> dict[str, np.ndarray]:
-    """The ``reference_samples/…`` checkpoint arrays of ``reference``."""
-    return {"reference_samples/cost": np.asarray(reference.cost, dtype=np.float64),
-            "reference_samples/cost_se": np.asarray(reference.cost_se, dtype=np.float64),
-            "reference_samples/restarted": np.asarray(reference.restarted, dtype=bool)}
-
-
-def reference_samples_from_arrays(arrays: dict[str, np.ndarray], M: int) -> ReferenceSamples:
-    """What :func:`reference_samples_to_arrays` wrote, checked to have M conditions; a missing or malformed
-    array is a ``UserError``."""
-    restarted = require(arrays, "reference_samples/restarted", (M,))
-    if restarted.dtype != bool:
-        raise UserError("checkpoint array 'reference_samples/restarted' is not boolean")
-    return ReferenceSamples(cost=require(arrays, "reference_samples/cost", (M,)),
-                            cost_se=require(arrays, "reference_samples/cost_se", (M,)), restarted=restarted)
-
-
-@dataclass(frozen=True)
-class TrajOptState:
-    """The algorithm's whole state between iterations (a value, replaced each iteration).
-
-    Args:
-        local: the local controllers; ``local.last.reference`` is the reference the last C-step
-            started from (the controllers sampled at the last iteration, or the ones kept when its
-            step was rejected).
-        reference_samples: how that reference did on its samples; None before iteration 1.
-    """
-
-    local: LocalControllerState
-    reference_samples: ReferenceSamples | None = None
+#: TrajOpt's state: the local controllers and how their reference did on its samples.
+TrajOptState = ControllersState
 
 
 def keep_rejected(reference: LastCStep, samples: ReferenceSamples, last: LastCStep, last_samples: ReferenceSamples,
@@ -119,7 +68,7 @@ def kept_reference_samples(samples: ReferenceSamples, last_samples: ReferenceSam
                             restarted=samples.restarted)
 
 
-class TrajOpt:
+class TrajOpt(LocalControllerAlgorithm):
     """Trajectory optimisation with KL(p_new ‖ p_previous) ≤ ε, ε adapted from the model's predictions."""
 
     name = "traj_opt"
@@ -127,17 +76,8 @@ class TrajOpt:
     phases = "dynamics, C-step"
 
     def __init__(self, config: TrajOptConfig, task: Task) -> None:
-        self.config = config
-        self.task = task
-        self.n_conditions = task.agent.n_conditions
-        self.local = LocalControllers(config.local, task)
+        super().__init__(config, task)
         self._exploration: list[np.ndarray] | None = None  # the initial controllers' covariances, on demand
-
-    def initial_state(self) -> TrajOptState:
-        return TrajOptState(local=self.local.initial_state())
-
-    def sampling_policies(self, state: TrajOptState):
-        return list(state.local.controllers)
 
     def iterate(self, state: TrajOptState, samples: list[SampleBatch], iteration: int,
                 seed: int) -> tuple[TrajOptState, IterationReport]:
@@ -177,11 +117,9 @@ class TrajOpt:
             local=LocalControllerState(controllers=controllers, eta=result.eta, step_mult=step_mult,
                                        priors=models.fit.priors, last=reference),
             reference_samples=dataclasses.replace(reference_samples, restarted=restart))
-        metrics = {"kl": result.kl.tolist(), "kl_target": targets.tolist(), "eta": result.eta.tolist(),
-                   "step_mult": np.asarray(step_mult).tolist(), "step_rejected": rejected.tolist(),
-                   "exploration_restarted": restart.tolist(),
-                   "cstep_backward_passes": np.asarray(result.backward_passes).tolist(),
-                   **model_and_cstep_metrics(models.fit, result.kept_reference, result.eta, targets)}
+        metrics = {**cstep_metrics(models.fit, result.kl, targets, result.eta, step_mult, result.backward_passes,
+                                   result.kept_reference),
+                   "step_rejected": rejected.tolist(), "exploration_restarted": restart.tolist()}
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
     def restarted(self, controllers, references, restart: np.ndarray) -> tuple[LinearGaussianController, ...]:
@@ -194,20 +132,8 @@ class TrajOpt:
 
     # -- checkpoints -------------------------------------------------------------------------------------
 
-    def save_checkpoint(self, state: TrajOptState, folder: Path) -> None:
-        write_state(folder, self.name, *self.state_to_arrays(state))
-
-    def load_checkpoint(self, folder: Path) -> TrajOptState:
-        return self.state_from_arrays(*read_state(folder, self.name))
-
-    def state_to_arrays(self, state: TrajOptState) -> tuple[dict[str, np.ndarray], dict]:
-        """The local controllers' arrays (``local/…``) and the reference samples' (``reference_samples/…``)."""
-        arrays, local_meta = self.local.to_arrays(state.local)
-        if state.reference_samples is not None:
-            arrays.update(reference_samples_to_arrays(state.reference_samples))
-        return arrays, {"local": local_meta}
-
     def state_from_arrays(self, arrays: dict[str, np.ndarray], meta: dict) -> TrajOptState:
+        """As the base reads them, except that a state after a C-step must have its reference samples."""
         local = self.local.from_arrays(arrays, meta.get("local"))
         reference_samples = None if local.last is None else reference_samples_from_arrays(arrays, self.n_conditions)
         return TrajOptState(local=local, reference_samples=reference_samples)
