@@ -19,8 +19,8 @@ the machine's outward one, looking its route up; for the local cluster that look
 A :class:`RaySampler` holds its workers from its first request to :meth:`RaySampler.close`, which
 kills them and stops the local cluster it started; a watcher process (:mod:`gps.sampling.ray_reaper`)
 stops that cluster's every process when the driver ends, however it ends. ``ray.init`` would
-install a SIGTERM handler of its own; the process keeps its own (the command line's clean exit)
-while Ray starts and after. A configured address is tried before Ray is
+install SIGTERM handlers of its own; the process keeps its own (the command line's clean exit)
+while Ray starts and after (:func:`_own_signal_handlers`). A configured address is tried before Ray is
 (:func:`check_ray_address`), so that a cluster nobody runs there is one line, not Ray's retries.
 """
 
@@ -46,11 +46,14 @@ from gps.sampling.config import SamplingConfig
 from gps.sampling.ray_reaper import MARK_VARIABLE, start_watcher, stop_watcher
 
 _PROJECT_ROOT = str(Path(__file__).resolve().parents[2])
+NO_FAILURE_HANDLER = "RAY_DISABLE_FAILURE_SIGNAL_HANDLER"
 ADDRESS_TIMEOUT_S = 5.0  # how long a configured cluster address may take to accept a connection
 
 
 def require_ray():
-    """The ``ray`` module; a UserError naming the extra to install when it is missing."""
+    """The ``ray`` module; a UserError naming the extra to install when it is missing. Imported here
+    first, Ray installs no C++ failure signal handler (see :func:`_own_signal_handlers`)."""
+    os.environ.setdefault(NO_FAILURE_HANDLER, "1")
     try:
         import ray
     except ModuleNotFoundError:
@@ -94,9 +97,15 @@ def _connect(address: str | None, cpus: int) -> subprocess.Popen | None:
 
 @contextlib.contextmanager
 def _own_signal_handlers() -> Iterator[None]:
-    """Keep this process's SIGINT and SIGTERM handlers while Ray starts: ``ray.init`` installs a SIGTERM
-    handler that exits with status 15 and says nothing (through ``ray._private.utils``, set aside
-    meanwhile), and the handlers are put back after it in any case."""
+    """Keep this process's SIGINT and SIGTERM handling while Ray starts and after.
+
+    ``ray.init`` installs a Python SIGTERM handler that exits with status 15 and says nothing
+    (through ``ray._private.utils``, set aside meanwhile), and its core worker a C++ one (abseil's
+    failure signal handler) that prints a stack and aborts the process after Python's handler
+    ran, which :func:`require_ray` keeps out (``RAY_DISABLE_FAILURE_SIGNAL_HANDLER=1``, read when
+    Ray is imported; the cluster's processes inherit it). The Python handlers are put back after it
+    in any case.
+    """
     handlers = {number: signal.getsignal(number) for number in (signal.SIGINT, signal.SIGTERM)}
     utils = sys.modules.get("ray._private.utils")
     installer = getattr(utils, "set_sigterm_handler", None)
