@@ -21,7 +21,7 @@ import time
 import numpy as np
 import torch
 
-from agents.panda import peg
+from agents.panda import peg, peg_conditions
 from gps.policy_opt.networks import MLP, ConvBackbone
 from gps.policy_opt.spatial_softmax import SpatialSoftmax
 from hyperparams.peg_insert_mdgps import HOLES
@@ -33,7 +33,7 @@ TABLE_PATCH = ((0.35, -0.24), (0.7, 0.12))  # where random training holes are dr
 def render_holes(holes, per_pose: int, size: int, rng: np.random.Generator):
     """Images (n, 3, size, size) uint8, joint angles (n, 7) and hole (x, y) (n, 2) of the peg at rest
     above each hole at each height; the first image of each pose unperturbed, the rest perturbed."""
-    conditions = peg.peg_conditions([h for h in holes for _ in HEIGHTS], [(0, 0, z) for _ in holes for z in HEIGHTS])
+    conditions = peg_conditions.peg_conditions([h for h in holes for _ in HEIGHTS], [(0, 0, z) for _ in holes for z in HEIGHTS])
     agent = peg.PandaPegAgent(peg.PandaPegConfig(conditions=conditions, camera=None))
     images, joints, targets = [], [], []
     for c, condition in enumerate(conditions):
@@ -54,7 +54,7 @@ def train_and_test(random_holes: int, size: int, steps: int, seed: int) -> dict:
         train = render_holes(holes, max(1, 96 // random_holes), size, rng)
     else:
         train = render_holes(HOLES, 12, size, rng)
-    test = render_holes(peg.TEST_HOLES, 3, size, rng)
+    test = render_holes(peg_conditions.TEST_HOLES, 3, size, rng)
     torch.manual_seed(seed)
     backbone = ConvBackbone((3, size, size), (16, 16, 16), 3, 2)
     softmax = SpatialSoftmax(backbone.output_shape(), None, 1.0, True)

@@ -10,7 +10,7 @@ to the hole), and their velocities, never the hole's position itself.
 
 import dataclasses
 
-from agents.panda.peg import TRAINING_HOLES, peg_conditions
+from agents.panda.peg_conditions import TRAINING_HOLES, peg_conditions
 from gps.algorithms.global_policy import GlobalPolicyConfig
 from gps.algorithms.mdgps import MDGPSConfig
 from gps.policy_opt.linearization import PolicyLinearizationConfig

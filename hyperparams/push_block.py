@@ -13,29 +13,18 @@ pusher's weights, ramped quadratically over the horizon and 10 times heavier at 
 
 import dataclasses
 
-from agents.panda.push import PandaPushConfig, PushTaskConfig, default_push_conditions
+from agents.panda.push import PushTaskConfig
 from gps.algorithms.global_policy import GlobalPolicyConfig
 from gps.algorithms.pi2 import PI2Config
 from gps.algorithms.pilqr import PILQRConfig, ResidualStepConfig
 from gps.algorithms.pilqr_mdgps import PILQRMDGPSConfig
-from gps.costs import StateCostConfig
 from gps.policy_opt.linearization import PolicyLinearizationConfig
 from gps.policy_opt.networks import NetworkConfig
 from gps.policy_opt.trainer import SStepConfig
 from gps.traj_opt.path_integral import PathIntegralConfig
 from hyperparams import peg_insert
 
-task = PushTaskConfig(
-    agent=PandaPushConfig(conditions=default_push_conditions(), T=100, control_period=0.05, physics_timestep=0.005,
-                          noise_smoothing=1.5, block_mass=0.4, friction=0.4),
-    samples_per_condition=5,
-    action_weight=1.0,
-    pusher_cost=StateCostConfig(slice_name="pusher_points", target=(0.0,) * 3, l1=0.5, l2=5.0, alpha=1e-5,
-                                ramp="constant"),
-    block_cost=StateCostConfig(slice_name="block_points", target=(0.0,) * 6, weights=(1.0,) * 3 + (0.0,) * 3,
-                               l1=2.0, l2=20.0, alpha=1e-5, ramp="quadratic", final_weight=10.0),
-    joint_velocity_weight=0.5,
-)
+task = PushTaskConfig()  # the task as agents/panda/push.py defines it
 
 _traj_opt = peg_insert.algorithms["traj_opt"]
 _local = _traj_opt.local

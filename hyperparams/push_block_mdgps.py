@@ -21,7 +21,7 @@ same controllers and policy, and push_block's ``traj_opt`` and ``pilqr`` on thes
 import dataclasses
 
 from agents.panda.agent import choose_conditions
-from agents.panda.push import TRAINING_PUSHES, push_conditions
+from agents.panda.push_conditions import TRAINING_PUSHES, push_conditions
 from gps.algorithms.mdgps import MDGPSConfig
 from hyperparams import push_block
 

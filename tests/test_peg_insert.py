@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from agents.panda.kinematics import PandaKinematics
-from agents.panda.peg import (HOLE_DEPTH, HOLE_HALF_WIDTH, INSERTED, PEG_POINTS, PEG_RADIUS, TEST_HOLES, TRAINING_HOLES,
-                              PandaPegConfig, PegTaskConfig)
+from agents.panda.peg import HOLE_DEPTH, HOLE_HALF_WIDTH, PandaPegConfig, PegTaskConfig
+from agents.panda.peg_conditions import INSERTED, PEG_POINTS, PEG_RADIUS, TEST_HOLES, TRAINING_HOLES
 from gps.cli import main
 from gps.samples import SampleBatch
 from tests.run_records import metrics_without_seconds
@@ -204,7 +204,7 @@ def test_an_interrupted_peg_run_resumes_bit_identically(tmp_path):
 
 
 def test_peg_conditions_are_solved_once_per_process():
-    from agents.panda.peg import TRAINING_HOLES, default_peg_conditions, peg_conditions
+    from agents.panda.peg_conditions import TRAINING_HOLES, default_peg_conditions, peg_conditions
 
     first = default_peg_conditions()
     assert default_peg_conditions() is first

@@ -266,7 +266,7 @@ def test_the_policy_push_task_adds_held_out_free_pushes():
     """push_block_mdgps trains on push_block's 4 pushes and 12 more, none within 4 cm of a held-out start,
     each from its own arm start and from that start perturbed."""
     import hyperparams.push_block_mdgps as push_mdgps
-    from agents.panda.push import TEST_PUSHES, TRAINING_PUSHES
+    from agents.panda.push_conditions import TEST_PUSHES, TRAINING_PUSHES
 
     conditions = push_mdgps.task.agent.conditions
     assert len(conditions) == 32 and len(push_mdgps.task.test_conditions) == len(TEST_PUSHES)

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from agents.panda.kinematics import PandaKinematics
-from agents.panda.push import (BLOCK_HALF, BLOCK_Z, PUSHER_POINTS, PUSHER_RADIUS, STANDOFF, TEST_PUSHES,
-                               TRAINING_PUSHES, PandaPushConfig, PushTaskConfig)
+from agents.panda.push import PandaPushConfig, PushTaskConfig
+from agents.panda.push_conditions import (BLOCK_HALF, BLOCK_Z, PUSHER_POINTS, PUSHER_RADIUS, STANDOFF, TEST_PUSHES,
+                                          TRAINING_PUSHES)
 from agents.sensors import NamedJointState, RelativeSitePoints
 from gps.cli import main
 from gps.costs import StateCostConfig
@@ -219,7 +220,7 @@ def test_a_short_push_run_records_its_metrics_and_success(tmp_path):
 
 
 def test_push_conditions_are_solved_once_per_process():
-    from agents.panda.push import default_push_conditions, push_conditions
+    from agents.panda.push_conditions import default_push_conditions, push_conditions
 
     first = default_push_conditions()
     assert default_push_conditions() is first

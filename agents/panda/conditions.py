@@ -152,6 +152,23 @@ def solve_tcp_ik(kinematics, initial_qpos: np.ndarray, target: np.ndarray, itera
     return q, residual
 
 
+def vertical_tool_pose(kinematics, tip: np.ndarray, upper: float = 0.08) -> tuple[np.ndarray, float]:
+    """Joint angles (7,) from the ready pose that put the tool vertical — its first tracked point at
+    ``tip`` (3,), m, its second ``upper`` m straight above — and the residual, m (damped Gauss-Newton
+    on ``kinematics.points_and_jacobian``)."""
+    goal = np.stack([tip, tip + np.array([0.0, 0.0, upper])])
+    q = np.array(READY_QPOS)
+    error = np.full(6, np.inf)
+    for _ in range(200):  # a few dozen steps converge
+        positions, J = kinematics.points_and_jacobian(q)
+        error = (goal - positions).ravel()
+        if np.linalg.norm(error) < 1e-6:
+            break
+        q = np.clip(q + J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(6), error),
+                    kinematics.lower_limits, kinematics.upper_limits)
+    return q, float(np.linalg.norm(error))
+
+
 def planar_reach_conditions(n: int, seed: int, height: float = 0.25, x_range: tuple[float, float] = (0.35, 0.65),
                             y_range: tuple[float, float] = (-0.3, 0.3), min_separation: float = 0.0,
                             exclude: tuple[ReachCondition, ...] = ()) -> tuple[ReachCondition, ...]:
@@ -223,3 +240,38 @@ def spread_reach_conditions(n: int, seed: int, pool: int = 400) -> tuple[ReachCo
         chosen.append(pick)
         nearest = np.minimum(nearest, np.linalg.norm(targets - targets[pick], axis=1))
     return tuple(candidates[i] for i in chosen)
+
+
+def scene_reach_conditions(conditions: tuple[ReachCondition, ...], n: int, seed: int, low: np.ndarray,
+                           high: np.ndarray, aim_spread: float = 0.0) -> tuple[ReachCondition, ...]:
+    """``n`` random scenes of a reach (``ReachTask.random_scenes``): the target uniform in the box
+    ``low``–``high`` (3,), m, the arm from a random one of ``conditions``' initial configurations a
+    fraction s of the way to an inverse-kinematics solution that puts the tool centre point on the
+    aim point (s uniform in [0, 1] for three scenes in four, s = 1 for the fourth), its joints then
+    perturbed by N(0, 0.03²) rad. The aim point is the target, or with ``aim_spread`` > 0 the target
+    moved a distance uniform in [0, aim_spread] m in a uniform direction on its horizontal plane. A
+    draw inverse kinematics cannot reach within the joint limits is drawn again."""
+    from agents.panda.kinematics import PandaKinematics
+
+    kinematics = PandaKinematics()
+    rng = np.random.default_rng(seed)
+    scenes: list[ReachCondition] = []
+    attempts = 0
+    while len(scenes) < n:
+        attempts += 1
+        if attempts > 100 * n:
+            raise ValueError(f"random_scenes: inverse kinematics reaches too few targets in {low}–{high}")
+        target = rng.uniform(low, high)
+        start = np.asarray(conditions[rng.integers(len(conditions))].initial_qpos)
+        aim = target
+        if aim_spread > 0:
+            distance, angle = aim_spread * rng.random(), rng.uniform(0.0, 2 * np.pi)
+            aim = target + distance * np.array([np.cos(angle), np.sin(angle), 0.0])
+        goal, residual = solve_tcp_ik(kinematics, start, aim)
+        if residual >= 1e-3:
+            continue
+        fraction = 1.0 if rng.random() < 0.25 else rng.random()
+        q = start + fraction * (goal - start) + rng.normal(0.0, 0.03, 7)
+        q = np.clip(q, kinematics.lower_limits, kinematics.upper_limits)
+        scenes.append(ReachCondition(tuple(q.tolist()), tuple(target.tolist())))
+    return tuple(scenes)

@@ -18,137 +18,31 @@ of gravity compensation, clipped to the URDF's limits.
 
 from __future__ import annotations
 
-import functools
-import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import mujoco
 import numpy as np
 
 from agents.checks import check_condition
 from agents.panda.agent import PandaAgentConfig, joint_velocity_cost
-from agents.panda.conditions import READY_QPOS
 from agents.panda.model import ARM_JOINTS, TOOL_FRAME, build_panda_spec, urdf_torque_limits
-from agents.panda.task import PandaTask, build_task, check_task_config
+from agents.panda.push_conditions import (BLOCK_HALF, BLOCK_Z, PUSHER_POINTS, PUSHER_RADIUS, PUSHER_START,
+                                          PUSHER_TIP, TABLE_TOP, PushCondition, default_push_conditions,
+                                          default_push_test_conditions)
+from agents.panda.task import PandaTask, PandaTaskConfig, check_task_config
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import NamedJointState, RelativeSitePoints
 from gps.costs import StateCost, StateCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
 
-PUSHER_RADIUS = 0.01  # metres
-PUSHER_START = 0.06  # where the pusher leaves the hand, along the hand's z axis from the flange, metres
-PUSHER_TIP = 0.17  # the centre of the pusher's spherical tip, along the hand's z axis, metres
-#: The points the initial pose's inverse kinematics places: the tip, and a point 8 cm up the axis.
-PUSHER_POINTS = (("pusher_tip", (0.0, 0.0, PUSHER_TIP)), ("pusher_upper", (0.0, 0.0, PUSHER_TIP - 0.08)))
-BLOCK_HALF = 0.025  # half the block's edge, metres
 BLOCK_MASS = 0.4  # kg
 FRICTION = 0.4  # sliding friction of the pusher, the block and the table
-TABLE_TOP = 0.2  # height of the table's surface, metres
-BLOCK_Z = TABLE_TOP + BLOCK_HALF  # the block's centre at rest on the table, metres
-#: The pusher tip's gap to the block's face at the start, metres.
-STANDOFF = 0.03
 GOAL_BODY = "goal"
 BLOCK_BODY = "block"
 #: The block's tracked sites in its own frame: its centre, and the centre of its +x face.
 BLOCK_SITES = (("block_centre", (0.0, 0.0, 0.0)), ("block_face", (BLOCK_HALF, 0.0, 0.0)))
-
-
-@dataclass(frozen=True)
-class PushCondition:
-    """One condition: the arm's joint angles at t = 0 (rad, at rest), the block's start (x, y) and the
-    goal's (x, y) on the table (m); the block starts unrotated."""
-
-    initial_qpos: tuple[float, ...]
-    block: tuple[float, float]
-    goal: tuple[float, float]
-
-    def __post_init__(self) -> None:
-        for name, size in (("initial_qpos", 7), ("block", 2), ("goal", 2)):
-            value = tuple(float(v) for v in getattr(self, name))
-            if len(value) != size or not all(math.isfinite(v) for v in value):
-                raise ValueError(f"PushCondition.{name} must be {size} finite numbers, got {getattr(self, name)!r}")
-            object.__setattr__(self, name, value)
-
-    @property
-    def goal_position(self) -> np.ndarray:
-        """Where the block's centre should end, world, (3,), metres."""
-        return np.array([self.goal[0], self.goal[1], BLOCK_Z])
-
-    @property
-    def qpos(self) -> np.ndarray:
-        """The whole model's qpos at t = 0: the arm's 7 angles, then the block's free joint (x, y, z, quaternion), (14,)."""
-        return np.array([*self.initial_qpos, self.block[0], self.block[1], BLOCK_Z, 1.0, 0.0, 0.0, 0.0])
-
-
-def push_conditions(blocks, goals) -> tuple[PushCondition, ...]:
-    """Conditions whose arm starts at rest with the pusher vertical, its tip at the block centre's height,
-    ``STANDOFF`` behind the block's face on the line from the goal through the block.
-
-    Args:
-        blocks, goals: (x, y) of each block start and its goal on the table, metres.
-    The joint angles come from damped least squares on the pusher's two points from Franka's ready
-    pose (pinocchio), solved once per process for each set of blocks and goals.
-    """
-    return _push_conditions(tuple(tuple(float(v) for v in b) for b in blocks),
-                            tuple(tuple(float(v) for v in g) for g in goals))
-
-
-@functools.cache
-def _push_conditions(blocks: tuple, goals: tuple) -> tuple[PushCondition, ...]:
-    from agents.panda.kinematics import PandaKinematics
-
-    if len(blocks) != len(goals):
-        raise ValueError(f"push_conditions: {len(blocks)} blocks but {len(goals)} goals")
-    kinematics = PandaKinematics(PUSHER_POINTS)
-    conditions = []
-    for block, goal in zip(blocks, goals):
-        direction = np.subtract(goal, block)
-        if np.linalg.norm(direction) < 1e-6:
-            raise ValueError(f"push_conditions: the goal {goal} is where the block {block} starts")
-        direction /= np.linalg.norm(direction)
-        # The cube is unrotated: the distance from its centre to its face along ``direction``.
-        reach = BLOCK_HALF / np.abs(direction).max()
-        tip_xy = np.asarray(block) - direction * (reach + PUSHER_RADIUS + STANDOFF)
-        tip = np.array([tip_xy[0], tip_xy[1], BLOCK_Z])
-        q, residual = _vertical_pose(kinematics, tip)
-        if residual > 1e-4:
-            raise ValueError(f"push_conditions: no joint angles put the pusher behind block {block} (residual "
-                             f"{residual:.3g} m)")
-        conditions.append(PushCondition(tuple(q.tolist()), tuple(block), tuple(goal)))
-    return tuple(conditions)
-
-
-def _vertical_pose(kinematics, tip: np.ndarray) -> tuple[np.ndarray, float]:
-    """Joint angles (7,) that put the pusher vertical with its tip at ``tip`` (3,), and the residual, m."""
-    goal = np.stack([tip, tip + np.array([0.0, 0.0, 0.08])])
-    q = np.array(READY_QPOS)
-    error = np.full(6, np.inf)
-    for _ in range(200):  # Gauss-Newton with damping; a few dozen steps converge
-        positions, J = kinematics.points_and_jacobian(q)
-        error = (goal - positions).ravel()
-        if np.linalg.norm(error) < 1e-6:
-            break
-        q = np.clip(q + J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(6), error),
-                    kinematics.lower_limits, kinematics.upper_limits)
-    return q, float(np.linalg.norm(error))
-
-
-#: (block start, goal) on the table, metres: 11.7–12.1 cm pushes, away from the robot's base and sideways.
-TRAINING_PUSHES = (((0.45, -0.10), (0.57, -0.10)), ((0.45, 0.10), (0.56, 0.15)),
-                   ((0.55, -0.02), (0.61, -0.12)), ((0.52, 0.05), (0.60, 0.14)))
-TEST_PUSHES = (((0.48, 0.0), (0.60, 0.0)), ((0.42, -0.02), (0.52, -0.09)), ((0.50, -0.14), (0.60, -0.20)),
-               ((0.47, 0.16), (0.58, 0.20)), ((0.55, 0.08), (0.64, 0.02)), ((0.40, 0.05), (0.50, 0.11)))
-
-
-def default_push_conditions() -> tuple[PushCondition, ...]:
-    """The 4 training conditions (``TRAINING_PUSHES``)."""
-    return push_conditions(*zip(*TRAINING_PUSHES))
-
-
-def default_push_test_conditions() -> tuple[PushCondition, ...]:
-    """6 held-out pushes (``TEST_PUSHES``)."""
-    return push_conditions(*zip(*TEST_PUSHES))
 
 
 @dataclass(frozen=True)
@@ -261,47 +155,6 @@ def _block_cost() -> StateCostConfig:
                            l1=2.0, l2=20.0, alpha=1e-5, ramp="quadratic", final_weight=10.0)
 
 
-@dataclass(frozen=True)
-class PushTaskConfig:
-    """Push the block to the goal.
-
-    Args:
-        agent: the simulated arm, block and conditions.
-        samples_per_condition: rollouts per condition per iteration.
-        action_weight: joint i's torque weight is ``action_weight / torque_limit_i²`` (1/(N·m)²).
-        pusher_cost: a cost on the ``pusher_points`` slice (the tip minus the block's centre, m): it
-            keeps the tip at the block (it cannot reach the centre: the cost's floor is at contact).
-        block_cost: a cost on the ``block_points`` slice (the block's points minus the goal, m; the
-            default weighs the centre only), heavier and ramped up to the end.
-        joint_velocity_weight: w of 0.5 w Σ_i q̇_i² per step ((rad/s)⁻²); 0 turns it off. The pusher's
-            point fixes 3 of the arm's 7 degrees of freedom; this damps the others.
-        test_conditions: held-out pushes for ``gps eval``.
-        success_distance: a sample succeeds when the block's centre ends closer than this to the goal, m.
-    """
-
-    agent: PandaPushConfig = field(default_factory=PandaPushConfig)
-    samples_per_condition: int = 5
-    action_weight: float = 1.0
-    pusher_cost: StateCostConfig = field(default_factory=_pusher_cost)
-    block_cost: StateCostConfig = field(default_factory=_block_cost)
-    joint_velocity_weight: float = 0.5
-    test_conditions: tuple[PushCondition, ...] = field(default_factory=default_push_test_conditions)
-    success_distance: float = 0.03
-
-    def __post_init__(self) -> None:
-        check_task_config(self, ("action_weight", "joint_velocity_weight"))
-        for name, slice_name, size in (("pusher_cost", "pusher_points", 3), ("block_cost", "block_points", 6)):
-            cost = getattr(self, name)
-            if not isinstance(cost, StateCostConfig) or cost.slice_name != slice_name or len(cost.target) != size:
-                raise ValueError(f"{name} must be a StateCostConfig on the {slice_name!r} slice with {size} targets, "
-                                 f"got {cost!r}")
-
-    def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
-              initial_joint_noise: float = 0.0) -> "PushTask":
-        """The task on its training, held-out (``"test"``) or ``"all"`` conditions (see ``build_task``)."""
-        return build_task(self, PushTask, conditions, episodes, seed, initial_joint_noise)
-
-
 class PushTask(PandaTask):
     """The task protocol (``gps.task.Task``) for block pushing; it plots the block's paths and renders videos."""
 
@@ -337,3 +190,41 @@ class PushTask(PandaTask):
     def plotted_goal(self, condition: int) -> np.ndarray:
         """The goal, (3,), metres."""
         return self.agent.config.conditions[condition].goal_position
+
+
+@dataclass(frozen=True)
+class PushTaskConfig(PandaTaskConfig):
+    """Push the block to the goal.
+
+    Args:
+        agent: the simulated arm, block and conditions.
+        samples_per_condition: rollouts per condition per iteration.
+        action_weight: joint i's torque weight is ``action_weight / torque_limit_i²`` (1/(N·m)²).
+        pusher_cost: a cost on the ``pusher_points`` slice (the tip minus the block's centre, m): it
+            keeps the tip at the block (it cannot reach the centre: the cost's floor is at contact).
+        block_cost: a cost on the ``block_points`` slice (the block's points minus the goal, m; the
+            default weighs the centre only), heavier and ramped up to the end.
+        joint_velocity_weight: w of 0.5 w Σ_i q̇_i² per step ((rad/s)⁻²); 0 turns it off. The pusher's
+            point fixes 3 of the arm's 7 degrees of freedom; this damps the others.
+        test_conditions: held-out pushes for ``gps eval``.
+        success_distance: a sample succeeds when the block's centre ends closer than this to the goal, m.
+    """
+
+    task_class: ClassVar[type] = PushTask
+
+    agent: PandaPushConfig = field(default_factory=PandaPushConfig)
+    samples_per_condition: int = 5
+    action_weight: float = 1.0
+    pusher_cost: StateCostConfig = field(default_factory=_pusher_cost)
+    block_cost: StateCostConfig = field(default_factory=_block_cost)
+    joint_velocity_weight: float = 0.5
+    test_conditions: tuple[PushCondition, ...] = field(default_factory=default_push_test_conditions)
+    success_distance: float = 0.03
+
+    def __post_init__(self) -> None:
+        check_task_config(self, ("action_weight", "joint_velocity_weight"))
+        for name, slice_name, size in (("pusher_cost", "pusher_points", 3), ("block_cost", "block_points", 6)):
+            cost = getattr(self, name)
+            if not isinstance(cost, StateCostConfig) or cost.slice_name != slice_name or len(cost.target) != size:
+                raise ValueError(f"{name} must be a StateCostConfig on the {slice_name!r} slice with {size} targets, "
+                                 f"got {cost!r}")

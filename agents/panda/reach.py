@@ -15,6 +15,7 @@ joint state instead of the privileged x: the target is only in the image.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import mujoco
 import numpy as np
@@ -22,11 +23,11 @@ import numpy as np
 from agents.checks import check_condition
 from agents.panda.agent import PandaAgentConfig, joint_centring_cost, joint_limit_cost
 from agents.panda.conditions import (ReachCondition, default_reach_conditions, default_test_conditions,
-                                     solve_tcp_ik)
+                                     scene_reach_conditions)
 from agents.panda.model import EE_SITES, build_panda_spec, urdf_torque_limits
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import JointState, SitePoints, WorldSitePoints
-from agents.panda.task import PandaTask, build_task, check_task_config
+from agents.panda.task import PandaTask, PandaTaskConfig, check_task_config
 from gps.costs import EndEffectorCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
@@ -108,77 +109,6 @@ def final_distance(samples: SampleBatch) -> np.ndarray:
     return np.linalg.norm(samples.state("ee_points")[:, -1, 0:3], axis=-1)
 
 
-@dataclass(frozen=True)
-class ReachTaskConfig:
-    """Reach a target with the end effector and stay there.
-
-    Args:
-        agent: the simulated arm and its conditions.
-        samples_per_condition: rollouts per condition per iteration.
-        action_weight: scale of the torque cost; joint i's weight is
-            ``action_weight / torque_limit_i²`` (1/(N·m)²), so every joint pays the
-            same for the same fraction of its limit.
-        ee_running: the end-effector cost applied along the trajectory.
-        ee_final: the end-effector cost at the last step.
-        joint_limit_margin: the joint-limit cost starts this far inside the URDF's position limits, rad.
-        joint_limit_weight: w of the joint-limit cost 0.5 w (rad beyond the margin)² per joint and step
-            (:class:`gps.costs.StateBoundsCost`); 0 (the default) turns it off. MuJoCo enforces the
-            limits as constraints the fitted linear models cannot represent, so a condition can stall
-            with a joint against its limit; but the hinge's expansion jumps between iterations as
-            samples enter and leave the margin, which the step adaptation reads as model error:
-            over arm_reach seeds 0–29 it solved no more seeds and slowed MDGPS and BADMM
-            (benchmarks/bench_seeds.py with ``--set task.joint_limit_weight=20``).
-        joint_centring_weight: w of 0.5 w Σ_i ((q_i − mid_i) / half-range_i)² per step, the classic
-            joint-limit avoidance objective of redundancy resolution: unlike the limit cost it has a
-            gradient everywhere, so the C-step sees it before a step carries a joint to its limit.
-        test_conditions: held-out conditions (targets not seen in training) for ``gps eval``.
-        success_distance: a sample succeeds when its tool centre point ends closer than this to
-            the target, metres.
-        scene_targets: the box ((x_min, y_min, z_min), (x_max, y_max, z_max)), metres (world), in
-            which :meth:`ReachTask.random_scenes` places the target (a flat box, min = max in z, for
-            targets on a table); None: the bounding box of the training targets.
-        scene_aim_spread: how far from the target the arm of a random scene may be headed, metres:
-            it reaches toward the target moved horizontally by a distance uniform in
-            [0, scene_aim_spread] in a uniform direction. With 0 (the default) every scene's arm
-            heads for its target, so the arm's pose alone tells where the target is, and a network
-            regressed on such scenes can read the target from the arm instead of from the image:
-            once a policy's arm settles short of a held-out target, the estimate then says it has
-            arrived.
-    """
-
-    agent: PandaReachConfig = field(default_factory=PandaReachConfig)
-    samples_per_condition: int = 5
-    action_weight: float = 1.0
-    ee_running: EndEffectorCostConfig = field(default_factory=lambda: EndEffectorCostConfig(
-        l1=0.1, l2=10.0, alpha=1e-5, ramp="linear"))
-    ee_final: EndEffectorCostConfig = field(default_factory=lambda: EndEffectorCostConfig(
-        l1=1.0, l2=10.0, alpha=1e-5, ramp="final_only", final_weight=10.0, velocity_weight=1.0))
-    joint_limit_margin: float = 0.2
-    joint_limit_weight: float = 0.0
-    joint_centring_weight: float = 0.0
-    test_conditions: tuple[ReachCondition, ...] = field(default_factory=default_test_conditions)
-    success_distance: float = 0.05
-    scene_targets: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
-    scene_aim_spread: float = 0.0
-
-    def __post_init__(self) -> None:
-        check_task_config(self, ("joint_limit_margin", "joint_limit_weight", "joint_centring_weight",
-                                 "scene_aim_spread"))
-        if not self.action_weight >= 0:
-            raise ValueError(f"action_weight must be non-negative, got {self.action_weight}")
-        if self.scene_targets is not None:
-            box = np.asarray(self.scene_targets, dtype=float) if np.shape(self.scene_targets) == (2, 3) else None
-            if box is None or not (np.all(np.isfinite(box)) and np.all(box[0] <= box[1])):
-                raise ValueError(f"scene_targets must be ((x_min, y_min, z_min), (x_max, y_max, z_max)) with "
-                                 f"min <= max, metres; got {self.scene_targets!r}")
-
-    def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
-              initial_joint_noise: float = 0.0) -> "ReachTask":
-        """The task on its training conditions, its held-out ``"test"`` conditions, or ``"all"``
-        (see :func:`agents.panda.task.build_task`)."""
-        return build_task(self, ReachTask, conditions, episodes, seed, initial_joint_noise)
-
-
 class ReachTask(PandaTask):
     """The task protocol (``gps.task.Task``) for the Panda reach; it renders videos and plots paths."""
 
@@ -222,36 +152,14 @@ class ReachTask(PandaTask):
         """
         if self.config.agent.camera is None:
             raise ValueError("random_scenes renders camera images; the task has no camera (set task.agent.camera)")
-        from agents.panda.kinematics import PandaKinematics
-
-        kinematics = PandaKinematics()
-        rng = np.random.default_rng(seed)
         conditions = self.config.agent.conditions
         if self.config.scene_targets is None:
             targets = np.array([c.target for c in conditions])
             low, high = targets.min(axis=0), targets.max(axis=0)
         else:
             low, high = np.asarray(self.config.scene_targets, dtype=float)
-        scenes: list[ReachCondition] = []
-        attempts = 0
-        while len(scenes) < n:
-            attempts += 1
-            if attempts > 100 * n:
-                raise ValueError(f"random_scenes: inverse kinematics reaches too few targets in {low}–{high}")
-            target = rng.uniform(low, high)
-            start = np.asarray(conditions[rng.integers(len(conditions))].initial_qpos)
-            aim = target
-            if self.config.scene_aim_spread > 0:
-                distance, angle = self.config.scene_aim_spread * rng.random(), rng.uniform(0.0, 2 * np.pi)
-                aim = target + distance * np.array([np.cos(angle), np.sin(angle), 0.0])
-            goal, residual = solve_tcp_ik(kinematics, start, aim)
-            if residual >= 1e-3:
-                continue
-            fraction = 1.0 if rng.random() < 0.25 else rng.random()
-            q = start + fraction * (goal - start) + rng.normal(0.0, 0.03, 7)
-            q = np.clip(q, kinematics.lower_limits, kinematics.upper_limits)
-            scenes.append(ReachCondition(tuple(q.tolist()), tuple(target.tolist())))
-        return self.scene_observations(tuple(scenes))
+        return self.scene_observations(scene_reach_conditions(conditions, n, seed, low, high,
+                                                              self.config.scene_aim_spread))
 
     def target(self, condition: int) -> np.ndarray:
         """The condition's target position in the world, (3,), metres."""
@@ -264,3 +172,70 @@ class ReachTask(PandaTask):
     def plotted_goal(self, condition: int) -> np.ndarray:
         """The condition's target, (3,), metres."""
         return self.target(condition)
+
+
+@dataclass(frozen=True)
+class ReachTaskConfig(PandaTaskConfig):
+    """Reach a target with the end effector and stay there.
+
+    Args:
+        agent: the simulated arm and its conditions.
+        samples_per_condition: rollouts per condition per iteration.
+        action_weight: scale of the torque cost; joint i's weight is
+            ``action_weight / torque_limit_i²`` (1/(N·m)²), so every joint pays the
+            same for the same fraction of its limit.
+        ee_running: the end-effector cost applied along the trajectory.
+        ee_final: the end-effector cost at the last step.
+        joint_limit_margin: the joint-limit cost starts this far inside the URDF's position limits, rad.
+        joint_limit_weight: w of the joint-limit cost 0.5 w (rad beyond the margin)² per joint and step
+            (:class:`gps.costs.StateBoundsCost`); 0 (the default) turns it off. MuJoCo enforces the
+            limits as constraints the fitted linear models cannot represent, so a condition can stall
+            with a joint against its limit; but the hinge's expansion jumps between iterations as
+            samples enter and leave the margin, which the step adaptation reads as model error:
+            over arm_reach seeds 0–29 it solved no more seeds and slowed MDGPS and BADMM
+            (benchmarks/bench_seeds.py with ``--set task.joint_limit_weight=20``).
+        joint_centring_weight: w of 0.5 w Σ_i ((q_i − mid_i) / half-range_i)² per step, the classic
+            joint-limit avoidance objective of redundancy resolution: unlike the limit cost it has a
+            gradient everywhere, so the C-step sees it before a step carries a joint to its limit.
+        test_conditions: held-out conditions (targets not seen in training) for ``gps eval``.
+        success_distance: a sample succeeds when its tool centre point ends closer than this to
+            the target, metres.
+        scene_targets: the box ((x_min, y_min, z_min), (x_max, y_max, z_max)), metres (world), in
+            which :meth:`ReachTask.random_scenes` places the target (a flat box, min = max in z, for
+            targets on a table); None: the bounding box of the training targets.
+        scene_aim_spread: how far from the target the arm of a random scene may be headed, metres:
+            it reaches toward the target moved horizontally by a distance uniform in
+            [0, scene_aim_spread] in a uniform direction. With 0 (the default) every scene's arm
+            heads for its target, so the arm's pose alone tells where the target is, and a network
+            regressed on such scenes can read the target from the arm instead of from the image:
+            once a policy's arm settles short of a held-out target, the estimate then says it has
+            arrived.
+    """
+
+    task_class: ClassVar[type] = ReachTask
+
+    agent: PandaReachConfig = field(default_factory=PandaReachConfig)
+    samples_per_condition: int = 5
+    action_weight: float = 1.0
+    ee_running: EndEffectorCostConfig = field(default_factory=lambda: EndEffectorCostConfig(
+        l1=0.1, l2=10.0, alpha=1e-5, ramp="linear"))
+    ee_final: EndEffectorCostConfig = field(default_factory=lambda: EndEffectorCostConfig(
+        l1=1.0, l2=10.0, alpha=1e-5, ramp="final_only", final_weight=10.0, velocity_weight=1.0))
+    joint_limit_margin: float = 0.2
+    joint_limit_weight: float = 0.0
+    joint_centring_weight: float = 0.0
+    test_conditions: tuple[ReachCondition, ...] = field(default_factory=default_test_conditions)
+    success_distance: float = 0.05
+    scene_targets: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    scene_aim_spread: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_task_config(self, ("joint_limit_margin", "joint_limit_weight", "joint_centring_weight",
+                                 "scene_aim_spread"))
+        if not self.action_weight >= 0:
+            raise ValueError(f"action_weight must be non-negative, got {self.action_weight}")
+        if self.scene_targets is not None:
+            box = np.asarray(self.scene_targets, dtype=float) if np.shape(self.scene_targets) == (2, 3) else None
+            if box is None or not (np.all(np.isfinite(box)) and np.all(box[0] <= box[1])):
+                raise ValueError(f"scene_targets must be ((x_min, y_min, z_min), (x_max, y_max, z_max)) with "
+                                 f"min <= max, metres; got {self.scene_targets!r}")

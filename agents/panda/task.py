@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -43,6 +44,18 @@ def build_task(config, task_class: type, conditions: str, episodes: int, seed: i
     if chosen == config.agent.conditions:
         return task_class(config)
     return task_class(dataclasses.replace(config, agent=dataclasses.replace(config.agent, conditions=chosen)))
+
+
+class PandaTaskConfig:
+    """The ``build`` every Panda task config shares: a subclass (a frozen dataclass with the fields
+    the module docstring lists) names the task it builds in ``task_class``."""
+
+    task_class: ClassVar[type]
+
+    def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
+              initial_joint_noise: float = 0.0):
+        """The task on its training, held-out (``"test"``) or ``"all"`` conditions (see :func:`build_task`)."""
+        return build_task(self, self.task_class, conditions, episodes, seed, initial_joint_noise)
 
 
 class PandaTask:
