@@ -60,15 +60,33 @@ CASES: tuple[ReferenceCase, ...] = (
 
 
 def platform_key() -> dict[str, str]:
-    """What decides the bits of a run's floating point: the CPU's vector instruction set as torch
-    dispatches on it, and the versions of the numerical libraries."""
+    """What decides the bits of a run's floating point: the CPU (its model, the vector instruction
+    set torch dispatches on, the kernels numpy's BLAS chose for it) and the versions of the
+    numerical libraries."""
     import mujoco
     import numpy
     import scipy
+    import threadpoolctl
     import torch
 
-    return {"torch_cpu_capability": torch.backends.cpu.get_cpu_capability(), "torch": torch.__version__,
-            "numpy": numpy.__version__, "scipy": scipy.__version__, "mujoco": mujoco.__version__}
+    blas = sorted(f"{info['internal_api']} {info.get('architecture')}" for info in threadpoolctl.threadpool_info()
+                  if info.get("user_api") == "blas")
+    return {"cpu": _cpu_model(), "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "blas": ", ".join(blas), "torch": torch.__version__, "numpy": numpy.__version__,
+            "scipy": scipy.__version__, "mujoco": mujoco.__version__}
+
+
+def _cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), or the machine type where there is none."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.partition(":")[2].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.machine()
 
 
 def run_case(case: ReferenceCase, folder: Path) -> list[dict]:
