@@ -39,7 +39,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from gps.errors import RunError, UserError
+from gps.errors import RunError, UserError, deferred_interrupts
 from gps.samples import SampleBatch
 from gps.sampling.base import Request, Sampler
 from gps.sampling.config import SamplingConfig
@@ -90,8 +90,15 @@ def _connect(address: str | None, cpus: int) -> subprocess.Popen | None:
         if address is None:
             return _start_local_cluster(cpus)
         check_ray_address(address)
-        ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING,
-                 runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
+        try:
+            with deferred_interrupts():  # see _start_local_cluster
+                ray.init(address=address, include_dashboard=False, log_to_driver=False,
+                         logging_level=logging.WARNING,
+                         runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
+        except BaseException:
+            if ray.is_initialized():
+                ray.shutdown()
+            raise
         return None
 
 
@@ -133,17 +140,55 @@ def _start_local_cluster(cpus: int) -> subprocess.Popen:
     watcher = start_watcher(marker)
     os.environ[MARK_VARIABLE] = marker  # inherited by the processes ray.init starts, and theirs
     try:
-        ray.init(address="local", num_cpus=max(cpus, os.cpu_count() or 1), include_dashboard=False,
-                 log_to_driver=False, logging_level=logging.WARNING, _node_ip_address="127.0.0.1",
-                 runtime_env={"env_vars": {"PYTHONPATH": python_path, "RAY_USAGE_STATS_ENABLED": "0",
-                                           "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
-                                           "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
+        # An interrupt inside ray.init leaves Ray half started, and the process crashes as it exits
+        # (SIGSEGV): it is held until Ray is up, then raised, and Ray is shut down cleanly.
+        with deferred_interrupts():
+            ray.init(address="local", num_cpus=max(cpus, os.cpu_count() or 1), include_dashboard=False,
+                     log_to_driver=False, logging_level=logging.WARNING, _node_ip_address="127.0.0.1",
+                     runtime_env={"env_vars": {"PYTHONPATH": python_path, "RAY_USAGE_STATS_ENABLED": "0",
+                                               "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
+                                               "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
     except BaseException:
+        if ray.is_initialized():
+            ray.shutdown()
         stop_watcher(watcher)
         raise
     finally:
         os.environ.pop(MARK_VARIABLE, None)
     return watcher
+
+
+@contextlib.contextmanager
+def _handler_errors_kept() -> Iterator[None]:
+    """Inside Ray's calls, what a signal handler raises (the command line's ``Terminated`` for SIGTERM)
+    comes out as a plain ``KeyboardInterrupt``, which would report SIGINT; re-raise the handler's own."""
+    raised: list[BaseException] = []
+    previous = {number: signal.getsignal(number) for number in (signal.SIGINT, signal.SIGTERM)}
+
+    def recording(number, frame) -> None:
+        try:
+            previous[number](number, frame)
+        except BaseException as error:
+            raised.append(error)
+            raise
+
+    try:
+        for number, handler in previous.items():
+            if callable(handler):  # a Python handler, which may raise; the others raise nothing
+                signal.signal(number, recording)
+    except ValueError:  # not the main thread: signals are not this thread's to handle
+        yield
+        return
+    try:
+        yield
+    except KeyboardInterrupt as error:
+        if raised and raised[0] is not error:
+            raise raised[0] from None
+        raise
+    finally:
+        for number, handler in previous.items():
+            if callable(handler):
+                signal.signal(number, handler)
 
 
 class _Worker:
@@ -228,6 +273,10 @@ class RaySampler(Sampler):
                              f"{[noise.shape for noise in noises]}")
         self._work = chunks([noise.shape[0] for noise in noises], self.config.workers)
         self._entries = len(noises)
+        with _handler_errors_kept():
+            self._submit(policies, conditions, noises)
+
+    def _submit(self, policies, conditions, noises) -> None:
         self._futures = [None if not parts else actor.sample.remote(
             [policies[e] for e, _, _ in parts], [conditions[e] for e, _, _ in parts],
             [noises[e][a:b] for e, a, b in parts]) for actor, parts in zip(self._pool(), self._work)]
@@ -241,7 +290,8 @@ class RaySampler(Sampler):
             if future is None:
                 continue
             try:
-                results = ray.get(future)
+                with _handler_errors_kept():
+                    results = ray.get(future)
             except ray.exceptions.RayTaskError as error:
                 cause = getattr(error, "cause", None)
                 raise (cause if isinstance(cause, Exception) else error) from None
