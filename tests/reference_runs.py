@@ -66,11 +66,12 @@ def platform_key() -> dict[str, str]:
     import mujoco
     import numpy
     import scipy
+    import scipy.linalg  # noqa: F401 - loads scipy's BLAS, so that the list below does not depend on what ran before
     import threadpoolctl
     import torch
 
-    blas = sorted(f"{info['internal_api']} {info.get('architecture')}" for info in threadpoolctl.threadpool_info()
-                  if info.get("user_api") == "blas")
+    blas = sorted({f"{info['internal_api']} {info.get('architecture')}" for info in threadpoolctl.threadpool_info()
+                   if info.get("user_api") == "blas"})
     return {"cpu": _cpu_model(), "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
             "blas": ", ".join(blas), "torch": torch.__version__, "numpy": numpy.__version__,
             "scipy": scipy.__version__, "mujoco": mujoco.__version__}
