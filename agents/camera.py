@@ -18,6 +18,8 @@ import mujoco
 import numpy as np
 
 from agents.rendering import gl_context_class, rendering_error
+from gps.checks import not_empty, require
+from gps.config import Config
 
 
 #: The camera a config names unless told otherwise: the Panda scene's fixed ``workspace`` camera.
@@ -25,7 +27,7 @@ DEFAULT_CAMERA = "workspace"
 
 
 @dataclass(frozen=True)
-class CameraConfig:
+class CameraConfig(Config):
     """Images a policy sees.
 
     Args:
@@ -39,12 +41,11 @@ class CameraConfig:
     camera: str = DEFAULT_CAMERA
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for name in ("height", "width"):
             value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= 4096:
-                raise ValueError(f"CameraConfig.{name} must be an int in [1, 4096] pixels, got {value!r}")
-        if not isinstance(self.camera, str) or not self.camera:
-            raise ValueError(f"CameraConfig.camera must be a non-empty camera name, got {self.camera!r}")
+            require(1 <= value <= 4096, f"CameraConfig.{name} must be an int in [1, 4096] pixels, got {value!r}")
+        not_empty("CameraConfig.camera", self.camera)
 
     @property
     def image_shape(self) -> tuple[int, int, int]:

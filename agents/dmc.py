@@ -33,6 +33,8 @@ import numpy as np
 from agents.checks import check_condition, checked_noise
 from agents.errors import SimulationError
 from agents.rendering import select_gl_backend
+from gps.checks import distinct, non_negative, not_empty, one_of, positive, require
+from gps.config import Config
 from gps.costs import (ActionCost, ActionCostConfig, StateBoundsCost, StateBoundsCostConfig, StateCost,
                        StateCostConfig, WeightedSumCost)
 from gps.policy import Policy
@@ -57,8 +59,13 @@ def _load_suite():
     return suite
 
 
+def _check_seeds(where: str, seeds: tuple[int, ...]) -> None:
+    """Every seed a valid ``numpy.random.RandomState`` seed: 0 ≤ seed < 2**32."""
+    require(all(0 <= seed < 2**32 for seed in seeds), f"{where} must be ints in [0, 2**32), got {seeds!r}")
+
+
 @dataclass(frozen=True)
-class SuiteAgentConfig:
+class SuiteAgentConfig(Config):
     """A dm_control suite task rolled out as a GPS agent.
 
     Args:
@@ -81,27 +88,16 @@ class SuiteAgentConfig:
     qpos_offsets: tuple[tuple[float, ...], ...] = ()
 
     def __post_init__(self) -> None:
-        for name in ("domain", "task"):
-            if not isinstance(getattr(self, name), str) or not getattr(self, name):
-                raise ValueError(f"SuiteAgentConfig.{name} must be a non-empty string, got {getattr(self, name)!r}")
-        if not isinstance(self.seeds, tuple) or not self.seeds:
-            raise ValueError(f"seeds must be a non-empty tuple of ints, got {self.seeds!r}")
-        for seed in self.seeds:
-            if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
-                raise ValueError(f"seeds must be ints in [0, 2**32), got {seed!r}")
-        if isinstance(self.T, bool) or not isinstance(self.T, int) or self.T < 2:
-            raise ValueError(f"T must be an int >= 2, got {self.T!r}")
-        if not (isinstance(self.noise_smoothing, (int, float)) and 0 <= self.noise_smoothing < math.inf):
-            raise ValueError(f"noise_smoothing must be a finite number >= 0, got {self.noise_smoothing!r}")
-        if len(set(self.observations)) != len(self.observations) or not all(
-                isinstance(name, str) and name for name in self.observations):
-            raise ValueError(f"observations must be distinct non-empty names, got {self.observations!r}")
-        if self.qpos_offsets and len(self.qpos_offsets) != len(self.seeds):
-            raise ValueError(f"qpos_offsets must be empty or one per seed ({len(self.seeds)}), "
-                             f"got {len(self.qpos_offsets)}")
-        for offset in self.qpos_offsets:
-            if not all(math.isfinite(v) for v in offset):
-                raise ValueError(f"qpos_offsets must be finite, got {offset!r}")
+        super().__post_init__()
+        for name in ("domain", "task", "seeds"):
+            not_empty(f"SuiteAgentConfig.{name}", getattr(self, name))
+        _check_seeds("SuiteAgentConfig.seeds", self.seeds)
+        require(self.T >= 2, f"SuiteAgentConfig.T must be an int >= 2, got {self.T!r}")
+        non_negative("SuiteAgentConfig.noise_smoothing", self.noise_smoothing)
+        distinct("SuiteAgentConfig.observations", self.observations)
+        require(all(self.observations), f"observations must be non-empty names, got {self.observations!r}")
+        require(not self.qpos_offsets or len(self.qpos_offsets) == len(self.seeds),
+                f"qpos_offsets must be empty or one per seed ({len(self.seeds)}), got {len(self.qpos_offsets)}")
 
 
 class SuiteAgent:
@@ -294,7 +290,7 @@ def _default_state_costs() -> tuple[StateCostConfig, ...]:
 
 
 @dataclass(frozen=True)
-class SuiteTaskConfig:
+class SuiteTaskConfig(Config):
     """A dm_control suite task for GPS: its conditions, a smooth cost and the suite's success test.
 
     Args:
@@ -320,22 +316,13 @@ class SuiteTaskConfig:
     success_radius: float | None = None
 
     def __post_init__(self) -> None:
-        if isinstance(self.samples_per_condition, bool) or not isinstance(self.samples_per_condition, int) \
-                or self.samples_per_condition < 1:
-            raise ValueError(f"samples_per_condition must be an int >= 1, got {self.samples_per_condition!r}")
-        if isinstance(self.action_weight, bool) or not 0 <= self.action_weight < math.inf:
-            raise ValueError(f"action_weight must be a finite number >= 0, got {self.action_weight!r}")
-        if not self.state_costs or not all(isinstance(c, StateCostConfig) for c in self.state_costs):
-            raise ValueError("state_costs must be a non-empty tuple of StateCostConfig")
-        if not all(isinstance(c, StateBoundsCostConfig) for c in self.bounds_costs):
-            raise ValueError("bounds_costs must be a tuple of StateBoundsCostConfig")
-        if self.success_radius is not None and not 0 < self.success_radius < math.inf:
-            raise ValueError(f"success_radius must be a positive number of metres or None, got {self.success_radius!r}")
-        for seed in self.test_seeds:
-            if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
-                raise ValueError(f"test_seeds must be ints in [0, 2**32), got {seed!r}")
-        if self.agent.domain not in SUCCESS_DISTANCES:
-            raise ValueError(f"no success test for suite domain {self.agent.domain!r} (known: {list(SUCCESS_DISTANCES)})")
+        super().__post_init__()
+        positive("SuiteTaskConfig.samples_per_condition", self.samples_per_condition)
+        non_negative("SuiteTaskConfig.action_weight", self.action_weight)
+        not_empty("SuiteTaskConfig.state_costs", self.state_costs)
+        positive("SuiteTaskConfig.success_radius", self.success_radius)
+        _check_seeds("SuiteTaskConfig.test_seeds", self.test_seeds)
+        one_of("the suite domain (the success test)", self.agent.domain, SUCCESS_DISTANCES)
 
     def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
               initial_joint_noise: float = 0.0) -> "SuiteTask":

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gps.checks import non_negative, not_empty, positive, require
+from gps.config import Config
 from gps.costs.action import ActionCost, ActionCostConfig
 from gps.costs.state import StateCost, StateCostConfig
 from gps.costs.sum import WeightedSumCost
@@ -19,7 +21,7 @@ from gps.task import Metric
 
 
 @dataclass(frozen=True)
-class PointMassConfig:
+class PointMassConfig(Config):
     """A damped point mass in ``dim`` dimensions: x = [position (m); velocity (m/s)], u = force (N).
 
     Args:
@@ -41,20 +43,15 @@ class PointMassConfig:
     force_limit: float = 20.0
 
     def __post_init__(self) -> None:
-        if self.dim < 1:
-            raise ValueError(f"dim must be at least 1, got {self.dim}")
-        if self.T < 2:
-            raise ValueError(f"T must be at least 2, got {self.T}")
+        super().__post_init__()
+        positive("PointMassConfig.dim", self.dim)
+        require(self.T >= 2, f"PointMassConfig.T must be at least 2, got {self.T}")
         for name in ("dt", "mass", "force_limit"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        if self.damping < 0:
-            raise ValueError(f"damping must be non-negative, got {self.damping}")
-        if not self.initial_positions:
-            raise ValueError("initial_positions must name at least one condition")
+            positive(f"PointMassConfig.{name}", getattr(self, name))
+        non_negative("PointMassConfig.damping", self.damping)
+        not_empty("PointMassConfig.initial_positions", self.initial_positions)
         for position in self.initial_positions:
-            if len(position) != self.dim:
-                raise ValueError(f"initial position {position} does not have {self.dim} coordinates")
+            require(len(position) == self.dim, f"initial position {position} does not have {self.dim} coordinates")
 
 
 class PointMassAgent:
@@ -103,7 +100,7 @@ class PointMassAgent:
 
 
 @dataclass(frozen=True)
-class PointMassTaskConfig:
+class PointMassTaskConfig(Config):
     """Task: drive the point mass to the origin and stop there.
 
     Args:
@@ -127,10 +124,9 @@ class PointMassTaskConfig:
     success_distance: float = 0.05
 
     def __post_init__(self) -> None:
-        if self.samples_per_condition < 1:
-            raise ValueError(f"samples_per_condition must be at least 1, got {self.samples_per_condition}")
-        if not 0 < self.success_distance < float("inf"):
-            raise ValueError(f"success_distance must be a positive number of metres, got {self.success_distance}")
+        super().__post_init__()
+        positive("PointMassTaskConfig.samples_per_condition", self.samples_per_condition)
+        positive("PointMassTaskConfig.success_distance", self.success_distance)
 
     def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
               initial_joint_noise: float = 0.0) -> "PointMassTask":

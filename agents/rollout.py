@@ -15,7 +15,6 @@ stepping (``agents.batch_rollout``), bit-identical to this loop, which stays the
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from time import perf_counter
@@ -31,6 +30,8 @@ from agents.checks import check_condition, checked_noise
 from agents.errors import SimulationError
 from agents.rendering import select_gl_backend
 from agents.sensors import Sensor
+from gps.checks import non_negative, positive
+from gps.config import Config
 from gps.controllers import LinearGaussianController
 from gps.controllers.stacked import StackedControllers
 from gps.noise import make_noise
@@ -41,7 +42,7 @@ _BLOWUP_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_B
 
 
 @dataclass(frozen=True)
-class RolloutConfig:
+class RolloutConfig(Config):
     """The control loop.
 
     Args:
@@ -66,15 +67,10 @@ class RolloutConfig:
     replayed: str = "joint_pos"
 
     def __post_init__(self) -> None:
-        for name in ("T", "substeps"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"RolloutConfig.{name} must be a positive int, got {value!r}")
-        for name in ("control_period", "max_qacc"):
-            if not math.isfinite(getattr(self, name)) or getattr(self, name) <= 0:
-                raise ValueError(f"RolloutConfig.{name} must be a positive number, got {getattr(self, name)!r}")
-        if not self.noise_smoothing >= 0:
-            raise ValueError(f"RolloutConfig.noise_smoothing must be >= 0, got {self.noise_smoothing!r}")
+        super().__post_init__()
+        for name in ("T", "substeps", "control_period", "max_qacc"):
+            positive(f"RolloutConfig.{name}", getattr(self, name))
+        non_negative("RolloutConfig.noise_smoothing", self.noise_smoothing)
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,14 @@ class UserError(Exception):
     """
 
 
+class ConfigError(UserError, ValueError):
+    """An invalid configuration: a wrong type, a value out of range, an unknown or malformed key.
+
+    Raised by :mod:`gps.config` (types, keys, overrides) and :mod:`gps.checks` (ranges) for every
+    configuration, however it was built; a ``ValueError`` too, for code that builds configs itself.
+    """
+
+
 class RunError(Exception):
     """A run could not go on: a simulator blow-up, NaN dynamics, no PD solution, a full disk.
 

@@ -28,7 +28,8 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping, Sequence
 
-from gps.config import apply_override, check_dataclass, check_value, from_mapping, parse_assignment, split_key
+from gps.checks import non_negative, positive
+from gps.config import Config, apply_override, check_dataclass, check_value, from_mapping, parse_assignment, split_key
 from gps.config import to_mapping
 from gps.errors import UserError, deferred_interrupts
 from gps.sampling import SamplingConfig
@@ -44,7 +45,7 @@ _FIXED_KEYS = MappingProxyType({"task_name": "task", "algorithm_name": "algorith
 
 
 @dataclass(frozen=True)
-class ExperimentConfig:
+class ExperimentConfig(Config):
     """Everything a run needs, resolved from the experiment, its hyperparameters and overrides.
 
     Args:
@@ -69,10 +70,10 @@ class ExperimentConfig:
     tensorboard: bool = False
 
     def __post_init__(self) -> None:
-        if self.iterations < 1:
-            raise ValueError(f"iterations must be at least 1, got {self.iterations}")
-        if self.seed < 0:
-            raise ValueError(f"seed must be non-negative, got {self.seed}")
+        super().__post_init__()
+        positive("ExperimentConfig.iterations", self.iterations)
+        non_negative("ExperimentConfig.seed", self.seed)
+
 
     def to_json(self) -> dict:
         return {"task_name": self.task_name, "algorithm_name": self.algorithm_name,

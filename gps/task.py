@@ -10,13 +10,14 @@ declares explicitly (``Task.image_shape``, and the capability protocols :class:`
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from gps.checks import not_empty, require
+from gps.config import Config
 from gps.costs.base import Cost
 from gps.policy import Policy
 from gps.samples import SampleBatch, StateLayout
@@ -26,7 +27,7 @@ CONDITION_SETS = ("train", "test", "all")
 
 
 @dataclass(frozen=True)
-class Metric:
+class Metric(Config):
     """A per-sample figure a task reports: a ``metrics.jsonl`` key, a table column, a plot.
 
     Args:
@@ -46,17 +47,10 @@ class Metric:
     log_scale: bool = False
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for field_name in ("name", "label", "column"):
-            value = getattr(self, field_name)
-            if not isinstance(value, str) or not value:
-                raise ValueError(f"Metric.{field_name} must be a non-empty string, got {value!r}")
-        if not self.name.isidentifier():
-            raise ValueError(f"Metric.name must be an identifier (a metrics key), got {self.name!r}")
-        if not isinstance(self.unit, str):
-            raise ValueError(f"Metric.unit must be a string, got {self.unit!r}")
-        if self.threshold is not None and not (isinstance(self.threshold, (int, float))
-                                               and math.isfinite(self.threshold)):
-            raise ValueError(f"Metric.threshold must be a finite number or None, got {self.threshold!r}")
+            not_empty(f"Metric.{field_name}", getattr(self, field_name))
+        require(self.name.isidentifier(), f"Metric.name must be an identifier (a metrics key), got {self.name!r}")
 
 
 class Agent(Protocol):

@@ -240,7 +240,7 @@ CASES = [
          "unknown key 'step_size'"),
     Case("a flat initial_eta key in [set]", ("run", "ROOT/mdgps_exp", "--out", "ROOT/out"), "unknown key 'initial_eta'",
          append("mdgps_exp/experiment.toml", '\n[set]\n"algorithm.initial_eta" = 2.0\n')),
-    Case("local.initial_eta=0", RUN + ("--set", "algorithm.local.initial_eta=0"), "initial_eta must be positive"),
+    Case("local.initial_eta=0", RUN + ("--set", "algorithm.local.initial_eta=0"), "initial_eta must be > 0"),
     Case("local=5", MDGPS_RUN + ("--set", "algorithm.local=5"), "expected LocalControllerConfig"),
     Case("local.prior_per_condition=1", RUN + ("--set", "algorithm.local.prior_per_condition=1"),
          "expected true or false"),

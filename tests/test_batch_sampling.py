@@ -185,9 +185,9 @@ def test_the_sampling_section_is_read_overridden_and_validated(tmp_path):
     assert config.sampling == SamplingConfig(backend="local", batch=True, threads=2)
     config, _ = load_experiment(exp, ["sampling.batch=false"])
     assert config.sampling == SamplingConfig(batch=False, threads=2)
-    for bad, message in (("sampling.threads=0", "threads must be a positive int"),
+    for bad, message in (("sampling.threads=0", "threads must be > 0"),
                          ("sampling.backend='cluster'", "expected one of"),
-                         ("sampling.workers=0", "workers must be a positive int"),
+                         ("sampling.workers=0", "workers must be > 0"),
                          ("sampling.address=''", "address must be a non-empty string"),
                          ("sampling.overlap=1", "sampling.overlap: expected true or false"),
                          ("sampling.nodes=2", "unknown key 'nodes'")):

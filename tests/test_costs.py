@@ -10,6 +10,7 @@ from gps.costs import (
     StateBoundsCostConfig, StateCost, StateCostConfig, WeightedSumCost, cost_value, penalty_expansion, penalty_value,
     ramp_weights,
 )
+from gps.errors import ConfigError
 from gps.samples import SampleBatch, StateLayout
 
 LAYOUT = StateLayout((("joint_pos", 7), ("joint_vel", 7), ("ee_points", 9), ("ee_point_vel", 9)))
@@ -295,7 +296,7 @@ def test_weighted_sum_cost_validation():
     with pytest.raises(ValueError, match=r"terms\[0\]"):
         WeightedSumCost(terms=((object(), 1.0),))
     action = ActionCost(ActionCostConfig(weights=(1.0,) * DU))
-    with pytest.raises(ValueError, match=r"terms\[1\] weight"):
+    with pytest.raises(ValueError, match=r"terms\[1\]\[1\]: expected a number"):
         WeightedSumCost(terms=((action, 1.0), (action, "2")))
 
 

@@ -153,7 +153,7 @@ def test_prior_none_is_plain_regression_and_survives_a_checkpoint():
     buffer.seek(0)
     with np.load(buffer, allow_pickle=False) as arrays:
         assert DynamicsPrior.from_arrays(arrays).config.prior == "none"
-    with pytest.raises(ValueError, match="prior must be one of 'gmm', 'none', 'physics', 'gmm\\+physics', got 'linear'"):
+    with pytest.raises(ValueError, match=r"prior must be one of \['gmm', 'none', 'physics', 'gmm\+physics'\], got 'linear'"):
         DynamicsPriorConfig(prior="linear")
 
 

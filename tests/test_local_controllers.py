@@ -17,7 +17,7 @@ from gps.algorithms.local_controllers import (LARGE_ETA, LastCStep, LocalControl
 from gps.cli import main
 from gps.config import apply_override, from_mapping, to_mapping
 from gps.dynamics.prior import DynamicsPriorConfig
-from gps.errors import UserError
+from gps.errors import ConfigError, UserError
 from gps.noise import make_noise
 from gps.traj_opt.step_size import adapt_step_mult
 
@@ -44,15 +44,20 @@ def sample(task, policies, iteration: int):
 # -- the config ------------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("bad, error", [
-    ({"initial_eta": 0.0}, ValueError), ({"initial_eta": -1.0}, ValueError), ({"initial_step_mult": 0.0}, ValueError),
-    ({"initial_eta": math.nan}, TypeError), ({"initial_step_mult": math.inf}, TypeError),
-    ({"initial_eta": "1"}, TypeError), ({"initial_eta": True}, TypeError), ({"prior_per_condition": 1}, TypeError),
-    ({"dynamics": {"max_clusters": 4}}, TypeError), ({"step_size": None}, TypeError),
+@pytest.mark.parametrize("bad", [
+    {"initial_eta": 0.0}, {"initial_eta": -1.0}, {"initial_step_mult": 0.0}, {"initial_eta": math.nan},
+    {"initial_step_mult": math.inf}, {"initial_eta": "1"}, {"initial_eta": True}, {"prior_per_condition": 1},
+    {"dynamics": {"max_clusters": 0}}, {"dynamics": {"max_clusterz": 4}}, {"step_size": None},
 ])
-def test_config_rejects_bad_values(bad, error):
-    with pytest.raises(error, match=next(iter(bad))):
+def test_config_rejects_bad_values(bad):
+    with pytest.raises(ConfigError, match=next(iter(bad))):
         LocalControllerConfig(**bad)
+
+
+def test_a_table_given_for_a_nested_config_builds_it():
+    config = LocalControllerConfig(dynamics={"max_clusters": 4}, step_size={"base_kl_step": 0.5})
+    assert config.dynamics == DynamicsPriorConfig(max_clusters=4)
+    assert config.step_size.base_kl_step == 0.5
 
 
 def test_config_is_frozen_and_round_trips_through_a_mapping():
@@ -71,7 +76,7 @@ def test_every_algorithm_config_nests_it_under_local(point_mass):
         assert overridden.local.step_size.base_kl_step == 0.5 and overridden.local.dynamics == config.local.dynamics
         with pytest.raises(UserError, match="unknown key 'step_size'"):
             apply_override(config, "step_size.base_kl_step", 0.5)
-        with pytest.raises(UserError, match="initial_eta must be positive"):
+        with pytest.raises(UserError, match="initial_eta must be > 0"):
             apply_override(config, "local.initial_eta", -1.0)
 
 

@@ -111,11 +111,11 @@ def test_the_damped_scale_has_a_floor():
 
 @pytest.mark.parametrize("kwargs, message", [
     ({"kl_bound": 0.0}, "kl_bound must be > 0"),
-    ({"covariance_damping": -1.0}, "covariance_damping must be ≥ 0"),
+    ({"covariance_damping": -1.0}, "covariance_damping must be >= 0"),
     ({"covariance_mixing": 0.0}, "covariance_mixing must be in"),
     ({"min_covariance_scale": 2.0}, "min_covariance_scale must be in"),
-    ({"kl_bound": float("nan")}, "must be a finite number"),
-    ({"centred": 1}, "centred must be true or false"),
+    ({"kl_bound": float("nan")}, "expected a finite number"),
+    ({"centred": 1}, "centred: expected true or false"),
 ])
 def test_bad_pi2_settings_are_refused(kwargs, message):
     with pytest.raises((ValueError, TypeError), match=message):

@@ -111,11 +111,11 @@ def test_the_correction_keeps_k_where_the_model_explains_everything_and_its_weig
 
 @pytest.mark.parametrize("make, message", [
     (lambda: ResidualStepConfig(decrease_above=0.05, increase_below=0.2), "need 0 ≤ increase_below ≤ decrease_above"),
-    (lambda: ResidualStepConfig(rule="ratio"), "rule must be one of residual, constant"),
+    (lambda: ResidualStepConfig(rule="ratio"), r"rule must be one of \['residual', 'constant'\]"),
     (lambda: ResidualStepConfig(factor=1.0), "factor must be > 1"),
     (lambda: PILQRMDGPSConfig(sample_on_policy=True), "sample_on_policy must be false"),
-    (lambda: PILQRMDGPSConfig(step_rule="shared"), "step_rule must be one of policy, residual"),
-    (lambda: PILQRMDGPSConfig(pi2_follows_step=1), "pi2_follows_step must be true or false"),
+    (lambda: PILQRMDGPSConfig(step_rule="shared"), r"step_rule must be one of \['policy', 'residual'\]"),
+    (lambda: PILQRMDGPSConfig(pi2_follows_step=1), "pi2_follows_step: expected true or false"),
 ])
 def test_bad_pilqr_settings_are_refused(make, message):
     with pytest.raises((ValueError, TypeError), match=message):

@@ -9,6 +9,7 @@ import pytest
 import torch
 from safetensors.torch import save_file
 
+from gps.errors import ConfigError
 from gps.policy_opt import (
     GlobalPolicy,
     MLPPolicyNetwork,
@@ -97,7 +98,7 @@ def test_visuomotor_scales_uint8_images_to_unit_range():
 def test_network_config_is_validated():
     with pytest.raises(ValueError, match="kind"):
         NetworkConfig(kind="cnn")
-    with pytest.raises(TypeError, match="hidden"):
+    with pytest.raises(ConfigError, match="hidden"):
         NetworkConfig(hidden=(64, "64"))
     with pytest.raises(ValueError, match="num_kp"):
         NetworkConfig(num_kp=0)
@@ -300,11 +301,11 @@ def test_cuda_device_without_cuda_is_a_clear_error():
 def test_sstep_config_is_validated():
     with pytest.raises(ValueError, match="device"):
         SStepConfig(device="tpu")
-    with pytest.raises(TypeError, match="batch_size"):
+    with pytest.raises(ConfigError, match="batch_size"):
         SStepConfig(batch_size=64.0)
     with pytest.raises(ValueError, match="normalization_min_std"):
         SStepConfig(normalization_min_std=0.0)
-    with pytest.raises(TypeError, match="normalization_min_std"):
+    with pytest.raises(ConfigError, match="normalization_min_std"):
         SStepConfig(normalization_min_std=float("inf"))
 
 

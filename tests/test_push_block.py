@@ -184,7 +184,7 @@ def test_the_cost_weighs_the_block_heavier_and_at_the_end(task):
 def test_bad_task_settings_are_refused():
     with pytest.raises(ValueError, match="block_cost must be a StateCostConfig on the 'block_points'"):
         PushTaskConfig(block_cost=StateCostConfig(slice_name="joint_pos", target=(0.0,) * 7))
-    with pytest.raises(ValueError, match="block_mass must be a positive number"):
+    with pytest.raises(ValueError, match="block_mass must be > 0"):
         PandaPushConfig(block_mass=0.0)
 
 

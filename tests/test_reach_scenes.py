@@ -120,10 +120,10 @@ def test_scene_aim_spread_heads_the_arm_beside_the_target(small_task):
 
 def test_scene_targets_must_be_a_box():
     for bad in (((0.5, 0.0, 0.3), (0.4, 0.1, 0.3)), ((0.0, 0.0), (1.0, 1.0)), ((0, 0, float("nan")), (1, 1, 1))):
-        with pytest.raises(ValueError, match="scene_targets must be"):
+        with pytest.raises(ValueError, match="scene_targets"):
             ReachTaskConfig(scene_targets=bad)
     for bad in (-0.01, float("nan"), float("inf")):
-        with pytest.raises(ValueError, match="scene_aim_spread must be a finite number >= 0"):
+        with pytest.raises(ValueError, match="scene_aim_spread"):
             ReachTaskConfig(scene_aim_spread=bad)
 
 

@@ -135,7 +135,7 @@ def test_configs_name_the_problem():
         GlobalPolicyConfig(network=vision, observed_state=("joint_pos", "ee_points"), predicted_state=("ee_points",))
     with pytest.raises(ValueError, match="name predicted_state too"):
         GlobalPolicyConfig(network=vision, scenes=10)
-    with pytest.raises(ValueError, match="scenes must be a non-negative int"):
+    with pytest.raises(ValueError, match="scenes must be >= 0"):
         GlobalPolicyConfig(network=vision, predicted_state=("ee_points",), scenes=-1)
     with pytest.raises(ValueError, match="pretrain_iterations"):
         SStepConfig(pretrain_iterations=-1)

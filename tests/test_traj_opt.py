@@ -11,6 +11,7 @@ import scipy.linalg
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
+from gps.errors import ConfigError
 from gps.traj_opt import (ControllerBatch, CostBatch, DynamicsBatch, KLConstrainedLQR, StepSizeConfig,
                           TrajOptError, adapt_step_mult, expected_cost, forward_pass, kl_backward_pass, kl_target,
                           trajectory_kl)
@@ -336,7 +337,7 @@ def test_batched_solve_equals_solving_each_condition_alone():
 def test_solver_config_is_validated():
     with pytest.raises(ValueError, match="min_eta"):
         KLConstrainedLQR(min_eta=0.0)
-    with pytest.raises(TypeError, match="max_iterations"):
+    with pytest.raises(ConfigError, match="max_iterations"):
         KLConstrainedLQR(max_iterations=2.5)
     with pytest.raises(ValueError, match="kl_tolerance"):
         KLConstrainedLQR(kl_tolerance=1.5)

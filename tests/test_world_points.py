@@ -55,5 +55,5 @@ def test_the_batched_loop_reads_the_same_world_points(agent, threads):
 
 
 def test_world_points_must_be_a_bool():
-    with pytest.raises(ValueError, match="world_points must be true or false"):
+    with pytest.raises(ValueError, match="world_points: expected true or false"):
         PandaPegConfig(world_points=1)

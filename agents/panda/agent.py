@@ -4,7 +4,6 @@ costs on the arm's own posture (joint limits, joint centring)."""
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,11 +11,13 @@ import numpy as np
 from agents.camera import CameraConfig
 from agents.panda.model import PandaSceneConfig, urdf_joint_limits
 from agents.rollout import RolloutConfig
+from gps.checks import non_negative, not_empty, positive, require
+from gps.config import Config
 from gps.costs import StateBoundsCost, StateBoundsCostConfig, StateCost, StateCostConfig
 
 
 @dataclass(frozen=True)
-class PandaAgentConfig:
+class PandaAgentConfig(Config):
     """The simulated torque-controlled Panda of a task (a task's config adds its ``conditions``).
 
     Args:
@@ -54,34 +55,19 @@ class PandaAgentConfig:
     world_points: bool = False
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         name_of = type(self).__name__
-        if not isinstance(self.world_points, bool):
-            raise ValueError(f"{name_of}.world_points must be true or false, got {self.world_points!r}")
-        if not isinstance(self.T, int) or isinstance(self.T, bool) or self.T <= 0:
-            raise ValueError(f"{name_of}.T must be a positive int, got {self.T!r}")
-        for name in ("control_period", "physics_timestep", "max_qacc"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise ValueError(f"{name_of}.{name} must be a positive number, got {value!r}")
+        if hasattr(self, "conditions"):  # every task's config, which adds them
+            not_empty(f"{name_of}.conditions", self.conditions)
+        for name in ("T", "control_period", "physics_timestep", "max_qacc"):
+            positive(f"{name_of}.{name}", getattr(self, name))
         for name in ("joint_damping", "joint_armature", "noise_smoothing"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{name_of}.{name} must be a non-negative number, got {value!r}")
+            non_negative(f"{name_of}.{name}", getattr(self, name))
         ratio = self.control_period / self.physics_timestep
-        if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
-            raise ValueError(
+        require(abs(ratio - round(ratio)) <= 1e-9 * ratio and round(ratio) >= 1,
                 f"{name_of}.control_period ({self.control_period} s) must be a whole multiple of "
-                f"physics_timestep ({self.physics_timestep} s)"
-            )
-        for name in ("camera_pos", "camera_lookat"):
-            value = getattr(self, name)
-            if (not isinstance(value, (tuple, list)) or len(value) != 3
-                    or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in value)):
-                raise ValueError(f"{name_of}.{name} must be 3 finite numbers (metres), got {value!r}")
-            object.__setattr__(self, name, tuple(float(v) for v in value))
-        self.scene()  # validates the integrator name and the camera
-        if self.camera is not None and not isinstance(self.camera, CameraConfig):
-            raise ValueError(f"{name_of}.camera must be a CameraConfig or None, got {type(self.camera).__name__}")
+                f"physics_timestep ({self.physics_timestep} s)")
+        self.scene()  # checks the integrator name and the camera
 
     @property
     def substeps(self) -> int:

@@ -13,6 +13,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from gps.checks import require
+from gps.config import Config
 
 #: Franka's "ready" pose, rad.
 READY_QPOS: tuple[float, ...] = (0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4)
@@ -28,8 +30,17 @@ _TRAINING_OFFSETS: tuple[tuple[tuple[float, ...], tuple[float, ...]], ...] = (
 )
 
 
+#: Joints of the arm: the length of every condition's ``initial_qpos``.
+ARM_DOF = 7
+
+
+def check_arm_pose(where: str, qpos: tuple[float, ...]) -> None:
+    """``qpos`` has one angle per arm joint (rad)."""
+    require(len(qpos) == ARM_DOF, f"{where} must be {ARM_DOF} joint angles (rad), got {qpos!r}")
+
+
 @dataclass(frozen=True)
-class ReachCondition:
+class ReachCondition(Config):
     """One condition of the reach task.
 
     Args:
@@ -41,11 +52,8 @@ class ReachCondition:
     target: tuple[float, float, float]
 
     def __post_init__(self) -> None:
-        for name, size in (("initial_qpos", 7), ("target", 3)):
-            value = tuple(float(v) for v in getattr(self, name))
-            if len(value) != size or not all(math.isfinite(v) for v in value):
-                raise ValueError(f"ReachCondition.{name} must be {size} finite numbers, got {getattr(self, name)!r}")
-            object.__setattr__(self, name, value)
+        super().__post_init__()
+        check_arm_pose("ReachCondition.initial_qpos", self.initial_qpos)
 
 
 def _condition_from_configurations(kinematics, initial_qpos: np.ndarray, goal_qpos: np.ndarray) -> ReachCondition:

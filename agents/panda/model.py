@@ -21,6 +21,8 @@ import mujoco
 import numpy as np
 
 from agents.panda.assets import panda_urdf_path, robots_dir
+from gps.checks import non_negative, one_of, positive, require
+from gps.config import Config
 
 ARM_JOINTS: tuple[str, ...] = tuple(f"panda_joint{i}" for i in range(1, 8))
 FINGER_JOINTS: tuple[str, ...] = ("panda_finger_joint1", "panda_finger_joint2")
@@ -45,8 +47,12 @@ HIDDEN_SITE_GROUP = 4
 _PACKAGE_PREFIX = "package://example-robot-data/robots/"
 
 
+#: MuJoCo's integrators, by the names ``PandaSceneConfig.integrator`` takes.
+INTEGRATORS = ("implicitfast", "RK4", "Euler", "implicit")
+
+
 @dataclass(frozen=True)
-class PandaSceneConfig:
+class PandaSceneConfig(Config):
     """Physical options of the scene.
 
     Args:
@@ -73,18 +79,14 @@ class PandaSceneConfig:
     camera_fovy: float = 45.0
 
     def __post_init__(self) -> None:
-        if not self.physics_timestep > 0:
-            raise ValueError(f"physics_timestep must be > 0 s, got {self.physics_timestep}")
-        if self.joint_damping < 0:
-            raise ValueError(f"joint_damping must be >= 0, got {self.joint_damping}")
-        if self.joint_armature < 0:
-            raise ValueError(f"joint_armature must be >= 0, got {self.joint_armature}")
-        if self.integrator not in ("implicitfast", "RK4", "Euler", "implicit"):
-            raise ValueError(f"integrator must be implicitfast, RK4, Euler or implicit; got {self.integrator!r}")
-        if not 0 < self.camera_fovy < 180:
-            raise ValueError(f"camera_fovy must be in (0, 180) degrees, got {self.camera_fovy}")
-        if np.allclose(self.camera_pos, self.camera_lookat):
-            raise ValueError(f"camera_pos {self.camera_pos} must differ from camera_lookat {self.camera_lookat}")
+        super().__post_init__()
+        positive("PandaSceneConfig.physics_timestep", self.physics_timestep)
+        non_negative("PandaSceneConfig.joint_damping", self.joint_damping)
+        non_negative("PandaSceneConfig.joint_armature", self.joint_armature)
+        one_of("PandaSceneConfig.integrator", self.integrator, INTEGRATORS)
+        require(0 < self.camera_fovy < 180, f"camera_fovy must be in (0, 180) degrees, got {self.camera_fovy}")
+        require(not np.allclose(self.camera_pos, self.camera_lookat),
+                f"camera_pos {self.camera_pos} must differ from camera_lookat {self.camera_lookat}")
 
 
 def urdf_torque_limits() -> np.ndarray:

@@ -26,7 +26,8 @@ from agents.panda.peg_conditions import (INSERTED, PEG_LENGTH, PEG_POINTS, PEG_R
                                          PegCondition, default_peg_conditions, default_peg_test_conditions, peg_pose)
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import JointState, SitePoints, WorldSitePoints
-from agents.panda.task import PandaTask, PandaTaskConfig, check_task_config
+from agents.panda.task import PandaTask, PandaTaskConfig
+from gps.checks import require
 from gps.costs import EndEffectorCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
@@ -49,14 +50,6 @@ class PandaPegConfig(PandaAgentConfig):
     """
 
     conditions: tuple[PegCondition, ...] = field(default_factory=default_peg_conditions)
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.conditions, tuple) or not self.conditions:
-            raise ValueError(f"PandaPegConfig.conditions must be a non-empty tuple, got {type(self.conditions).__name__}")
-        for i, condition in enumerate(self.conditions):
-            if not isinstance(condition, PegCondition):
-                raise ValueError(f"PandaPegConfig.conditions[{i}] must be a PegCondition, got {type(condition).__name__}")
-        super().__post_init__()
 
 
 def add_peg_and_hole(spec: mujoco.MjSpec) -> None:
@@ -200,6 +193,7 @@ class PegTaskConfig(PandaTaskConfig):
     """
 
     task_class: ClassVar[type] = PegTask
+    non_negative_fields: ClassVar[tuple[str, ...]] = ("action_weight", "joint_centring_weight", "joint_velocity_weight")
 
     agent: PandaPegConfig = field(default_factory=PandaPegConfig)
     samples_per_condition: int = 5
@@ -215,8 +209,7 @@ class PegTaskConfig(PandaTaskConfig):
     scene_holes: tuple[tuple[float, float], tuple[float, float]] = ((0.33, -0.25), (0.72, 0.2))
 
     def __post_init__(self) -> None:
-        check_task_config(self, ("action_weight", "joint_centring_weight", "joint_velocity_weight"))
-        low, high = np.asarray(self.scene_holes, dtype=float) if np.shape(self.scene_holes) == (2, 2) else (None, None)
-        if low is None or not (np.all(np.isfinite([low, high])) and np.all(low < high)):
-            raise ValueError(f"scene_holes must be ((x_min, y_min), (x_max, y_max)) with min < max, metres; "
-                             f"got {self.scene_holes!r}")
+        super().__post_init__()
+        low, high = self.scene_holes
+        require(all(lo < hi for lo, hi in zip(low, high)),
+                f"scene_holes must be ((x_min, y_min), (x_max, y_max)) with min < max, metres; got {self.scene_holes!r}")

@@ -4,12 +4,12 @@ arm configuration at rest with the peg vertical above a hole, and the hole's pla
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from agents.panda.conditions import vertical_tool_pose
+from agents.panda.conditions import check_arm_pose, vertical_tool_pose
+from gps.config import Config
 
 PEG_RADIUS = 0.0075  # metres
 PEG_LENGTH = 0.12
@@ -22,18 +22,15 @@ TABLE_TOP = 0.2  # height of the table's surface (the hole's bottom), metres
 
 
 @dataclass(frozen=True)
-class PegCondition:
+class PegCondition(Config):
     """One condition: the arm's joint angles at t = 0 (rad, at rest) and the hole's (x, y) on the table (m)."""
 
     initial_qpos: tuple[float, ...]
     hole: tuple[float, float]
 
     def __post_init__(self) -> None:
-        for name, size in (("initial_qpos", 7), ("hole", 2)):
-            value = tuple(float(v) for v in getattr(self, name))
-            if len(value) != size or not all(math.isfinite(v) for v in value):
-                raise ValueError(f"PegCondition.{name} must be {size} finite numbers, got {getattr(self, name)!r}")
-            object.__setattr__(self, name, value)
+        super().__post_init__()
+        check_arm_pose("PegCondition.initial_qpos", self.initial_qpos)
 
     @property
     def hole_bottom(self) -> np.ndarray:

@@ -30,9 +30,10 @@ from agents.panda.model import ARM_JOINTS, TOOL_FRAME, build_panda_spec, urdf_to
 from agents.panda.push_conditions import (BLOCK_HALF, BLOCK_Z, PUSHER_POINTS, PUSHER_RADIUS, PUSHER_START,
                                           PUSHER_TIP, TABLE_TOP, PushCondition, default_push_conditions,
                                           default_push_test_conditions)
-from agents.panda.task import PandaTask, PandaTaskConfig, check_task_config
+from agents.panda.task import PandaTask, PandaTaskConfig
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import NamedJointState, RelativeSitePoints
+from gps.checks import positive, require
 from gps.costs import StateCost, StateCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
@@ -60,16 +61,9 @@ class PandaPushConfig(PandaAgentConfig):
     friction: float = FRICTION
 
     def __post_init__(self) -> None:
-        if not isinstance(self.conditions, tuple) or not self.conditions:
-            raise ValueError(f"PandaPushConfig.conditions must be a non-empty tuple, got {type(self.conditions).__name__}")
-        for i, condition in enumerate(self.conditions):
-            if not isinstance(condition, PushCondition):
-                raise ValueError(f"PandaPushConfig.conditions[{i}] must be a PushCondition, got {type(condition).__name__}")
-        for name in ("block_mass", "friction"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < float("inf"):
-                raise ValueError(f"PandaPushConfig.{name} must be a positive number, got {value!r}")
         super().__post_init__()
+        positive("PandaPushConfig.block_mass", self.block_mass)
+        positive("PandaPushConfig.friction", self.friction)
 
 
 def add_pusher_block_and_goal(spec: mujoco.MjSpec, block_mass: float = BLOCK_MASS, friction: float = FRICTION) -> None:
@@ -211,6 +205,7 @@ class PushTaskConfig(PandaTaskConfig):
     """
 
     task_class: ClassVar[type] = PushTask
+    non_negative_fields: ClassVar[tuple[str, ...]] = ("action_weight", "joint_velocity_weight")
 
     agent: PandaPushConfig = field(default_factory=PandaPushConfig)
     samples_per_condition: int = 5
@@ -222,9 +217,8 @@ class PushTaskConfig(PandaTaskConfig):
     success_distance: float = 0.03
 
     def __post_init__(self) -> None:
-        check_task_config(self, ("action_weight", "joint_velocity_weight"))
+        super().__post_init__()
         for name, slice_name, size in (("pusher_cost", "pusher_points", 3), ("block_cost", "block_points", 6)):
             cost = getattr(self, name)
-            if not isinstance(cost, StateCostConfig) or cost.slice_name != slice_name or len(cost.target) != size:
-                raise ValueError(f"{name} must be a StateCostConfig on the {slice_name!r} slice with {size} targets, "
-                                 f"got {cost!r}")
+            require(cost.slice_name == slice_name and len(cost.target) == size,
+                    f"{name} must be a StateCostConfig on the {slice_name!r} slice with {size} targets, got {cost!r}")

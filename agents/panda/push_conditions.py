@@ -5,12 +5,12 @@ start and the goal on the table)."""
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from agents.panda.conditions import vertical_tool_pose
+from agents.panda.conditions import check_arm_pose, vertical_tool_pose
+from gps.config import Config
 
 PUSHER_RADIUS = 0.01  # metres
 PUSHER_START = 0.06  # where the pusher leaves the hand, along the hand's z axis from the flange, metres
@@ -25,7 +25,7 @@ STANDOFF = 0.03
 
 
 @dataclass(frozen=True)
-class PushCondition:
+class PushCondition(Config):
     """One condition: the arm's joint angles at t = 0 (rad, at rest), the block's start (x, y) and the
     goal's (x, y) on the table (m); the block starts unrotated."""
 
@@ -34,11 +34,8 @@ class PushCondition:
     goal: tuple[float, float]
 
     def __post_init__(self) -> None:
-        for name, size in (("initial_qpos", 7), ("block", 2), ("goal", 2)):
-            value = tuple(float(v) for v in getattr(self, name))
-            if len(value) != size or not all(math.isfinite(v) for v in value):
-                raise ValueError(f"PushCondition.{name} must be {size} finite numbers, got {getattr(self, name)!r}")
-            object.__setattr__(self, name, value)
+        super().__post_init__()
+        check_arm_pose("PushCondition.initial_qpos", self.initial_qpos)
 
     @property
     def goal_position(self) -> np.ndarray:

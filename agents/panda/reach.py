@@ -27,7 +27,8 @@ from agents.panda.conditions import (ReachCondition, default_reach_conditions, d
 from agents.panda.model import EE_SITES, build_panda_spec, urdf_torque_limits
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import JointState, SitePoints, WorldSitePoints
-from agents.panda.task import PandaTask, PandaTaskConfig, check_task_config
+from agents.panda.task import PandaTask, PandaTaskConfig
+from gps.checks import require
 from gps.costs import EndEffectorCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
@@ -50,14 +51,6 @@ class PandaReachConfig(PandaAgentConfig):
     """
 
     conditions: tuple[ReachCondition, ...] = field(default_factory=default_reach_conditions)
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.conditions, tuple) or not self.conditions:
-            raise ValueError(f"PandaReachConfig.conditions must be a non-empty tuple, got {type(self.conditions).__name__}")
-        for i, condition in enumerate(self.conditions):
-            if not isinstance(condition, ReachCondition):
-                raise ValueError(f"PandaReachConfig.conditions[{i}] must be a ReachCondition, got {type(condition).__name__}")
-        super().__post_init__()
 
 
 def add_target(spec: mujoco.MjSpec) -> None:
@@ -213,6 +206,8 @@ class ReachTaskConfig(PandaTaskConfig):
     """
 
     task_class: ClassVar[type] = ReachTask
+    non_negative_fields: ClassVar[tuple[str, ...]] = ("action_weight", "joint_limit_margin", "joint_limit_weight",
+                                                       "joint_centring_weight", "scene_aim_spread")
 
     agent: PandaReachConfig = field(default_factory=PandaReachConfig)
     samples_per_condition: int = 5
@@ -230,12 +225,8 @@ class ReachTaskConfig(PandaTaskConfig):
     scene_aim_spread: float = 0.0
 
     def __post_init__(self) -> None:
-        check_task_config(self, ("joint_limit_margin", "joint_limit_weight", "joint_centring_weight",
-                                 "scene_aim_spread"))
-        if not self.action_weight >= 0:
-            raise ValueError(f"action_weight must be non-negative, got {self.action_weight}")
-        if self.scene_targets is not None:
-            box = np.asarray(self.scene_targets, dtype=float) if np.shape(self.scene_targets) == (2, 3) else None
-            if box is None or not (np.all(np.isfinite(box)) and np.all(box[0] <= box[1])):
-                raise ValueError(f"scene_targets must be ((x_min, y_min, z_min), (x_max, y_max, z_max)) with "
-                                 f"min <= max, metres; got {self.scene_targets!r}")
+        super().__post_init__()
+        low, high = self.scene_targets or ((0.0,) * 3, (0.0,) * 3)
+        require(all(lo <= hi for lo, hi in zip(low, high)),
+                f"scene_targets must be ((x_min, y_min, z_min), (x_max, y_max, z_max)) with min <= max, metres; "
+                f"got {self.scene_targets!r}")

@@ -18,22 +18,10 @@ from agents.camera import camera_id
 from agents.panda.agent import JointSpaceGains, choose_conditions
 from agents.panda.model import CAMERA
 from agents.rollout import MujocoAgent
+from gps.checks import non_negative, positive
+from gps.config import Config
 from gps.costs import ActionCost, ActionCostConfig, EndEffectorCost
 from gps.samples import SampleBatch
-
-
-def check_task_config(config, non_negative: tuple[str, ...]) -> None:
-    """The checks every Panda task config shares: at least one sample per condition, the named
-    fields finite numbers ≥ 0, and a positive, finite ``success_distance`` (metres)."""
-    if config.samples_per_condition < 1:
-        raise ValueError(f"samples_per_condition must be at least 1, got {config.samples_per_condition}")
-    for name in non_negative:
-        value = getattr(config, name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < float("inf"):
-            raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    distance = config.success_distance
-    if isinstance(distance, bool) or not 0 < distance < float("inf"):
-        raise ValueError(f"success_distance must be a positive number of metres, got {distance!r}")
 
 
 def build_task(config, task_class: type, conditions: str, episodes: int, seed: int, initial_joint_noise: float):
@@ -46,11 +34,21 @@ def build_task(config, task_class: type, conditions: str, episodes: int, seed: i
     return task_class(dataclasses.replace(config, agent=dataclasses.replace(config.agent, conditions=chosen)))
 
 
-class PandaTaskConfig:
-    """The ``build`` every Panda task config shares: a subclass (a frozen dataclass with the fields
-    the module docstring lists) names the task it builds in ``task_class``."""
+class PandaTaskConfig(Config):
+    """What every Panda task config shares: its checks and its ``build``. A subclass (a frozen
+    dataclass with the fields the module docstring lists) names the task it builds in ``task_class``
+    and its weights and margins that must be ≥ 0 in ``non_negative_fields``."""
 
     task_class: ClassVar[type]
+    non_negative_fields: ClassVar[tuple[str, ...]] = ("action_weight",)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        name = type(self).__name__
+        positive(f"{name}.samples_per_condition", self.samples_per_condition)
+        positive(f"{name}.success_distance", self.success_distance)
+        for field in self.non_negative_fields:
+            non_negative(f"{name}.{field}", getattr(self, field))
 
     def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
               initial_joint_noise: float = 0.0):

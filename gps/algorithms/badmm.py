@@ -56,11 +56,13 @@ from typing import Sequence
 import numpy as np
 
 from gps.algorithms.base import IterationReport
-from gps.algorithms.checkpoint import require
+from gps.algorithms.checkpoint import stored_array
 from gps.algorithms.global_policy import (GlobalPolicyAlgorithm, GlobalPolicyConfig, controller_targets,
                                           linearize_global_policy, policy_inputs, row_time_steps, stream_seed)
 from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig, LocalControllerState,
                                               cstep_metrics)
+from gps.checks import non_negative, positive, require
+from gps.config import Config
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.mixture_prior import NormalisedMixture
@@ -77,7 +79,7 @@ from gps.traj_opt.lqr import kl_cost
 
 
 @dataclass(frozen=True)
-class BADMMConfig:
+class BADMMConfig(Config):
     """Settings of BADMM.
 
     Args:
@@ -117,40 +119,19 @@ class BADMMConfig:
     max_weight_ratio: float | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.local, LocalControllerConfig):
-            raise TypeError(f"local must be a LocalControllerConfig, got {self.local!r}")
-        if isinstance(self.inner_iterations, bool) or not isinstance(self.inner_iterations, int):
-            raise TypeError(f"inner_iterations must be an int, got {self.inner_iterations!r}")
-        if self.inner_iterations < 1:
-            raise ValueError(f"inner_iterations must be at least 1, got {self.inner_iterations}")
-        if not isinstance(self.sample_on_policy, bool):
-            raise TypeError(f"sample_on_policy must be a bool, got {self.sample_on_policy!r}")
-        for name in ("initial_policy_weight", "policy_weight_growth", "min_policy_weight", "max_policy_weight",
-                     "kl_policy_target", "dual_step"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-                raise TypeError(f"{name} must be a finite float, got {value!r}")
-        for name in ("min_policy_weight", "kl_policy_target"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        if isinstance(self.kl_policy_band, bool) or not isinstance(self.kl_policy_band, (int, float)) \
-                or not self.kl_policy_band >= 1:
-            raise ValueError(f"kl_policy_band must be a float ≥ 1, got {self.kl_policy_band!r}")
-        if self.final_sstep_iterations is not None and (
-                isinstance(self.final_sstep_iterations, bool) or not isinstance(self.final_sstep_iterations, int)
-                or self.final_sstep_iterations < 0):
-            raise ValueError(f"final_sstep_iterations must be None or an int ≥ 0, got {self.final_sstep_iterations!r}")
-        if self.max_weight_ratio is not None and (
-                isinstance(self.max_weight_ratio, bool) or not isinstance(self.max_weight_ratio, (int, float))
-                or not self.max_weight_ratio >= 1):
-            raise ValueError(f"max_weight_ratio must be None or a float ≥ 1, got {self.max_weight_ratio!r}")
-        if not self.dual_step >= 0:
-            raise ValueError(f"dual_step must be non-negative, got {self.dual_step}")
-        if not self.policy_weight_growth > 1:
-            raise ValueError(f"policy_weight_growth must be > 1, got {self.policy_weight_growth}")
-        if not self.min_policy_weight <= self.initial_policy_weight <= self.max_policy_weight:
-            raise ValueError(f"need min_policy_weight ≤ initial_policy_weight ≤ max_policy_weight, got "
-                             f"{self.min_policy_weight}, {self.initial_policy_weight}, {self.max_policy_weight}")
+        super().__post_init__()
+        for name in ("inner_iterations", "min_policy_weight", "kl_policy_target"):
+            positive(f"BADMMConfig.{name}", getattr(self, name))
+        non_negative("BADMMConfig.dual_step", self.dual_step)
+        non_negative("BADMMConfig.final_sstep_iterations", self.final_sstep_iterations)
+        require(self.kl_policy_band >= 1, f"BADMMConfig.kl_policy_band must be ≥ 1, got {self.kl_policy_band!r}")
+        require(self.max_weight_ratio is None or self.max_weight_ratio >= 1,
+                f"BADMMConfig.max_weight_ratio must be None or ≥ 1, got {self.max_weight_ratio!r}")
+        require(self.policy_weight_growth > 1,
+                f"BADMMConfig.policy_weight_growth must be > 1, got {self.policy_weight_growth}")
+        require(self.min_policy_weight <= self.initial_policy_weight <= self.max_policy_weight,
+                f"need min_policy_weight ≤ initial_policy_weight ≤ max_policy_weight, got "
+                f"{self.min_policy_weight}, {self.initial_policy_weight}, {self.max_policy_weight}")
 
 
 @dataclass(frozen=True)
@@ -407,7 +388,7 @@ class BADMM(GlobalPolicyAlgorithm):
     def load_checkpoint(self, folder: Path) -> BADMMState:
         arrays, _, fields = self.load_common(folder)
         M, agent = self.n_conditions, self.task.agent
-        policy_weight = require(arrays, "policy_weight", (M,))
+        policy_weight = stored_array(arrays, "policy_weight", (M,))
         if not (policy_weight > 0).all():
             raise UserError("checkpoint array 'policy_weight' has entries ≤ 0")
-        return BADMMState(**fields, dual=require(arrays, "dual", (M, agent.T, agent.dU)), policy_weight=policy_weight)
+        return BADMMState(**fields, dual=stored_array(arrays, "dual", (M, agent.T, agent.dU)), policy_weight=policy_weight)

@@ -42,7 +42,7 @@ def read_state(folder: Path, algorithm: str) -> tuple[dict[str, np.ndarray], dic
     return load_npz(folder / STATE_ARRAYS), meta
 
 
-def require(arrays: Mapping[str, np.ndarray], key: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
+def stored_array(arrays: Mapping[str, np.ndarray], key: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
     """The array ``key``, checked to exist, be finite numbers and (optionally) have ``shape``."""
     if key not in arrays:
         raise UserError(f"checkpoint is missing array {key!r}")
@@ -70,9 +70,9 @@ def controllers_from_arrays(arrays, prefix: str, count: int, shape: tuple[int, i
     controllers = []
     for m in range(count):
         p = f"{prefix}/{m}/"
-        K = require(arrays, p + "K", (T, dU, dX))
-        k = require(arrays, p + "k", (T, dU))
-        cov = require(arrays, p + "cov", (T, dU, dU))
+        K = stored_array(arrays, p + "K", (T, dU, dX))
+        k = stored_array(arrays, p + "k", (T, dU))
+        cov = stored_array(arrays, p + "cov", (T, dU, dU))
         try:
             controllers.append(LinearGaussianController.from_covariance(K, k, cov))
         except np.linalg.LinAlgError:
@@ -80,11 +80,17 @@ def controllers_from_arrays(arrays, prefix: str, count: int, shape: tuple[int, i
     return tuple(controllers)
 
 
-def dynamics_to_arrays(dynamics: Sequence[LinearGaussianDynamics], prefix: str) -> dict[str, np.ndarray]:
+def values_to_arrays(values: Sequence, prefix: str) -> dict[str, np.ndarray]:
+    """The arrays of values that write themselves (``to_arrays(prefix)``: dynamics, priors), value m under
+    ``prefix/m/``."""
     out = {}
-    for m, d in enumerate(dynamics):
-        out.update(d.to_arrays(f"{prefix}/{m}/"))
+    for m, value in enumerate(values):
+        out.update(value.to_arrays(f"{prefix}/{m}/"))
     return out
+
+
+#: one condition's fitted dynamics each
+dynamics_to_arrays = values_to_arrays
 
 
 def dynamics_from_arrays(arrays, prefix: str, count: int) -> tuple[LinearGaussianDynamics, ...]:
@@ -92,7 +98,7 @@ def dynamics_from_arrays(arrays, prefix: str, count: int) -> tuple[LinearGaussia
     for m in range(count):
         p = f"{prefix}/{m}/"
         for name in ("F", "f", "cov", "x0_mean", "x0_cov"):
-            require(arrays, p + name)
+            stored_array(arrays, p + name)
         try:
             out.append(LinearGaussianDynamics.from_arrays(arrays, p))
         except ValueError as error:
@@ -108,15 +114,12 @@ def quadratic_costs_to_arrays(costs: Sequence[QuadraticCost], prefix: str) -> di
 
 
 def quadratic_costs_from_arrays(arrays, prefix: str, count: int) -> tuple[QuadraticCost, ...]:
-    return tuple(QuadraticCost(C=require(arrays, f"{prefix}/{m}/C"), c=require(arrays, f"{prefix}/{m}/c"),
-                               const=require(arrays, f"{prefix}/{m}/const")) for m in range(count))
+    return tuple(QuadraticCost(C=stored_array(arrays, f"{prefix}/{m}/C"), c=stored_array(arrays, f"{prefix}/{m}/c"),
+                               const=stored_array(arrays, f"{prefix}/{m}/const")) for m in range(count))
 
 
-def priors_to_arrays(priors: Sequence[DynamicsPrior], prefix: str) -> dict[str, np.ndarray]:
-    out = {}
-    for m, prior in enumerate(priors):
-        out.update(prior.to_arrays(f"{prefix}/{m}/"))
-    return out
+#: one dynamics prior each (per condition, or one shared)
+priors_to_arrays = values_to_arrays
 
 
 def priors_from_arrays(arrays, prefix: str, count: int) -> tuple[DynamicsPrior, ...]:

@@ -10,6 +10,8 @@ import numpy as np
 
 from gps.algorithms.checkpoint import read_state, write_state
 from gps.algorithms.local_algorithm import LocalControllerAlgorithm
+from gps.checks import distinct, non_negative, require
+from gps.config import Config
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.dynamics.mixture_prior import NormalisedMixture
 from gps.errors import UserError
@@ -24,7 +26,7 @@ POLICY_FILE = "policy.safetensors"
 
 
 @dataclass(frozen=True)
-class GlobalPolicyConfig:
+class GlobalPolicyConfig(Config):
     """The global policy π_θ(u | o) and its S-step.
 
     Args:
@@ -51,25 +53,19 @@ class GlobalPolicyConfig:
     scenes: int = 0
 
     def __post_init__(self) -> None:
-        if not isinstance(self.predicted_state, tuple) or not all(isinstance(n, str) for n in self.predicted_state):
-            raise ValueError(f"predicted_state must be a tuple of state slice names, got {self.predicted_state!r}")
-        if self.predicted_state:
-            if self.network.kind != "visuomotor":
-                raise ValueError("predicted_state is for visuomotor policies (a state policy observes its state)")
-            if len(set(self.predicted_state)) != len(self.predicted_state):
-                raise ValueError(f"predicted_state names a slice twice: {self.predicted_state}")
-            if self.observed_state is not None and set(self.predicted_state) & set(self.observed_state):
-                raise ValueError(f"predicted_state {self.predicted_state} overlaps observed_state {self.observed_state}")
-        if isinstance(self.scenes, bool) or not isinstance(self.scenes, int) or self.scenes < 0:
-            raise ValueError(f"scenes must be a non-negative int, got {self.scenes!r}")
-        if self.scenes and not self.predicted_state:
-            raise ValueError("scenes train the estimate of predicted_state; name predicted_state too")
-        if self.observed_state is None:
-            return
-        if not self.observed_state:
-            raise ValueError("observed_state must name at least one state slice (or be None: the whole state)")
-        if len(set(self.observed_state)) != len(self.observed_state):
-            raise ValueError(f"observed_state names a slice twice: {self.observed_state}")
+        super().__post_init__()
+        require(not self.predicted_state or self.network.kind == "visuomotor",
+                "predicted_state is for visuomotor policies (a state policy observes its state)")
+        distinct("GlobalPolicyConfig.predicted_state", self.predicted_state)
+        require(self.observed_state is None or not set(self.predicted_state) & set(self.observed_state),
+                f"predicted_state {self.predicted_state} overlaps observed_state {self.observed_state}")
+        non_negative("GlobalPolicyConfig.scenes", self.scenes)
+        require(not self.scenes or self.predicted_state,
+                "scenes train the estimate of predicted_state; name predicted_state too")
+        if self.observed_state is not None:
+            require(len(self.observed_state) > 0,
+                    "observed_state must name at least one state slice (or be None: the whole state)")
+            distinct("GlobalPolicyConfig.observed_state", self.observed_state)
 
 
 def observed_indices(layout: StateLayout, names: tuple[str, ...] | None) -> np.ndarray:

@@ -7,13 +7,15 @@ from typing import Literal
 
 import numpy as np
 
+from gps.checks import non_negative, positive
+from gps.config import Config
 from gps.controllers.init import init_lqr, init_pd
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.task import Task
 
 
 @dataclass(frozen=True)
-class InitialControllerConfig:
+class InitialControllerConfig(Config):
     """How the first controllers are made.
 
     Action scales come from the task (torque limits for the arm), so one config fits
@@ -42,14 +44,11 @@ class InitialControllerConfig:
     pd_damping_ratio: float = 0.2
 
     def __post_init__(self) -> None:
-        if self.kind not in ("lqr", "pd"):
-            raise ValueError(f"kind must be 'lqr' or 'pd', got {self.kind!r}")
+        super().__post_init__()
         for name in ("noise_fraction", "stiffness", "pd_gain_fraction"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+            positive(f"InitialControllerConfig.{name}", getattr(self, name))
         for name in ("stiffness_vel", "final_weight", "pd_damping_ratio"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
+            non_negative(f"InitialControllerConfig.{name}", getattr(self, name))
 
 
 def initial_controllers(config: InitialControllerConfig, task: Task) -> tuple[LinearGaussianController, ...]:

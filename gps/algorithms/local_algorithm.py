@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from gps.algorithms.checkpoint import read_state, require, write_state
+from gps.algorithms.checkpoint import read_state, stored_array, write_state
 from gps.algorithms.local_controllers import LocalControllers, LocalControllerState
 from gps.errors import UserError
 from gps.policy import Policy
@@ -59,11 +59,11 @@ def reference_samples_to_arrays(reference: ReferenceSamples) -> dict[str, np.nda
 def reference_samples_from_arrays(arrays: dict[str, np.ndarray], M: int) -> ReferenceSamples:
     """What :func:`reference_samples_to_arrays` wrote, checked to have M conditions; a missing or malformed
     array is a ``UserError``."""
-    restarted = require(arrays, "reference_samples/restarted", (M,))
+    restarted = stored_array(arrays, "reference_samples/restarted", (M,))
     if restarted.dtype != bool:
         raise UserError("checkpoint array 'reference_samples/restarted' is not boolean")
-    return ReferenceSamples(cost=require(arrays, "reference_samples/cost", (M,)),
-                            cost_se=require(arrays, "reference_samples/cost_se", (M,)), restarted=restarted)
+    return ReferenceSamples(cost=stored_array(arrays, "reference_samples/cost", (M,)),
+                            cost_se=stored_array(arrays, "reference_samples/cost_se", (M,)), restarted=restarted)
 
 
 @dataclass(frozen=True)

@@ -31,8 +31,10 @@ import numpy as np
 
 from gps.algorithms.checkpoint import (controllers_from_arrays, controllers_to_arrays, dynamics_from_arrays,
                                        dynamics_to_arrays, priors_from_arrays, priors_to_arrays,
-                                       quadratic_costs_from_arrays, quadratic_costs_to_arrays, require)
+                                       quadratic_costs_from_arrays, quadratic_costs_to_arrays, stored_array)
 from gps.algorithms.initial import InitialControllerConfig, initial_controllers
+from gps.checks import positive
+from gps.config import Config
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost, cost_value
 from gps.dynamics.fit import fit_joint
@@ -53,7 +55,7 @@ from gps.traj_opt.step_size import StepSizeConfig, adapt_step_mult, kl_target
 
 
 @dataclass(frozen=True)
-class LocalControllerConfig:
+class LocalControllerConfig(Config):
     """Settings of the local controllers, shared by every algorithm (``algorithm.local`` in overrides).
 
     Args:
@@ -75,18 +77,9 @@ class LocalControllerConfig:
     prior_per_condition: bool = True
 
     def __post_init__(self) -> None:
-        for name, kind in (("dynamics", DynamicsPriorConfig), ("lqr", KLConstrainedLQR),
-                           ("step_size", StepSizeConfig), ("initial_controller", InitialControllerConfig)):
-            if not isinstance(getattr(self, name), kind):
-                raise TypeError(f"{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
-        for name in ("initial_eta", "initial_step_mult"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-                raise TypeError(f"{name} must be a finite number, got {value!r}")
-            if not value > 0:
-                raise ValueError(f"{name} must be positive, got {value}")
-        if not isinstance(self.prior_per_condition, bool):
-            raise TypeError(f"prior_per_condition must be true or false, got {self.prior_per_condition!r}")
+        super().__post_init__()
+        positive("LocalControllerConfig.initial_eta", self.initial_eta)
+        positive("LocalControllerConfig.initial_step_mult", self.initial_step_mult)
 
 
 # -- state ---------------------------------------------------------------------------------------------------
@@ -482,7 +475,7 @@ class LocalControllers:
                              dynamics=dynamics_from_arrays(arrays, f"{prefix}last/dynamics", M),
                              costs=quadratic_costs_from_arrays(arrays, f"{prefix}last/cost", M))
         return LocalControllerState(controllers=controllers_from_arrays(arrays, f"{prefix}controller", M, shape),
-                                    eta=require(arrays, f"{prefix}eta", (M,)),
-                                    step_mult=require(arrays, f"{prefix}step_mult", (M,)),
+                                    eta=stored_array(arrays, f"{prefix}eta", (M,)),
+                                    step_mult=stored_array(arrays, f"{prefix}step_mult", (M,)),
                                     priors=priors_from_arrays(arrays, f"{prefix}prior", n_priors),
                                     last=last)

@@ -24,6 +24,8 @@ from gps.algorithms.global_policy import (POLICY_FILE, GlobalPolicyAlgorithm, Gl
                                           policy_inputs, row_time_steps, stream_seed)
 from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig, LocalControllerState, LocalModels,
                                               cost_estimates, cstep_metrics)
+from gps.checks import one_of
+from gps.config import Config
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.dynamics.mixture_prior import NormalisedMixture
 from gps.policy_opt.linearization import PolicyLinearizationConfig
@@ -42,7 +44,7 @@ STEP_RULES = ("per_condition", "shared")
 
 
 @dataclass(frozen=True)
-class MDGPSConfig:
+class MDGPSConfig(Config):
     """Settings of MDGPS.
 
     Args:
@@ -66,10 +68,8 @@ class MDGPSConfig:
     step_rule: str = "shared"
 
     def __post_init__(self) -> None:
-        if not isinstance(self.local, LocalControllerConfig):
-            raise TypeError(f"local must be a LocalControllerConfig, got {self.local!r}")
-        if self.step_rule not in STEP_RULES:
-            raise ValueError(f"step_rule must be one of {', '.join(STEP_RULES)}, got {self.step_rule!r}")
+        super().__post_init__()
+        one_of("MDGPSConfig.step_rule", self.step_rule, STEP_RULES)
 
 
 @dataclass(frozen=True)

@@ -18,13 +18,14 @@ from gps.algorithms.base import IterationReport
 from gps.algorithms.local_algorithm import ControllersState, LocalControllerAlgorithm
 from gps.algorithms.local_controllers import (LocalControllerConfig, LocalControllerState,
                                               sample_costs)
+from gps.config import Config
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.samples import SampleBatch
 from gps.traj_opt.path_integral import PathIntegralConfig, PathIntegralResult, costs_to_go, open_loop_samples, pi2_update
 
 
 @dataclass(frozen=True)
-class PI2Config:
+class PI2Config(Config):
     """Settings of PI².
 
     Args:
@@ -34,12 +35,6 @@ class PI2Config:
 
     local: LocalControllerConfig = field(default_factory=LocalControllerConfig)
     pi2: PathIntegralConfig = field(default_factory=PathIntegralConfig)
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.local, LocalControllerConfig):
-            raise TypeError(f"local must be a LocalControllerConfig, got {self.local!r}")
-        if not isinstance(self.pi2, PathIntegralConfig):
-            raise TypeError(f"pi2 must be a PathIntegralConfig, got {self.pi2!r}")
 
 
 def pi2_metrics(results: list[PathIntegralResult]) -> dict:

@@ -32,7 +32,7 @@ the LQR's (``kl``).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
@@ -43,6 +43,8 @@ from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig,
                                               LocalControllerState, LocalModels, cstep_metrics)
 from gps.algorithms.pi2 import pi2_metrics
 from gps.algorithms.traj_opt import ReferenceSamples, kept_reference_samples
+from gps.checks import one_of, require
+from gps.config import Config
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
 from gps.samples import SampleBatch
@@ -58,7 +60,7 @@ STEP_RULES = ("residual", "constant")
 
 
 @dataclass(frozen=True)
-class ResidualStepConfig:
+class ResidualStepConfig(Config):
     """How the LQR's step multiplier follows the residual's share of the cost (the reference's
     ``step_rule_res_ratio_dec`` / ``_inc``).
 
@@ -75,17 +77,11 @@ class ResidualStepConfig:
     factor: float = 2.0
 
     def __post_init__(self) -> None:
-        if self.rule not in STEP_RULES:
-            raise ValueError(f"rule must be one of {', '.join(STEP_RULES)}, got {self.rule!r}")
-        for f in fields(self)[1:]:
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-                raise TypeError(f"ResidualStepConfig.{f.name} must be a finite number, got {value!r}")
-        if not 0 <= self.increase_below <= self.decrease_above:
-            raise ValueError(f"need 0 ≤ increase_below ≤ decrease_above, got {self.increase_below}, "
-                             f"{self.decrease_above}")
-        if not self.factor > 1:
-            raise ValueError(f"factor must be > 1, got {self.factor}")
+        super().__post_init__()
+        one_of("ResidualStepConfig.rule", self.rule, STEP_RULES)
+        require(0 <= self.increase_below <= self.decrease_above,
+                f"need 0 ≤ increase_below ≤ decrease_above, got {self.increase_below}, {self.decrease_above}")
+        require(self.factor > 1, f"ResidualStepConfig.factor must be > 1, got {self.factor}")
 
 
 def residual_step_mult(step_mult: np.ndarray, shares: np.ndarray, config: ResidualStepConfig,
@@ -101,7 +97,7 @@ def residual_step_mult(step_mult: np.ndarray, shares: np.ndarray, config: Residu
 
 
 @dataclass(frozen=True)
-class PILQRConfig:
+class PILQRConfig(Config):
     """Settings of PILQR.
 
     Args:
@@ -116,14 +112,6 @@ class PILQRConfig:
     pi2: PathIntegralConfig = field(default_factory=PathIntegralConfig)
     step: ResidualStepConfig = field(default_factory=ResidualStepConfig)
     reject_worse_steps: bool = True
-
-    def __post_init__(self) -> None:
-        for name, kind in (("local", LocalControllerConfig), ("pi2", PathIntegralConfig),
-                           ("step", ResidualStepConfig)):
-            if not isinstance(getattr(self, name), kind):
-                raise TypeError(f"{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
-        if not isinstance(self.reject_worse_steps, bool):
-            raise TypeError(f"reject_worse_steps must be true or false, got {self.reject_worse_steps!r}")
 
 
 # -- the pieces PILQR and PILQR-MDGPS share ----------------------------------------------------------------------

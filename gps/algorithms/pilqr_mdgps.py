@@ -40,6 +40,8 @@ from gps.algorithms.local_controllers import LocalControllerConfig, LocalControl
 from gps.algorithms.mdgps import MDGPS
 from gps.algorithms.pi2 import pi2_metrics
 from gps.algorithms.pilqr import ResidualStepConfig, residual_correction, residual_step_mult, sample_residuals, step_kl
+from gps.checks import one_of, require
+from gps.config import Config
 from gps.policy_opt.linearization import PolicyLinearizationConfig
 from gps.samples import SampleBatch
 from gps.traj_opt.batch import ControllerBatch, DynamicsBatch
@@ -50,7 +52,7 @@ STEP_RULES = ("policy", "residual")
 
 
 @dataclass(frozen=True)
-class PILQRMDGPSConfig:
+class PILQRMDGPSConfig(Config):
     """Settings of PILQR-MDGPS.
 
     Args:
@@ -75,18 +77,10 @@ class PILQRMDGPSConfig:
     sample_on_policy: bool = False
 
     def __post_init__(self) -> None:
-        for name, kind in (("local", LocalControllerConfig), ("policy", GlobalPolicyConfig),
-                           ("policy_linearization", PolicyLinearizationConfig), ("pi2", PathIntegralConfig),
-                           ("step", ResidualStepConfig)):
-            if not isinstance(getattr(self, name), kind):
-                raise TypeError(f"{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
-        if self.step_rule not in STEP_RULES:
-            raise ValueError(f"step_rule must be one of {', '.join(STEP_RULES)}, got {self.step_rule!r}")
-        if not isinstance(self.pi2_follows_step, bool):
-            raise TypeError(f"pi2_follows_step must be true or false, got {self.pi2_follows_step!r}")
-        if self.sample_on_policy is not False:
-            raise ValueError("sample_on_policy must be false: PILQR's PI² step reweights the local controllers' "
-                             "own samples")
+        super().__post_init__()
+        one_of("PILQRMDGPSConfig.step_rule", self.step_rule, STEP_RULES)
+        require(not self.sample_on_policy, "sample_on_policy must be false: PILQR's PI² step reweights the "
+                "local controllers' own samples")
 
 
 class PILQRMDGPS(MDGPS):

@@ -19,6 +19,7 @@ from gps.algorithms.local_algorithm import (ControllersState, LocalControllerAlg
                                             reference_samples_from_arrays)
 from gps.algorithms.local_controllers import LastCStep, LocalControllerConfig, LocalControllerState
 from gps.algorithms.local_controllers import cstep_metrics
+from gps.config import Config
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.samples import SampleBatch
 from gps.task import Task
@@ -26,7 +27,7 @@ from gps.traj_opt.step_size import rejected_step_mult
 
 
 @dataclass(frozen=True)
-class TrajOptConfig:
+class TrajOptConfig(Config):
     """Settings of trajectory-centric GPS (no global policy).
 
     Args:
@@ -35,10 +36,6 @@ class TrajOptConfig:
     """
 
     local: LocalControllerConfig = field(default_factory=LocalControllerConfig)
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.local, LocalControllerConfig):
-            raise TypeError(f"local must be a LocalControllerConfig, got {self.local!r}")
 
 
 #: TrajOpt's state: the local controllers and how their reference did on its samples.

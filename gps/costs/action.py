@@ -6,13 +6,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gps.costs import _checks
+from gps.config import Config
+from gps.costs import common
 from gps.costs.base import CostExpansion
 from gps.samples import SampleBatch
 
 
 @dataclass(frozen=True)
-class ActionCostConfig:
+class ActionCostConfig(Config):
     """Configuration of ``ActionCost``.
 
     Args:
@@ -22,7 +23,8 @@ class ActionCostConfig:
     weights: tuple[float, ...]
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "weights", _checks.real_tuple("weights", self.weights, nonnegative=True))
+        super().__post_init__()
+        common.non_negative_weights("ActionCostConfig.weights", self.weights)
 
 
 class ActionCost:
@@ -39,7 +41,7 @@ class ActionCost:
         N, T, dX, dU = samples.N, samples.T, samples.dX, samples.dU
         w = self._weights
         U = samples.U
-        out = _checks.zero_expansion(N, T, dX, dU)
+        out = common.zero_expansion(N, T, dX, dU)
         out.l[:] = self.value(samples)
         out.lu[:] = w * U
         out.luu[:] = np.diag(w)

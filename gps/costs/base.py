@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -77,6 +77,7 @@ class QuadraticCost:
         return cls(C=C_mean, c=c.mean(axis=0), const=const.mean(axis=0))
 
 
+@runtime_checkable
 class Cost(Protocol):
     """Anything that evaluates a cost and its expansion on a batch of samples.
 

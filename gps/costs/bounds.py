@@ -13,13 +13,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gps.costs import _checks
+from gps.checks import non_negative, not_empty, require
+from gps.config import Config
+from gps.costs import common
 from gps.costs.base import CostExpansion
 from gps.samples import SampleBatch
 
 
 @dataclass(frozen=True)
-class StateBoundsCostConfig:
+class StateBoundsCostConfig(Config):
     """Configuration of ``StateBoundsCost``.
 
     Args:
@@ -36,16 +38,15 @@ class StateBoundsCostConfig:
     weight: float = 1.0
 
     def __post_init__(self) -> None:
-        if not isinstance(self.slice_name, str) or not self.slice_name:
-            raise ValueError(f"slice_name must be a non-empty string, got {self.slice_name!r}")
-        object.__setattr__(self, "lower", _checks.real_tuple("lower", self.lower))
-        object.__setattr__(self, "upper", _checks.real_tuple("upper", self.upper))
-        if len(self.lower) != len(self.upper):
-            raise ValueError(f"lower has {len(self.lower)} entries but upper has {len(self.upper)}")
-        if any(lo >= hi for lo, hi in zip(self.lower, self.upper)):
-            raise ValueError(f"every lower bound must be below its upper bound, got {self.lower} and {self.upper}")
-        object.__setattr__(self, "margin", _checks.real("margin", self.margin, minimum=0.0))
-        object.__setattr__(self, "weight", _checks.real("weight", self.weight, minimum=0.0))
+        super().__post_init__()
+        not_empty("StateBoundsCostConfig.slice_name", self.slice_name)
+        not_empty("StateBoundsCostConfig.lower", self.lower)
+        require(len(self.lower) == len(self.upper),
+                f"lower has {len(self.lower)} entries but upper has {len(self.upper)}")
+        require(all(lo < hi for lo, hi in zip(self.lower, self.upper)),
+                f"every lower bound must be below its upper bound, got {self.lower} and {self.upper}")
+        non_negative("StateBoundsCostConfig.margin", self.margin)
+        non_negative("StateBoundsCostConfig.weight", self.weight)
 
 
 class StateBoundsCost:
@@ -63,7 +64,7 @@ class StateBoundsCost:
         c = self.config
         sl, below, above = self._beyond(samples)
         excess = below + above  # signed distance beyond the margins, (N, T, d)
-        out = _checks.zero_expansion(samples.N, samples.T, samples.dX, samples.dU)
+        out = common.zero_expansion(samples.N, samples.T, samples.dX, samples.dU)
         out.l[:] = 0.5 * c.weight * ((below ** 2) + (above ** 2)).sum(axis=-1)
         out.lx[..., sl] = c.weight * excess
         active = ((below < 0.0).astype(float) + (above > 0.0).astype(float)) * c.weight
@@ -78,7 +79,7 @@ class StateBoundsCost:
 
     def _beyond(self, samples: SampleBatch) -> tuple[slice, np.ndarray, np.ndarray]:
         """The bounded slice, and how far each entry lies below / above its margin (≤ 0 / ≥ 0), (N, T, d)."""
-        sl = _checks.slice_size(samples.layout, self.config.slice_name, self._low.size, "lower")
+        sl = common.slice_size(samples.layout, self.config.slice_name, self._low.size, "lower")
         x = samples.X[..., sl]
         # Margins wider than half the box overlap; then both sides pull towards the middle.
         return sl, np.minimum(x - self._low, 0.0), np.maximum(x - self._high, 0.0)

@@ -6,10 +6,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gps.costs import _checks
+from gps.checks import non_negative, require
+from gps.config import Config
+from gps.costs import common
 from gps.costs.base import CostExpansion
-from gps.costs.penalty import PENALTIES, penalty_expansion, penalty_value
-from gps.costs.ramps import RAMP_MODES, ramp_weights
+from gps.costs.penalty import penalty_expansion, penalty_value
+from gps.costs.ramps import ramp_weights
 from gps.samples import SampleBatch
 
 POINTS_SLICE = "ee_points"  # 3P values: the points minus their targets, metres
@@ -18,7 +20,7 @@ VELOCITY_SLICE = "ee_point_vel"  # 3P values: the points' velocities, m/s
 
 
 @dataclass(frozen=True)
-class EndEffectorCostConfig:
+class EndEffectorCostConfig(Config):
     """Configuration of ``EndEffectorCost``.
 
     Args:
@@ -41,19 +43,12 @@ class EndEffectorCostConfig:
     velocity_weight: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.point_weights is not None:
-            weights = _checks.real_tuple("point_weights", self.point_weights, nonnegative=True)
-            if len(weights) % 3:
-                raise ValueError(f"point_weights must have 3P entries (stacked xyz), got {len(weights)}")
-            object.__setattr__(self, "point_weights", weights)
-        _checks.choice("penalty", self.penalty, PENALTIES)
-        _checks.choice("ramp", self.ramp, RAMP_MODES)
-        object.__setattr__(self, "l1", _checks.real("l1", self.l1, minimum=0.0))
-        object.__setattr__(self, "l2", _checks.real("l2", self.l2, minimum=0.0))
-        object.__setattr__(self, "alpha", _checks.real("alpha", self.alpha, positive=True))
-        object.__setattr__(self, "final_weight", _checks.real("final_weight", self.final_weight, minimum=0.0))
-        object.__setattr__(self, "velocity_weight",
-                           _checks.real("velocity_weight", self.velocity_weight, minimum=0.0))
+        super().__post_init__()
+        common.non_negative_weights("EndEffectorCostConfig.point_weights", self.point_weights)
+        require(self.point_weights is None or len(self.point_weights) % 3 == 0,
+                f"point_weights must have 3P entries (stacked xyz), got {len(self.point_weights or ())}")
+        common.check_penalty_settings(self)
+        non_negative("EndEffectorCostConfig.velocity_weight", self.velocity_weight)
 
 
 class EndEffectorCost:
@@ -80,13 +75,13 @@ class EndEffectorCost:
         d = samples.X[..., points]
         value, grad, hess = penalty_expansion(c.penalty, d, weights, c.l1, c.l2, c.alpha)
         ramp = ramp_weights(c.ramp, T, c.final_weight)
-        out = _checks.zero_expansion(N, T, dX, dU)
+        out = common.zero_expansion(N, T, dX, dU)
         out.l[:] = ramp * value
         out.lx[..., joints] = np.einsum("t,ntpq,ntp->ntq", ramp, J, grad)
         out.lxx[..., joints, joints] = np.einsum("t,ntpi,ntpr,ntrj->ntij", ramp, J, hess, J, optimize=True)
 
         if c.velocity_weight > 0.0:
-            vel = _checks.slice_size(samples.layout, VELOCITY_SLICE, weights.size, f"{POINTS_SLICE!r}")
+            vel = common.slice_size(samples.layout, VELOCITY_SLICE, weights.size, f"{POINTS_SLICE!r}")
             v = samples.X[..., vel]
             rw = c.velocity_weight * ramp
             out.l[:] += 0.5 * np.einsum("t,nti,nti->nt", rw, v, v)
@@ -103,7 +98,7 @@ class EndEffectorCost:
         ramp = ramp_weights(c.ramp, samples.T, c.final_weight)
         value = ramp * penalty_value(c.penalty, samples.X[..., points], weights, c.l1, c.l2, c.alpha)
         if c.velocity_weight > 0.0:
-            vel = _checks.slice_size(samples.layout, VELOCITY_SLICE, weights.size, f"{POINTS_SLICE!r}")
+            vel = common.slice_size(samples.layout, VELOCITY_SLICE, weights.size, f"{POINTS_SLICE!r}")
             v = samples.X[..., vel]
             value += 0.5 * np.einsum("t,nti,nti->nt", c.velocity_weight * ramp, v, v)
         return value
@@ -117,8 +112,8 @@ class EndEffectorCost:
         points = samples.layout[POINTS_SLICE]
         n_points = points.stop - points.start
         weights = np.ones(n_points) if c.point_weights is None else np.asarray(c.point_weights)
-        _checks.slice_size(samples.layout, POINTS_SLICE, weights.size, "point_weights")
-        joints = _checks.slice_size(samples.layout, JOINTS_SLICE, J.shape[-1], "ee_jacobians' last axis")
+        common.slice_size(samples.layout, POINTS_SLICE, weights.size, "point_weights")
+        joints = common.slice_size(samples.layout, JOINTS_SLICE, J.shape[-1], "ee_jacobians' last axis")
         if J.shape[2] != n_points:
             raise ValueError(f"ee_jacobians has {J.shape[2]} rows but state slice {POINTS_SLICE!r} has {n_points}")
         return points, joints, weights

@@ -6,15 +6,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gps.costs import _checks
+from gps.checks import not_empty, require
+from gps.config import Config
+from gps.costs import common
 from gps.costs.base import CostExpansion
-from gps.costs.penalty import PENALTIES, penalty_expansion, penalty_value
-from gps.costs.ramps import RAMP_MODES, ramp_weights
+from gps.costs.penalty import penalty_expansion, penalty_value
+from gps.costs.ramps import ramp_weights
 from gps.samples import SampleBatch
 
 
 @dataclass(frozen=True)
-class StateCostConfig:
+class StateCostConfig(Config):
     """Configuration of ``StateCost``.
 
     Args:
@@ -39,19 +41,13 @@ class StateCostConfig:
     final_weight: float = 1.0
 
     def __post_init__(self) -> None:
-        if not isinstance(self.slice_name, str) or not self.slice_name:
-            raise ValueError(f"slice_name must be a non-empty string, got {self.slice_name!r}")
-        object.__setattr__(self, "target", _checks.real_tuple("target", self.target))
-        if self.weights is not None:
-            object.__setattr__(self, "weights", _checks.real_tuple("weights", self.weights, nonnegative=True))
-            if len(self.weights) != len(self.target):
-                raise ValueError(f"weights has {len(self.weights)} entries but target has {len(self.target)}")
-        _checks.choice("penalty", self.penalty, PENALTIES)
-        _checks.choice("ramp", self.ramp, RAMP_MODES)
-        object.__setattr__(self, "l1", _checks.real("l1", self.l1, minimum=0.0))
-        object.__setattr__(self, "l2", _checks.real("l2", self.l2, minimum=0.0))
-        object.__setattr__(self, "alpha", _checks.real("alpha", self.alpha, positive=True))
-        object.__setattr__(self, "final_weight", _checks.real("final_weight", self.final_weight, minimum=0.0))
+        super().__post_init__()
+        not_empty("StateCostConfig.slice_name", self.slice_name)
+        not_empty("StateCostConfig.target", self.target)
+        common.non_negative_weights("StateCostConfig.weights", self.weights)
+        require(self.weights is None or len(self.weights) == len(self.target),
+                f"weights has {len(self.weights or ())} entries but target has {len(self.target)}")
+        common.check_penalty_settings(self)
 
 
 class StateCost:
@@ -68,11 +64,11 @@ class StateCost:
         """Value and derivatives at every (n, t) of ``samples``."""
         c = self.config
         N, T, dX, dU = samples.N, samples.T, samples.dX, samples.dU
-        sl = _checks.slice_size(samples.layout, c.slice_name, self._target.size, "target")
+        sl = common.slice_size(samples.layout, c.slice_name, self._target.size, "target")
         d = samples.X[..., sl] - self._target
         value, grad, hess = penalty_expansion(c.penalty, d, self._weights, c.l1, c.l2, c.alpha)
         ramp = ramp_weights(c.ramp, T, c.final_weight)
-        out = _checks.zero_expansion(N, T, dX, dU)
+        out = common.zero_expansion(N, T, dX, dU)
         out.l[:] = ramp * value
         out.lx[..., sl] = np.einsum("t,nti->nti", ramp, grad)
         out.lxx[..., sl, sl] = np.einsum("t,ntij->ntij", ramp, hess)
@@ -81,7 +77,7 @@ class StateCost:
     def value(self, samples: SampleBatch) -> np.ndarray:
         """The value alone at every (n, t) of ``samples``, (N, T): ``evaluate(samples).l``."""
         c = self.config
-        sl = _checks.slice_size(samples.layout, c.slice_name, self._target.size, "target")
+        sl = common.slice_size(samples.layout, c.slice_name, self._target.size, "target")
         d = samples.X[..., sl] - self._target
         return ramp_weights(c.ramp, samples.T, c.final_weight) * penalty_value(
             c.penalty, d, self._weights, c.l1, c.l2, c.alpha)

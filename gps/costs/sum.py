@@ -6,13 +6,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gps.costs import _checks
+from gps.checks import not_empty
+from gps.config import Config
 from gps.costs.base import Cost, CostExpansion, cost_value
 from gps.samples import SampleBatch
 
 
 @dataclass(frozen=True)
-class WeightedSumCost:
+class WeightedSumCost(Config):
     """Σ_k weight_k · cost_k, expansions summed term by term.
 
     Args:
@@ -22,17 +23,8 @@ class WeightedSumCost:
     terms: tuple[tuple[Cost, float], ...]
 
     def __post_init__(self) -> None:
-        if not isinstance(self.terms, (tuple, list)) or not self.terms:
-            raise ValueError(f"terms must be a non-empty tuple of (cost, weight) pairs, got {self.terms!r}")
-        checked = []
-        for i, term in enumerate(self.terms):
-            if not isinstance(term, (tuple, list)) or len(term) != 2:
-                raise ValueError(f"terms[{i}] must be a (cost, weight) pair, got {term!r}")
-            cost, weight = term
-            if not callable(getattr(cost, "evaluate", None)):
-                raise ValueError(f"terms[{i}] cost has no evaluate method: {cost!r}")
-            checked.append((cost, _checks.real(f"terms[{i}] weight", weight)))
-        object.__setattr__(self, "terms", tuple(checked))
+        super().__post_init__()
+        not_empty("WeightedSumCost.terms", self.terms)
 
     def evaluate(self, samples: SampleBatch) -> CostExpansion:
         """Value and derivatives at every (n, t) of ``samples``."""

@@ -15,12 +15,14 @@ from typing import ClassVar
 
 import numpy as np
 
+from gps.checks import non_negative, positive
+from gps.config import Config
 from gps.dynamics.gmm import GaussianMixtureModel
 from gps.dynamics.niw import NormalInverseWishart
 
 
 @dataclass(frozen=True)
-class MixturePriorConfig:
+class MixturePriorConfig(Config):
     """Settings of a GMM → NIW prior (shared by the dynamics prior and the policy linearisation).
 
     Args:
@@ -54,29 +56,18 @@ class MixturePriorConfig:
     max_points: int | None = None
 
     #: integer fields that must be ≥ 1
-    _COUNTS: ClassVar[tuple[str, ...]] = ("max_clusters", "min_points_per_cluster", "mixture_max_iterations", "mixture_warm_max_iterations")
-    #: real fields, with whether 0 is allowed
-    _REALS: ClassVar[tuple[tuple[str, bool], ...]] = (("strength", False), ("regularization", True), ("std_floor", False), ("mixture_tolerance", False),
-              ("mixture_reg_covar", True))
+    _COUNTS: ClassVar[tuple[str, ...]] = ("max_clusters", "min_points_per_cluster", "mixture_max_iterations",
+                                          "mixture_warm_max_iterations", "max_points")
+    #: real fields that must be > 0, and those that may be 0
+    _POSITIVE: ClassVar[tuple[str, ...]] = ("strength", "std_floor", "mixture_tolerance")
+    _NON_NEGATIVE: ClassVar[tuple[str, ...]] = ("regularization", "mixture_reg_covar")
 
     def __post_init__(self) -> None:
-        self._check_counts(self._COUNTS)
-        name_of = type(self).__name__
-        if self.max_points is not None:
-            self._check_counts(("max_points",))
-        for name, allow_zero in self._REALS:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-                raise ValueError(f"{name_of}.{name} must be a number, got {value!r}")
-            if not np.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
-                bound = "≥ 0" if allow_zero else "> 0"
-                raise ValueError(f"{name_of}.{name} must be finite and {bound}, got {value!r}")
-
-    def _check_counts(self, names: tuple[str, ...]) -> None:
-        for name in names:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{type(self).__name__}.{name} must be an integer ≥ 1, got {value!r}")
+        super().__post_init__()
+        for name in self._COUNTS + self._POSITIVE:
+            positive(f"{type(self).__name__}.{name}", getattr(self, name))
+        for name in self._NON_NEGATIVE:
+            non_negative(f"{type(self).__name__}.{name}", getattr(self, name))
 
 
 @dataclass(frozen=True)

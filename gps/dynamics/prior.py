@@ -26,6 +26,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from gps.checks import one_of, positive, require
 from gps.dynamics.gmm import GaussianMixtureModel
 from gps.dynamics.mixture_prior import (MixturePriorConfig, NormalisedMixture, fit_normalised_mixture,
                                         mixture_niw_prior)
@@ -77,21 +78,15 @@ class DynamicsPriorConfig(MixturePriorConfig):
         return self.prior in ("physics", "gmm+physics")
 
     def __post_init__(self) -> None:
-        if self.prior not in self.PRIORS:
-            raise ValueError(f"DynamicsPriorConfig.prior must be one of {', '.join(map(repr, self.PRIORS))}, "
-                             f"got {self.prior!r}")
-        self._check_counts(("max_trajectories",))
         super().__post_init__()
-        for name in ("physics_strength", "max_model_spread", "max_regularization"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
-                    or not (np.isfinite(value) and value > 0):
-                raise ValueError(f"DynamicsPriorConfig.{name} must be a finite number > 0, got {value!r}")
-        if self.max_model_spread <= 1.0:
-            raise ValueError(f"DynamicsPriorConfig.max_model_spread must be > 1, got {self.max_model_spread!r}")
-        if self.max_regularization < self.regularization:
-            raise ValueError(f"DynamicsPriorConfig.max_regularization ({self.max_regularization!r}) is below "
-                             f"regularization ({self.regularization!r})")
+        one_of("DynamicsPriorConfig.prior", self.prior, self.PRIORS)
+        for name in ("max_trajectories", "physics_strength", "max_regularization"):
+            positive(f"DynamicsPriorConfig.{name}", getattr(self, name))
+        require(self.max_model_spread > 1.0,
+                f"DynamicsPriorConfig.max_model_spread must be > 1, got {self.max_model_spread!r}")
+        require(self.max_regularization >= self.regularization,
+                f"DynamicsPriorConfig.max_regularization ({self.max_regularization!r}) is below "
+                f"regularization ({self.regularization!r})")
 
     def ridge_schedule(self) -> tuple[float, ...]:
         """The ridge strengths the fitter tries in turn: regularization, ×10, … up to max_regularization."""

@@ -7,30 +7,21 @@ with every size computed from the one before. Networks are float32.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal, Mapping
 
 import torch
 from torch import nn
 
+from gps.checks import non_negative, not_empty, positive, require
+from gps.config import Config
 from gps.policy_opt.spatial_softmax import SpatialSoftmax
 
 NETWORK_KINDS = ("mlp", "visuomotor")
 
 
-def _int_tuple(name: str, value: Any, allow_empty: bool) -> tuple[int, ...]:
-    if not isinstance(value, (tuple, list)) or any(isinstance(v, bool) or not isinstance(v, int) for v in value):
-        raise TypeError(f"NetworkConfig.{name} must be a tuple of ints, got {value!r}")
-    if not allow_empty and len(value) == 0:
-        raise ValueError(f"NetworkConfig.{name} must not be empty")
-    if any(v <= 0 for v in value):
-        raise ValueError(f"NetworkConfig.{name} sizes must be positive, got {value!r}")
-    return tuple(value)
-
-
 @dataclass(frozen=True)
-class NetworkConfig:
+class NetworkConfig(Config):
     """Which network μ_θ is and how big.
 
     Args:
@@ -63,27 +54,16 @@ class NetworkConfig:
     predicted_dim: int = 0
 
     def __post_init__(self) -> None:
-        if self.kind not in NETWORK_KINDS:
-            raise ValueError(f"NetworkConfig.kind must be one of {NETWORK_KINDS}, got {self.kind!r}")
-        object.__setattr__(self, "hidden", _int_tuple("hidden", self.hidden, allow_empty=True))
-        object.__setattr__(self, "conv_channels", _int_tuple("conv_channels", self.conv_channels, allow_empty=False))
-        for name in ("kernel_size", "first_stride"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-                raise ValueError(f"NetworkConfig.{name} must be a positive int, got {value!r}")
-        if self.num_kp is not None and (isinstance(self.num_kp, bool) or not isinstance(self.num_kp, int) or self.num_kp <= 0):
-            raise ValueError(f"NetworkConfig.num_kp must be a positive int or None, got {self.num_kp!r}")
-        if isinstance(self.temperature, bool) or not isinstance(self.temperature, (int, float)):
-            raise TypeError(f"NetworkConfig.temperature must be a float, got {self.temperature!r}")
-        if not (self.temperature > 0 and math.isfinite(self.temperature)):
-            raise ValueError(f"NetworkConfig.temperature must be positive and finite, got {self.temperature}")
-        object.__setattr__(self, "temperature", float(self.temperature))
-        if not isinstance(self.learnable_temperature, bool):
-            raise TypeError(f"NetworkConfig.learnable_temperature must be a bool, got {self.learnable_temperature!r}")
-        if isinstance(self.predicted_dim, bool) or not isinstance(self.predicted_dim, int) or self.predicted_dim < 0:
-            raise ValueError(f"NetworkConfig.predicted_dim must be a non-negative int, got {self.predicted_dim!r}")
-        if self.predicted_dim and self.kind != "visuomotor":
-            raise ValueError("NetworkConfig.predicted_dim is for 'visuomotor' networks (a state policy sees its state)")
+        super().__post_init__()
+        for name in ("hidden", "conv_channels"):
+            require(all(size > 0 for size in getattr(self, name)),
+                    f"NetworkConfig.{name} sizes must be positive, got {getattr(self, name)!r}")
+        not_empty("NetworkConfig.conv_channels", self.conv_channels)
+        for name in ("kernel_size", "first_stride", "num_kp", "temperature"):
+            positive(f"NetworkConfig.{name}", getattr(self, name))
+        non_negative("NetworkConfig.predicted_dim", self.predicted_dim)
+        require(not self.predicted_dim or self.kind == "visuomotor",
+                "NetworkConfig.predicted_dim is for 'visuomotor' networks (a state policy sees its state)")
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready dict (tuples become lists)."""

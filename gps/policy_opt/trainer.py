@@ -38,12 +38,14 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from gps.checks import non_negative, positive, require
+from gps.config import Config
 from gps.policy_opt.normalization import CONSTANT_STD, ObservationNormalization
 from gps.policy_opt.policy import GlobalPolicy, PolicyInputs, covariance_from_precisions
 
 
 @dataclass(frozen=True)
-class SStepConfig:
+class SStepConfig(Config):
     """Optimisation settings of one S-step.
 
     Args:
@@ -84,37 +86,13 @@ class SStepConfig:
     normalization_min_std: float = CONSTANT_STD
 
     def __post_init__(self) -> None:
-        for name in ("learning_rate", "weight_decay", "prediction_weight", "normalization_min_std"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise TypeError(f"SStepConfig.{name} must be a finite float, got {value!r}")
-            object.__setattr__(self, name, float(value))
-        for name in ("learning_rate", "normalization_min_std"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"SStepConfig.{name} must be positive, got {getattr(self, name)}")
-        for name in ("weight_decay", "prediction_weight"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"SStepConfig.{name} must be non-negative, got {getattr(self, name)}")
-        for name in ("batch_size", "iterations", "seed", "scene_batch_size", "pretrain_iterations"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise TypeError(f"SStepConfig.{name} must be an int, got {value!r}")
-        if self.batch_size <= 0 or self.iterations < 0 or self.seed < 0:
-            raise ValueError(
-                f"SStepConfig needs batch_size > 0, iterations ≥ 0, seed ≥ 0; got "
-                f"{self.batch_size}, {self.iterations}, {self.seed}"
-            )
-        if self.scene_batch_size <= 0 or self.pretrain_iterations < 0:
-            raise ValueError(f"SStepConfig needs scene_batch_size > 0 and pretrain_iterations ≥ 0; got "
-                             f"{self.scene_batch_size}, {self.pretrain_iterations}")
-        if not isinstance(self.device, str) or not (self.device == "cpu" or self.device.split(":")[0] == "cuda"):
-            raise ValueError(f"SStepConfig.device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}")
-        if self.num_threads is not None and (
-            isinstance(self.num_threads, bool) or not isinstance(self.num_threads, int) or self.num_threads <= 0
-        ):
-            raise ValueError(f"SStepConfig.num_threads must be a positive int or None, got {self.num_threads!r}")
-        if not isinstance(self.refit_normalization, bool):
-            raise TypeError(f"SStepConfig.refit_normalization must be a bool, got {self.refit_normalization!r}")
+        super().__post_init__()
+        for name in ("learning_rate", "normalization_min_std", "batch_size", "scene_batch_size", "num_threads"):
+            positive(f"SStepConfig.{name}", getattr(self, name))
+        for name in ("weight_decay", "prediction_weight", "iterations", "seed", "pretrain_iterations"):
+            non_negative(f"SStepConfig.{name}", getattr(self, name))
+        require(self.device == "cpu" or self.device.split(":")[0] == "cuda",
+                f"SStepConfig.device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}")
 
 
 @dataclass(frozen=True)

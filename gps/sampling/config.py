@@ -10,11 +10,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from gps.checks import positive, require
+from gps.config import Config
+
 BACKENDS = ("local", "ray")
 
 
 @dataclass(frozen=True)
-class SamplingConfig:
+class SamplingConfig(Config):
     """Where and how the rollouts of an iteration run.
 
     Args:
@@ -45,15 +48,8 @@ class SamplingConfig:
     overlap: bool = True
 
     def __post_init__(self) -> None:
-        if self.backend not in BACKENDS:
-            raise ValueError(f"sampling.backend must be one of {list(BACKENDS)}, got {self.backend!r}")
-        if not isinstance(self.batch, bool):
-            raise ValueError(f"sampling.batch must be true or false, got {self.batch!r}")
-        if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
-            raise ValueError(f"sampling.threads must be a positive int, got {self.threads!r}")
-        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
-            raise ValueError(f"sampling.workers must be a positive int, got {self.workers!r}")
-        if not isinstance(self.overlap, bool):
-            raise ValueError(f"sampling.overlap must be true or false, got {self.overlap!r}")
-        if self.address is not None and (not isinstance(self.address, str) or not self.address.strip()):
-            raise ValueError(f"sampling.address must be a non-empty string or None, got {self.address!r}")
+        super().__post_init__()
+        positive("sampling.threads", self.threads)
+        positive("sampling.workers", self.workers)
+        require(self.address is None or bool(self.address.strip()),
+                f"sampling.address must be a non-empty string or None, got {self.address!r}")

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
+from gps.checks import non_negative, require
+from gps.config import Config
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
@@ -48,7 +50,7 @@ class TrajOptResult:
 
 
 @dataclass(frozen=True)
-class KLConstrainedLQR:
+class KLConstrainedLQR(Config):
     """Settings of the KL-constrained LQR solver; :meth:`solve` runs it (no state is kept).
 
     Args:
@@ -68,21 +70,12 @@ class KLConstrainedLQR:
     eta_growth: float = 10.0
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            expected = int if f.name == "max_iterations" else float
-            if isinstance(value, bool) or not isinstance(value, (int, float) if expected is float else int):
-                raise TypeError(f"KLConstrainedLQR.{f.name} must be {expected.__name__}, got {value!r}")
-        if not 0.0 < self.min_eta < self.max_eta < np.inf:
-            raise ValueError(f"need 0 < min_eta < max_eta < inf, got {self.min_eta}, {self.max_eta}")
-        if not 0.0 < self.kl_tolerance < 1.0:
-            raise ValueError(f"kl_tolerance must be in (0, 1), got {self.kl_tolerance}")
-        if self.max_iterations < 1:
-            raise ValueError(f"max_iterations must be ≥ 1, got {self.max_iterations}")
-        if not self.entropy_weight >= 0.0:
-            raise ValueError(f"entropy_weight must be ≥ 0, got {self.entropy_weight}")
-        if not self.eta_growth > 1.0:
-            raise ValueError(f"eta_growth must be > 1, got {self.eta_growth}")
+        super().__post_init__()
+        require(0.0 < self.min_eta < self.max_eta, f"KLConstrainedLQR needs 0 < min_eta < max_eta, got {self.min_eta}, {self.max_eta}")
+        require(0.0 < self.kl_tolerance < 1.0, f"KLConstrainedLQR.kl_tolerance must be in (0, 1), got {self.kl_tolerance}")
+        require(self.max_iterations >= 1, f"KLConstrainedLQR.max_iterations must be ≥ 1, got {self.max_iterations}")
+        non_negative("KLConstrainedLQR.entropy_weight", self.entropy_weight)
+        require(self.eta_growth > 1.0, f"KLConstrainedLQR.eta_growth must be > 1, got {self.eta_growth}")
 
     def solve(self, dynamics: Sequence[LinearGaussianDynamics], cost: Sequence[QuadraticCost],
               reference: Sequence[LinearGaussianController], kl_target: np.ndarray,

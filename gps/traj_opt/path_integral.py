@@ -23,10 +23,13 @@ is in closed form), so that the bound holds to rounding rather than to the optim
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
+
+from gps.checks import fraction, non_negative, require
+from gps.config import Config
 
 # Bounds of θ = log(η / s): from weights on the best sample alone to (almost) uniform ones.
 _MIN_LOG_TEMPERATURE = np.log(1e-6)
@@ -34,7 +37,7 @@ _MAX_LOG_TEMPERATURE = np.log(1e6)
 
 
 @dataclass(frozen=True)
-class PathIntegralConfig:
+class PathIntegralConfig(Config):
     """Settings of the PI² update.
 
     Args:
@@ -61,20 +64,11 @@ class PathIntegralConfig:
     centred: bool = True
 
     def __post_init__(self) -> None:
-        if not isinstance(self.centred, bool):
-            raise TypeError(f"PathIntegralConfig.centred must be true or false, got {self.centred!r}")
-        for f in fields(self)[:-1]:
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-                raise TypeError(f"PathIntegralConfig.{f.name} must be a finite number, got {value!r}")
-        if not self.kl_bound > 0:
-            raise ValueError(f"kl_bound must be > 0 nats, got {self.kl_bound}")
-        if not self.covariance_damping >= 0:
-            raise ValueError(f"covariance_damping must be ≥ 0, got {self.covariance_damping}")
-        if not 0 < self.covariance_mixing <= 1:
-            raise ValueError(f"covariance_mixing must be in (0, 1], got {self.covariance_mixing}")
-        if not 0 < self.min_covariance_scale <= 1:
-            raise ValueError(f"min_covariance_scale must be in (0, 1], got {self.min_covariance_scale}")
+        super().__post_init__()
+        require(self.kl_bound > 0, f"PathIntegralConfig.kl_bound must be > 0 nats, got {self.kl_bound}")
+        non_negative("PathIntegralConfig.covariance_damping", self.covariance_damping)
+        fraction("PathIntegralConfig.covariance_mixing", self.covariance_mixing)
+        fraction("PathIntegralConfig.min_covariance_scale", self.min_covariance_scale)
 
 
 def costs_to_go(step_costs: np.ndarray) -> np.ndarray:

@@ -6,9 +6,12 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from gps.checks import positive, require
+from gps.config import Config
+
 
 @dataclass(frozen=True)
-class StepSizeConfig:
+class StepSizeConfig(Config):
     """Bounds of the KL step.
 
     Args:
@@ -35,16 +38,13 @@ class StepSizeConfig:
     restart_step_mult: float = 0.1
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise TypeError(f"StepSizeConfig.{f.name} must be a float, got {value!r}")
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"StepSizeConfig.{f.name} must be finite and > 0, got {value}")
-        if not self.min_step_mult <= self.max_step_mult:
-            raise ValueError(f"min_step_mult {self.min_step_mult} > max_step_mult {self.max_step_mult}")
-        if not self.min_ratio <= 1.0 <= self.max_ratio:
-            raise ValueError(f"need min_ratio ≤ 1 ≤ max_ratio, got {self.min_ratio}, {self.max_ratio}")
+            positive(f"StepSizeConfig.{f.name}", getattr(self, f.name))
+        require(self.min_step_mult <= self.max_step_mult,
+                f"min_step_mult {self.min_step_mult} > max_step_mult {self.max_step_mult}")
+        require(self.min_ratio <= 1.0 <= self.max_ratio,
+                f"need min_ratio ≤ 1 ≤ max_ratio, got {self.min_ratio}, {self.max_ratio}")
 
 
 def kl_target(step_mult: np.ndarray, T: int, config: StepSizeConfig) -> np.ndarray:
