@@ -7,6 +7,8 @@ from typing import Mapping
 
 import numpy as np
 
+from gps.shapes import axis_size
+
 
 @dataclass(frozen=True)
 class StateLayout:
@@ -97,21 +99,10 @@ class SampleBatch:
             if arr is not None and arr.shape[:2] != (N, T):
                 raise ValueError(f"{name} {arr.shape} does not match X {self.X.shape}")
 
-    @property
-    def N(self) -> int:
-        return self.X.shape[0]
-
-    @property
-    def T(self) -> int:
-        return self.X.shape[1]
-
-    @property
-    def dX(self) -> int:
-        return self.X.shape[2]
-
-    @property
-    def dU(self) -> int:
-        return self.U.shape[2]
+    N = axis_size("X", 0)
+    T = axis_size("X", 1)
+    dX = axis_size("X", 2)
+    dU = axis_size("U", 2)
 
     def state(self, name: str) -> np.ndarray:
         """The named slice of X, (N, T, size)."""

@@ -6,6 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gps.checks import shapes
+from gps.shapes import axis_size
+
 
 @dataclass(frozen=True)
 class LinearGaussianController:
@@ -29,9 +32,8 @@ class LinearGaussianController:
 
     def __post_init__(self) -> None:
         T, dU, dX = self.K.shape
-        for name, shape in (("k", (T, dU)), ("cov", (T, dU, dU)), ("chol", (T, dU, dU)), ("inv_cov", (T, dU, dU))):
-            if getattr(self, name).shape != shape:
-                raise ValueError(f"controller {name} has shape {getattr(self, name).shape}, expected {shape}")
+        shapes("controller", {"k": (self.k, (T, dU)), "cov": (self.cov, (T, dU, dU)), "chol": (self.chol, (T, dU, dU)),
+                              "inv_cov": (self.inv_cov, (T, dU, dU))})
 
     @classmethod
     def from_covariance(cls, K: np.ndarray, k: np.ndarray, cov: np.ndarray) -> "LinearGaussianController":
@@ -49,17 +51,9 @@ class LinearGaussianController:
         inv_cov = np.swapaxes(inv_chol, -1, -2) @ inv_chol
         return cls(K=K, k=k, cov=cov, chol=chol, inv_cov=inv_cov)
 
-    @property
-    def T(self) -> int:
-        return self.K.shape[0]
-
-    @property
-    def dU(self) -> int:
-        return self.K.shape[1]
-
-    @property
-    def dX(self) -> int:
-        return self.K.shape[2]
+    T = axis_size("K", 0)
+    dU = axis_size("K", 1)
+    dX = axis_size("K", 2)
 
     def act(self, t: int, x: np.ndarray, noise: np.ndarray, observation: np.ndarray | None = None) -> np.ndarray:
         """The action at step t: K_t x + k_t + L_t ε.

@@ -17,6 +17,7 @@ from typing import Sequence
 import numpy as np
 
 from gps.controllers.linear_gaussian import LinearGaussianController
+from gps.shapes import axis_size
 
 
 @dataclass(frozen=True)
@@ -53,9 +54,7 @@ class StackedControllers:
                    k=np.ascontiguousarray(np.stack([c.k for c in controllers], axis=1)),
                    chol=np.ascontiguousarray(np.stack([c.chol for c in controllers], axis=1)))
 
-    @property
-    def T(self) -> int:
-        return self.K.shape[0]
+    T = axis_size("K", 0)
 
     def act(self, t: int, which: np.ndarray, x: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """Row i's action K_t x_i + k_t + L_t ε_i under controller ``which[i]``.

@@ -14,6 +14,9 @@ from scipy.linalg.lapack import dtrtri
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
+from gps.checks import shapes
+from gps.shapes import axis_size
+
 
 @dataclass(frozen=True)
 class GaussianMixtureModel:
@@ -31,18 +34,10 @@ class GaussianMixtureModel:
 
     def __post_init__(self) -> None:
         K, d = self.means.shape
-        if self.weights.shape != (K,):
-            raise ValueError(f"mixture weights have shape {self.weights.shape}, expected {(K,)}")
-        if self.covariances.shape != (K, d, d):
-            raise ValueError(f"mixture covariances have shape {self.covariances.shape}, expected {(K, d, d)}")
+        shapes("mixture", {"weights": (self.weights, (K,)), "covariances": (self.covariances, (K, d, d))})
 
-    @property
-    def n_clusters(self) -> int:
-        return self.means.shape[0]
-
-    @property
-    def dim(self) -> int:
-        return self.means.shape[1]
+    n_clusters = axis_size("means", 0)
+    dim = axis_size("means", 1)
 
     @cached_property
     def precision_cholesky(self) -> np.ndarray:

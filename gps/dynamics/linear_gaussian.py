@@ -6,6 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gps.checks import shapes
+from gps.shapes import axis_size
+
 
 @dataclass(frozen=True)
 class LinearGaussianDynamics:
@@ -29,17 +32,11 @@ class LinearGaussianDynamics:
 
     def __post_init__(self) -> None:
         T, dX, dXU = self.F.shape
-        for name, shape in (("f", (T, dX)), ("cov", (T, dX, dX)), ("x0_mean", (dX,)), ("x0_cov", (dX, dX))):
-            if getattr(self, name).shape != shape:
-                raise ValueError(f"dynamics {name} has shape {getattr(self, name).shape}, expected {shape}")
+        shapes("dynamics", {"f": (self.f, (T, dX)), "cov": (self.cov, (T, dX, dX)), "x0_mean": (self.x0_mean, (dX,)),
+                            "x0_cov": (self.x0_cov, (dX, dX))})
 
-    @property
-    def T(self) -> int:
-        return self.F.shape[0]
-
-    @property
-    def dX(self) -> int:
-        return self.F.shape[1]
+    T = axis_size("F", 0)
+    dX = axis_size("F", 1)
 
     @property
     def dU(self) -> int:
