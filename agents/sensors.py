@@ -22,6 +22,11 @@ import mujoco.batch
 import numpy as np
 
 
+def point_coordinates(index: int) -> slice:
+    """The (x, y, z) of point ``index`` within a slice of P stacked points (3P,), as a slice of 3 entries."""
+    return slice(3 * index, 3 * index + 3)
+
+
 class Sensor(Protocol):
     """Writes its slices of x (and its rows of the point Jacobian) from the current ``MjData``."""
 

@@ -25,7 +25,7 @@ from agents.panda.model import TOOL_FRAME, build_panda_spec, urdf_joint_limits, 
 from agents.panda.peg_conditions import (INSERTED, PEG_LENGTH, PEG_POINTS, PEG_RADIUS, PEG_START, TABLE_TOP,
                                          PegCondition, default_peg_conditions, default_peg_test_conditions, peg_pose)
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
-from agents.sensors import JointState, SitePoints, WorldSitePoints
+from agents.sensors import JointState, SitePoints, WorldSitePoints, point_coordinates
 from agents.panda.task import PandaTask, PandaTaskConfig, check_task_config
 from gps.costs import EndEffectorCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
@@ -36,6 +36,8 @@ HOLE_HALF_WIDTH = PEG_RADIUS + 0.004  # 4 mm of clearance each side
 FRICTION = 0.3  # sliding friction of the peg and the blocks (MuJoCo takes the larger of the two)
 WALL = 0.02  # thickness of the blocks around the bore
 HOLE_BODY = "hole"
+#: The peg tip's (x, y, z) within the ``ee_points`` slice (the first of ``PEG_POINTS``).
+TIP = point_coordinates(0)
 
 
 @dataclass(frozen=True)
@@ -101,7 +103,7 @@ class PandaPegAgent(MujocoAgent):
 
 def tip_position(samples: SampleBatch) -> np.ndarray:
     """The peg tip relative to the hole's bottom at the last step, (N, 3), metres."""
-    return samples.state("ee_points")[:, -1, 0:3]
+    return samples.state("ee_points")[:, -1, TIP]
 
 
 class PegTask(PandaTask):
@@ -167,7 +169,7 @@ class PegTask(PandaTask):
 
     def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
         """World positions of the peg tip, (N, T, 3), metres."""
-        return samples.state("ee_points")[..., 0:3] + self.plotted_goal(condition)
+        return samples.state("ee_points")[..., TIP] + self.plotted_goal(condition)
 
     def plotted_goal(self, condition: int) -> np.ndarray:
         """The hole's bottom, (3,), metres."""

@@ -32,7 +32,7 @@ from agents.panda.push_conditions import (BLOCK_HALF, BLOCK_Z, PUSHER_POINTS, PU
                                           default_push_test_conditions)
 from agents.panda.task import PandaTask, PandaTaskConfig, check_task_config
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
-from agents.sensors import NamedJointState, RelativeSitePoints
+from agents.sensors import NamedJointState, RelativeSitePoints, point_coordinates
 from gps.costs import StateCost, StateCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
@@ -43,6 +43,8 @@ GOAL_BODY = "goal"
 BLOCK_BODY = "block"
 #: The block's tracked sites in its own frame: its centre, and the centre of its +x face.
 BLOCK_SITES = (("block_centre", (0.0, 0.0, 0.0)), ("block_face", (BLOCK_HALF, 0.0, 0.0)))
+#: The block centre's (x, y, z) within the ``block_points`` slice (the first of ``BLOCK_SITES``).
+BLOCK_CENTRE = point_coordinates(0)
 
 
 @dataclass(frozen=True)
@@ -98,6 +100,12 @@ def add_pusher_block_and_goal(spec: mujoco.MjSpec, block_mass: float = BLOCK_MAS
                   pos=[0.0, 0.0, -BLOCK_HALF + 0.0006], rgba=[0.1, 0.7, 0.2, 0.5], contype=0, conaffinity=0)
 
 
+def free_joint_qpos(model: mujoco.MjModel, joint: str) -> tuple[slice, slice]:
+    """Where a free joint is in qpos: its position (x, y, z, metres) and its orientation (quaternion w, x, y, z)."""
+    address = int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint)])
+    return slice(address, address + 3), slice(address + 3, address + 7)
+
+
 class PandaPushAgent(MujocoAgent):
     """The push scene on the generic MuJoCo rollout. ``torque_limits``: URDF effort limits, N·m, (7,)."""
 
@@ -122,6 +130,7 @@ class PandaPushAgent(MujocoAgent):
         self.torque_limits = urdf_torque_limits()
         super().__init__(physics, sensors, starts, self.config.rollout(), self.torque_limits)
         self._block_points = self.layout["block_points"]
+        self._block_position, self._block_orientation = free_joint_qpos(model, "block")
 
     def replay_qpos(self, X: np.ndarray, condition: int) -> np.ndarray:
         """The arm's angles and the block where its points put it (upright, at its tracked yaw), (F, 14)."""
@@ -129,8 +138,8 @@ class PandaPushAgent(MujocoAgent):
         points = X[:, self._block_points].reshape(-1, 2, 3) + self.starts.mocap_pos[condition, 0]
         face = points[:, 1] - points[:, 0]
         yaw = np.arctan2(face[:, 1], face[:, 0])
-        qpos[:, 7:10] = points[:, 0]
-        qpos[:, 10:] = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=1)
+        qpos[:, self._block_position] = points[:, 0]
+        qpos[:, self._block_orientation] = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=1)
         return qpos
 
     def condition_info(self, condition: int) -> dict:
@@ -142,7 +151,7 @@ class PandaPushAgent(MujocoAgent):
 
 def block_offset(samples: SampleBatch) -> np.ndarray:
     """The block's centre minus the goal at the last step, (N, 3), metres."""
-    return samples.state("block_points")[:, -1, 0:3]
+    return samples.state("block_points")[:, -1, BLOCK_CENTRE]
 
 
 def _pusher_cost() -> StateCostConfig:
@@ -185,7 +194,7 @@ class PushTask(PandaTask):
 
     def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
         """World positions of the block's centre, (N, T, 3), metres."""
-        return samples.state("block_points")[..., 0:3] + self.plotted_goal(condition)
+        return samples.state("block_points")[..., BLOCK_CENTRE] + self.plotted_goal(condition)
 
     def plotted_goal(self, condition: int) -> np.ndarray:
         """The goal, (3,), metres."""
