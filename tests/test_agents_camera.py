@@ -10,7 +10,7 @@ import pytest
 from agents.panda import PandaReachAgent, PandaReachConfig, default_reach_conditions, default_test_conditions
 from agents.camera import CameraConfig, CameraRenderer, project_to_pixels
 from agents.panda.model import CAMERA
-from agents.panda.reach import TARGET_RADIUS
+from agents.panda.target import TARGET_RADIUS
 from agents.video import write_video
 from agents.rendering import RenderingUnavailableError
 from gps.noise import make_noise

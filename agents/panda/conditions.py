@@ -242,6 +242,16 @@ def spread_reach_conditions(n: int, seed: int, pool: int = 400) -> tuple[ReachCo
     return tuple(candidates[i] for i in chosen)
 
 
+def scene_target_box(conditions: tuple[ReachCondition, ...], box) -> tuple[np.ndarray, np.ndarray]:
+    """Where random scenes place the target: (low (3,), high (3,)), metres, of ``box`` ((x_min, y_min,
+    z_min), (x_max, y_max, z_max)), or with ``box`` None the bounding box of ``conditions``' targets."""
+    if box is None:
+        targets = np.array([c.target for c in conditions])
+        return targets.min(axis=0), targets.max(axis=0)
+    low, high = np.asarray(box, dtype=float)
+    return low, high
+
+
 def scene_reach_conditions(conditions: tuple[ReachCondition, ...], n: int, seed: int, low: np.ndarray,
                            high: np.ndarray, aim_spread: float = 0.0) -> tuple[ReachCondition, ...]:
     """``n`` random scenes of a reach (``ReachTask.random_scenes``): the target uniform in the box

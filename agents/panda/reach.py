@@ -17,26 +17,23 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-import mujoco
 import numpy as np
 
 from agents.checks import check_condition
 from agents.panda.agent import PandaAgentConfig, joint_centring_cost, joint_limit_cost
 from agents.panda.conditions import (ReachCondition, default_reach_conditions, default_test_conditions,
-                                     scene_reach_conditions)
+                                     scene_reach_conditions, scene_target_box)
 from agents.panda.model import EE_SITES, build_panda_spec, urdf_torque_limits
+from agents.panda.target import TARGET_BODY, add_target
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
-from agents.sensors import JointState, SitePoints, WorldSitePoints
+from agents.sensors import JointState, SitePoints, WorldSitePoints, point_coordinates
 from agents.panda.task import PandaTask, PandaTaskConfig, check_task_config
 from gps.costs import EndEffectorCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
 
-TARGET_BODY = "target"
-#: Target sphere radius, metres: 4–7 pixels across at 64×64 from the default camera.
-TARGET_RADIUS = 0.04
-#: Pure red target (RGBA); nothing else in the scene is red, so a CNN (or a test) can find it.
-TARGET_RGBA = (1.0, 0.0, 0.0, 1.0)
+#: The tool centre point's (x, y, z) within the ``ee_points`` slice (the first of ``EE_SITES``).
+TCP = point_coordinates(0)
 
 
 @dataclass(frozen=True)
@@ -58,17 +55,6 @@ class PandaReachConfig(PandaAgentConfig):
             if not isinstance(condition, ReachCondition):
                 raise ValueError(f"PandaReachConfig.conditions[{i}] must be a ReachCondition, got {type(condition).__name__}")
         super().__post_init__()
-
-
-def add_target(spec: mujoco.MjSpec) -> None:
-    """The target: an emissive, matte red sphere on a mocap body, that nothing collides with."""
-    target = spec.worldbody.add_body(name=TARGET_BODY, mocap=True, pos=[0.5, 0.0, 0.4])
-    # Emissive and matte, so the target stays saturated red under any lighting
-    # (no white specular highlight); non-colliding, the arm reaches into it.
-    spec.add_material(name="target", rgba=list(TARGET_RGBA), emission=0.6, specular=0.0, shininess=0.0,
-                      reflectance=0.0)
-    target.add_geom(name="target", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[TARGET_RADIUS, 0, 0],
-                    material="target", contype=0, conaffinity=0)
 
 
 class PandaReachAgent(MujocoAgent):
@@ -106,7 +92,7 @@ class PandaReachAgent(MujocoAgent):
 
 def final_distance(samples: SampleBatch) -> np.ndarray:
     """Distance from the centre end-effector point to the target at the last step, metres, (N,)."""
-    return np.linalg.norm(samples.state("ee_points")[:, -1, 0:3], axis=-1)
+    return np.linalg.norm(samples.state("ee_points")[:, -1, TCP], axis=-1)
 
 
 class ReachTask(PandaTask):
@@ -138,13 +124,9 @@ class ReachTask(PandaTask):
         return [(tuple(self.agent.config.conditions[condition].target), self.config.success_distance)]
 
     def random_scenes(self, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-        """``n`` scenes (``gps.task.DrawsScenes``): the target anywhere in ``scene_targets``, the arm
-        where a reach toward it goes — from the initial configuration of a training condition drawn
-        at random, a fraction s of the way to an inverse-kinematics solution that puts the tool
-        centre point on the aim point (s uniform in [0, 1] for three scenes in four, s = 1 for the
-        fourth) — its joints then perturbed by N(0, 0.03²) rad. The aim point is the target, or with
-        ``scene_aim_spread`` > 0 the target moved up to that far on its horizontal plane. A draw
-        that inverse kinematics cannot reach within the joint limits is drawn again.
+        """``n`` scenes (``gps.task.DrawsScenes``): the target anywhere in ``scene_targets``, the arm part or
+        all of the way from a training condition's start to it, aimed up to ``scene_aim_spread`` off it
+        (:func:`agents.panda.conditions.scene_reach_conditions` says how they are drawn).
 
         Returns:
             states (n, dX) (joint velocities 0) and camera images (n, 3, H, W) uint8, rendered as the
@@ -153,11 +135,7 @@ class ReachTask(PandaTask):
         if self.config.agent.camera is None:
             raise ValueError("random_scenes renders camera images; the task has no camera (set task.agent.camera)")
         conditions = self.config.agent.conditions
-        if self.config.scene_targets is None:
-            targets = np.array([c.target for c in conditions])
-            low, high = targets.min(axis=0), targets.max(axis=0)
-        else:
-            low, high = np.asarray(self.config.scene_targets, dtype=float)
+        low, high = scene_target_box(conditions, self.config.scene_targets)
         return self.scene_observations(scene_reach_conditions(conditions, n, seed, low, high,
                                                               self.config.scene_aim_spread))
 
@@ -167,7 +145,7 @@ class ReachTask(PandaTask):
 
     def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
         """World positions of the centre end-effector point, (N, T, 3), metres."""
-        return samples.state("ee_points")[..., 0:3] + self.target(condition)
+        return samples.state("ee_points")[..., TCP] + self.target(condition)
 
     def plotted_goal(self, condition: int) -> np.ndarray:
         """The condition's target, (3,), metres."""
