@@ -58,43 +58,16 @@ def batch_rollouts(model: mujoco.MjModel, sensors: Sequence[Sensor], controllers
         {simulation: what went wrong, where} (the arrays of a failed simulation are incomplete).
     """
     n, T, dU = noise.shape
-    nv = model.nv
-    sizes = [sum(size for _, size in sensor.fields) for sensor in sensors]
-    parts, rows, start, row = [], [], 0, 0
-    for sensor, size in zip(sensors, sizes):
-        parts.append(slice(start, start + size))
-        rows.append(slice(row, row + sensor.jacobian_rows))
-        start, row = start + size, row + sensor.jacobian_rows
-    dX, n_rows = start, row
+    parts, rows, dX, n_rows = _sensor_slices(sensors)
     X = np.empty((n, T, dX))
     U = np.empty((n, T, dU))
-    jacobians = np.empty((n, T, n_rows, nv))
-
-    batch = mujoco.batch.Batch(model, n, threads)
-    for sensor in sensors:  # derived fields are copied out only once bound
-        for name in sensor.batch_fields:
-            batch.bind(name)
-    qacc = batch.bind("qacc")
-    qpos, qvel, ctrl = batch.bind("qpos"), batch.bind("qvel"), batch.bind("ctrl")
-    # As MujocoAgent._reset: the model's defaults, the condition's joint angles and mocap bodies, mj_forward.
-    batch.reset(stage=_NONE)
-    qpos[:] = qpos0
-    batch.bind("mocap_pos")[:] = mocap_pos
-    batch.forward()
-
+    jacobians = np.empty((n, T, n_rows, model.nv))
+    sims = _Simulations(model, sensors, n, threads, qpos0, mocap_pos, labels)
     low, high = -action_limits, action_limits
-    failures: dict[int, str] = {}  # simulation -> the reference's message, at its first failure
-    active = np.arange(n)
     for t in range(T):  # the control loop is inherently sequential in t
+        active = sims.active
         everyone = active.size == n  # then slices, not gathers: the common case, and the cheap one
-        ids = None if everyone else active.astype(np.int32)
-        x = X[:, t] if everyone else np.empty((active.size, dX))
-        jacobian = jacobians[:, t] if everyone else np.empty((active.size, n_rows, nv))
-        for sensor, part, rows_of in zip(sensors, parts, rows):
-            sensor.read_batch(batch, ids, x[:, part], jacobian[:, rows_of])
-        if not everyone:
-            X[active, t] = x
-            jacobians[active, t] = jacobian
+        x = sims.read(sensors, parts, rows, X[:, t], jacobians[:, t])
         u = controllers.act(t, which if everyone else which[active], x, noise[:, t] if everyone else noise[active, t])
         u_applied = np.clip(u, low, high)
         finite = np.isfinite(u_applied).all(axis=1)
@@ -104,45 +77,108 @@ def batch_rollouts(model: mujoco.MjModel, sensors: Sequence[Sensor], controllers
             U[active, t] = u_applied
         if not finite.all():
             for i in np.flatnonzero(~finite):
-                condition, sample = labels[active[i]]
-                failures[int(active[i])] = (f"condition {condition}, sample {sample}, step {t}: the policy "
-                                            f"returned a non-finite action {u[i]}")
-            active, u_applied = active[finite], u_applied[finite]
-            if active.size == 0:
+                sims.fail(active[i], t, f"the policy returned a non-finite action {u[i]}")
+            sims.active, u_applied = active[finite], u_applied[finite]
+            if sims.active.size == 0:
                 break
-        ids = None if active.size == n else active.astype(np.int32)
+        ids = sims.ids()
+        errored = sims.step(ids, u_applied, t, substeps, _POSITION if t < T - 1 else _NONE)
+        bad = sims.blown_up(ids, errored, max_qacc, t)
+        if (bad | errored).any():
+            sims.active = sims.active[~(bad | errored)]
+            if sims.active.size == 0:
+                break
+    return X, U, jacobians, sims.failures
+
+
+def _sensor_slices(sensors: Sequence[Sensor]) -> tuple[list[slice], list[slice], int, int]:
+    """Where each sensor writes: its part of x and its rows of the point Jacobian, then dX and the rows in all."""
+    sizes = [sum(size for _, size in sensor.fields) for sensor in sensors]
+    parts, rows, start, row = [], [], 0, 0
+    for sensor, size in zip(sensors, sizes):
+        parts.append(slice(start, start + size))
+        rows.append(slice(row, row + sensor.jacobian_rows))
+        start, row = start + size, row + sensor.jacobian_rows
+    return parts, rows, start, row
+
+
+class _Simulations:
+    """The n simulations of one :func:`batch_rollouts` call: the batch and its bound arrays, those still
+    running (``active``, sorted ints) and what stopped the others (``failures``: simulation -> the
+    reference's message, at its first failure)."""
+
+    def __init__(self, model: mujoco.MjModel, sensors: Sequence[Sensor], n: int, threads: int, qpos0: np.ndarray,
+                 mocap_pos: np.ndarray, labels: Sequence[tuple[int, int]]) -> None:
+        batch = self.batch = mujoco.batch.Batch(model, n, threads)
+        for sensor in sensors:  # derived fields are copied out only once bound
+            for name in sensor.batch_fields:
+                batch.bind(name)
+        self.qacc = batch.bind("qacc")
+        self.qpos, self.qvel, self.ctrl = batch.bind("qpos"), batch.bind("qvel"), batch.bind("ctrl")
+        # As MujocoAgent._reset: the model's defaults, the condition's joint angles and mocap bodies, mj_forward.
+        batch.reset(stage=_NONE)
+        self.qpos[:] = qpos0
+        batch.bind("mocap_pos")[:] = mocap_pos
+        batch.forward()
+        self.n, self.labels = n, labels
+        self.active = np.arange(n)
+        self.failures: dict[int, str] = {}
+
+    def ids(self) -> np.ndarray | None:
+        """The running simulations as the batch takes them: None for all n, else their ids, int32."""
+        return None if self.active.size == self.n else self.active.astype(np.int32)
+
+    def fail(self, sim: int, t: int, what: str) -> None:
+        """Record that simulation ``sim`` failed at step ``t``, in the reference loop's words."""
+        condition, sample = self.labels[sim]
+        self.failures[int(sim)] = f"condition {condition}, sample {sample}, step {t}: {what}"
+
+    def read(self, sensors: Sequence[Sensor], parts: Sequence[slice], rows: Sequence[slice], x_t: np.ndarray,
+             jacobian_t: np.ndarray) -> np.ndarray:
+        """The running simulations' states (active, dX), also written into their rows of ``x_t`` (n, dX)
+        and of ``jacobian_t`` (n, rows, nv), the step's arrays."""
+        everyone = self.active.size == self.n
+        ids = self.ids()
+        x = x_t if everyone else np.empty((self.active.size, x_t.shape[1]))
+        jacobian = jacobian_t if everyone else np.empty((self.active.size,) + jacobian_t.shape[1:])
+        for sensor, part, rows_of in zip(sensors, parts, rows):
+            sensor.read_batch(self.batch, ids, x[:, part], jacobian[:, rows_of])
+        if not everyone:
+            x_t[self.active] = x
+            jacobian_t[self.active] = jacobian
+        return x
+
+    def step(self, ids: np.ndarray | None, u_applied: np.ndarray, t: int, substeps: int, stage: int) -> np.ndarray:
+        """Apply the running simulations' actions and advance them ``substeps`` physics steps to
+        ``stage``; which of them raised a MuJoCo error, bool (active,)."""
         if ids is None:
-            ctrl[:] = u_applied
+            self.ctrl[:] = u_applied
         else:
-            ctrl[ids] = u_applied
-        errored = np.zeros(active.size, dtype=bool)
+            self.ctrl[ids] = u_applied
+        errored = np.zeros(self.active.size, dtype=bool)
         try:
             # The position stage makes the sensors' poses current for the next step's reading.
-            batch.step(ids, nstep=substeps, stage=_POSITION if t < T - 1 else _NONE)
+            self.batch.step(ids, nstep=substeps, stage=stage)
         except mujoco.batch.SimulationError as error:  # the others ran to completion
-            errored = np.isin(active, error.ids)
+            errored = np.isin(self.active, error.ids)
             for sim in error.ids:
-                condition, sample = labels[sim]
-                failures[int(sim)] = (f"condition {condition}, sample {sample}, step {t}: MuJoCo error: "
-                                      f"{batch.error(int(sim))}")
+                self.fail(sim, t, f"MuJoCo error: {self.batch.error(int(sim))}")
+        return errored
+
+    def blown_up(self, ids: np.ndarray | None, errored: np.ndarray, max_qacc: float, t: int) -> np.ndarray:
+        """Which running simulations that raised no error blew up in the step, bool (active,), recorded."""
         # The reference's checks: MuJoCo resets a simulation itself on NaN or huge values and only
         # counts a warning, so the counters are checked as well as the state; the negated
         # comparison also catches a NaN qacc.
-        warning, accelerations = batch.warning, qacc
-        positions, velocities = qpos, qvel
+        warning, accelerations = self.batch.warning, self.qacc
+        positions, velocities = self.qpos, self.qvel
         if ids is not None:
-            warning, accelerations, positions, velocities = warning[ids], qacc[ids], qpos[ids], qvel[ids]
+            warning, accelerations, positions, velocities = warning[ids], self.qacc[ids], self.qpos[ids], self.qvel[ids]
         warned = (warning[:, _BLOWUP_WARNINGS, 1] > 0).any(axis=1)
         peak = np.abs(accelerations).max(axis=1)
         bad = (warned | ~np.isfinite(positions).all(axis=1) | ~np.isfinite(velocities).all(axis=1)
                | ~(peak <= max_qacc)) & ~errored
         for i in np.flatnonzero(bad):
-            condition, sample = labels[active[i]]
-            failures[int(active[i])] = (f"condition {condition}, sample {sample}, step {t}: simulation blew up "
-                                        f"(max |qacc| = {peak[i]:.3g} rad/s² > {max_qacc:.3g}, or NaN / MuJoCo "
-                                        "instability warning)")
-        if (bad | errored).any():
-            active = active[~(bad | errored)]
-            if active.size == 0:
-                break
-    return X, U, jacobians, failures
+            self.fail(self.active[i], t, f"simulation blew up (max |qacc| = {peak[i]:.3g} rad/s² > {max_qacc:.3g}, "
+                      "or NaN / MuJoCo instability warning)")
+        return bad

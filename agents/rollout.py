@@ -277,6 +277,12 @@ class MujocoAgent:
             condition, n = labels[first]
             self._rollout(policies[which[first]], condition, n, noise[first], X[first], U[first], jacobians[first], None)
             raise SimulationError(failures[first])  # not reached unless the reference did not fail
+        return self._entry_batches(noises, counts, X, U, jacobians)
+
+    def _entry_batches(self, noises: Sequence[np.ndarray], counts: Sequence[int], X: np.ndarray, U: np.ndarray,
+                       jacobians: np.ndarray) -> list[SampleBatch]:
+        """The rollouts of all entries, stacked in entry order (X (n, T, dX), U (n, T, dU), jacobians
+        (n, T, rows, nv)), cut into one SampleBatch per entry of ``counts[i]`` rollouts (copies)."""
         batches, start = [], 0
         for noise, count in zip(noises, counts):
             rows = slice(start, start + count)

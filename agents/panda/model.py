@@ -147,6 +147,17 @@ def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig(), gripper: boo
     """
     spec = mujoco.MjSpec.from_string(_mujoco_ready_urdf())
     spec.modelname = name
+    _set_options(spec, config)
+    # Before the floor is added: these loops reach every body and geom of the robot, and only those.
+    _set_robot_bodies(spec)
+    _add_motors(spec, config)
+    _add_hand_frames(spec, gripper)
+    _add_surroundings(spec, config)
+    return spec
+
+
+def _set_options(spec: mujoco.MjSpec, config: PandaSceneConfig) -> None:
+    """The simulation's timestep and integrator, and the rendering's lighting and quality."""
     spec.option.timestep = config.physics_timestep
     spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{config.integrator.upper()}")
     spec.visual.headlight.ambient = [0.4, 0.4, 0.4]
@@ -157,7 +168,9 @@ def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig(), gripper: boo
     spec.visual.quality.offsamples = 0
     spec.visual.quality.shadowsize = 0
 
-    limits = urdf_torque_limits()
+
+def _set_robot_bodies(spec: mujoco.MjSpec) -> None:
+    """Gravity compensation on every body, and every geom colliding with the floor only, in the arm's colour."""
     for body in spec.worldbody.find_all(mujoco.mjtObj.mjOBJ_BODY):
         body.gravcomp = 1.0  # cancels gravity exactly on every robot body (passive force)
     for geom in spec.worldbody.find_all(mujoco.mjtObj.mjOBJ_GEOM):
@@ -165,6 +178,11 @@ def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig(), gripper: boo
         # hulls is left out (non-adjacent links of the Panda rarely meet in reaching).
         geom.contype, geom.conaffinity = 1, 0
         geom.rgba = list(ARM_RGBA)
+
+
+def _add_motors(spec: mujoco.MjSpec, config: PandaSceneConfig) -> None:
+    """Each arm joint's damping and armature, and a torque motor on it limited to the URDF's effort limit."""
+    limits = urdf_torque_limits()
     for name, limit in zip(ARM_JOINTS, limits):
         joint = spec.joint(name)
         joint.damping = [config.joint_damping, 0.0, 0.0]  # MuJoCo 4: (linear, higher-order terms)
@@ -179,6 +197,9 @@ def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig(), gripper: boo
         motor.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         motor.forcerange = [-limit, limit]
 
+
+def _add_hand_frames(spec: mujoco.MjSpec, gripper: bool) -> None:
+    """The tool frame on the hand, and with ``gripper`` the end-effector sites; without it, no fingers."""
     hand = spec.body(HAND_BODY)
     hand.add_frame(name=TOOL_FRAME)  # the flange frame: a tool's geoms and sites are placed in it
     if gripper:
@@ -189,6 +210,9 @@ def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig(), gripper: boo
         for finger in FINGER_BODIES:
             spec.delete(spec.body(finger))
 
+
+def _add_surroundings(spec: mujoco.MjSpec, config: PandaSceneConfig) -> None:
+    """The sky, the floor, the light and the fixed ``workspace`` camera."""
     world = spec.worldbody
     # A plain gradient sky (seen only by cameras that look above the horizon);
     # a 32-pixel builtin texture costs nothing measurable per frame.
@@ -203,7 +227,6 @@ def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig(), gripper: boo
     camera = world.add_camera(name=CAMERA, pos=pos.tolist(), fovy=float(config.camera_fovy))
     camera.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
     camera.alt.xyaxes = _camera_xyaxes(pos, np.asarray(config.camera_lookat, dtype=float)).tolist()
-    return spec
 
 
 def build_panda_model(config: PandaSceneConfig = PandaSceneConfig()) -> mujoco.MjModel:
