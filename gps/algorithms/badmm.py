@@ -66,8 +66,8 @@ from gps.costs.base import QuadraticCost
 from gps.dynamics.mixture_prior import NormalisedMixture
 from gps.errors import UserError
 from gps.policy_opt.linearization import PolicyLinearizationConfig
-from gps.policy_opt.policy import GlobalPolicy
-from gps.policy_opt.trainer import PolicyTrainer
+from gps.policy_opt.policy import GlobalPolicy, PolicyInputs
+from gps.policy_opt.trainer import PolicyTrainer, PredictionData, SStepResult
 from gps.samples import SampleBatch
 from gps.timing import timed
 from gps.traj_opt.batch import ControllerBatch
@@ -292,6 +292,52 @@ def dual_targets(samples: Sequence[SampleBatch], controllers: Sequence[LinearGau
     return mean - np.concatenate(shifts), precision, weights
 
 
+@dataclass(frozen=True)
+class _PolicyRows:
+    """What every S-step of one iteration regresses the policy on: the rows' inputs and time steps
+    (:func:`policy_inputs` order), the predictor's targets, and the first of the iteration's
+    minibatch streams (the catch-up S-step's; inner iteration i's is ``first_stream + 1 + i``)."""
+
+    policy: GlobalPolicy
+    inputs: PolicyInputs
+    time_steps: np.ndarray
+    prediction: PredictionData | None
+    first_stream: int
+
+    def train(self, trainer: PolicyTrainer, mean: np.ndarray, precision: np.ndarray,
+              weights: np.ndarray | None = None, stream: int = 0) -> SStepResult:
+        """One S-step onto ``mean`` (num, dU) with ``precision`` (num, dU, dU) and ``weights`` (num,)."""
+        return trainer.train(self.policy, self.inputs, mean, precision, self.time_steps, weights,
+                             iteration=self.first_stream + stream, prediction=self.prediction)
+
+
+@dataclass(frozen=True)
+class _CSteps:
+    """One C-step of every condition: the new controllers, their η, KL from the previous ones, state
+    marginals, backward passes, and the conditions that kept their reference controller (why)."""
+
+    controllers: tuple[LinearGaussianController, ...]
+    kept_reference: dict[int, str]
+    eta: np.ndarray
+    kl: np.ndarray
+    marginals: Marginals
+    backward_passes: np.ndarray
+
+
+@dataclass(frozen=True)
+class _InnerResult:
+    """The inner iterations' outcome: the last C-steps, backward passes and kept references over all
+    of them, the last S-step, the updated λ, and the final controllers and policy linearisations."""
+
+    csteps: _CSteps
+    backward_passes: np.ndarray
+    kept_reference: dict[int, str]
+    sstep: SStepResult
+    dual: np.ndarray
+    controllers: ControllerBatch
+    linearizations: ControllerBatch
+
+
 class BADMM(GlobalPolicyAlgorithm):
     """BADMM guided policy search with the shared iteration interface of ``TrajOpt`` and ``MDGPS``."""
 
@@ -309,23 +355,19 @@ class BADMM(GlobalPolicyAlgorithm):
         config, local = self.config, state.local
         seconds = {"dynamics": 0.0, "cost": 0.0, "policy_fit": 0.0, "cstep": 0.0, "sstep": 0.0}
         models = self.local.fit(local, samples, seed, iteration, seconds, sampled=self.sampled_controllers(state))
-        dynamics, costs, sample_cost = models.fit.dynamics, models.costs, models.sample_cost
-        kept_reference: dict[int, str] = {}
+        dynamics, costs = models.fit.dynamics, models.costs
 
         policy, trainer = state.policy, PolicyTrainer(config.policy.sstep)
-        inputs = policy_inputs(samples, self.observed, policy.uses_images)
-        time_steps = row_time_steps(samples)
-        prediction = self.prediction_data(samples, seed)
-        sstep_streams = config.inner_iterations + 1
+        rows = _PolicyRows(policy, policy_inputs(samples, self.observed, policy.uses_images), row_time_steps(samples),
+                           self.prediction_data(samples, seed), (config.inner_iterations + 1) * iteration)
         if not policy.normalization_fitted:
             # The first iteration catches the untrained policy up with the initial controllers (λ = 0).
             with timed(seconds, "sstep"):
                 mean, precision = controller_targets(samples, local.controllers)
-                trainer.train(policy, inputs, mean, precision, time_steps, iteration=sstep_streams * iteration,
-                              prediction=prediction)
+                rows.train(trainer, mean, precision)
 
         with timed(seconds, "policy_fit"):
-            policy_prior, linearizations = linearize_global_policy(policy, inputs, samples, state.policy_prior,
+            policy_prior, linearizations = linearize_global_policy(policy, rows.inputs, samples, state.policy_prior,
                                                                    stream_seed(seed, iteration, 2),
                                                                    config.policy_linearization)
 
@@ -336,24 +378,26 @@ class BADMM(GlobalPolicyAlgorithm):
             step_mult = self.local.adapted_step_mult(local, dynamics, costs)
         targets = self.local.kl_targets(step_mult)
 
+        inner = self.inner_loop(state, samples, dynamics, costs, rows, trainer, policy_prior, linearizations,
+                                targets, seconds)
+        return self.iteration_result(state, models, step_mult, targets, policy_prior, inner, seconds)
+
+    def inner_loop(self, state: BADMMState, samples: list[SampleBatch], dynamics, costs, rows: _PolicyRows,
+                   trainer: PolicyTrainer, policy_prior, linearizations, targets: np.ndarray,
+                   seconds: dict[str, float]) -> _InnerResult:
+        """``inner_iterations`` rounds of C-step, S-step and dual step from ``state``'s λ and η, the
+        global policy linearised at ``linearizations`` (one per condition) and trained in place."""
+        config, local = self.config, state.local
         dual, policy_weight, eta = state.dual, state.policy_weight, local.eta
         backward_passes = np.zeros(self.n_conditions, dtype=int)
+        kept_reference: dict[int, str] = {}
         for inner in range(config.inner_iterations):
             with timed(seconds, "cstep"):
-                augmented = [augmented_cost(cost, linearization, weight, multiplier)
-                             for cost, linearization, weight, multiplier
-                             in zip(costs, linearizations, policy_weight, dual)]
-                results = [self.cstep(dynamics[m], augmented[m], local.controllers[m], targets[m], eta[m],
-                                      policy_weight[m]) for m in range(self.n_conditions)]
-                controllers = tuple(result.controllers[0] for result in results)
-                kept_reference.update({m: reason for m, result in enumerate(results)
-                                       for reason in result.kept_reference.values()})
-                eta = np.concatenate([result.eta for result in results])
-                kl = np.concatenate([result.kl for result in results])
-                marginals = Marginals(mean=np.concatenate([result.marginals.mean for result in results]),
-                                      cov=np.concatenate([result.marginals.cov for result in results]),
-                                      dX=results[0].marginals.dX)
-                backward_passes += np.concatenate([result.backward_passes for result in results])
+                csteps = self.csteps(dynamics, costs, linearizations, local.controllers, targets, eta, dual,
+                                     policy_weight)
+                controllers, eta = csteps.controllers, csteps.eta
+                kept_reference.update(csteps.kept_reference)
+                backward_passes += csteps.backward_passes
 
             with timed(seconds, "sstep"):
                 mean, precision, weights = dual_targets(samples, controllers, dual, policy_weight,
@@ -362,31 +406,57 @@ class BADMM(GlobalPolicyAlgorithm):
                 if inner == config.inner_iterations - 1 and config.final_sstep_iterations is not None:
                     inner_trainer = PolicyTrainer(dataclasses.replace(config.policy.sstep,
                                                                       iterations=config.final_sstep_iterations))
-                sstep = inner_trainer.train(policy, inputs, mean, precision, time_steps, weights,
-                                            iteration=sstep_streams * iteration + 1 + inner, prediction=prediction)
+                sstep = rows.train(inner_trainer, mean, precision, weights, stream=1 + inner)
 
             with timed(seconds, "policy_fit"):
-                policy_mean = policy.mean_actions(inputs)
-                _, linearizations = linearize_global_policy(policy, inputs, samples, policy_prior, None,
+                policy_mean = rows.policy.mean_actions(rows.inputs)
+                _, linearizations = linearize_global_policy(rows.policy, rows.inputs, samples, policy_prior, None,
                                                             config.policy_linearization, policy_mean)
                 controller_batch = ControllerBatch.stack(controllers)
                 linearization_batch = ControllerBatch.stack(linearizations)
                 dual = dual_step(dual, policy_weight, controller_batch.inv_cov,
                                  action_mismatch(samples, controllers, policy_mean), config.dual_step)
+        return _InnerResult(csteps=csteps, backward_passes=backward_passes, kept_reference=kept_reference,
+                            sstep=sstep, dual=dual, controllers=controller_batch, linearizations=linearization_batch)
 
+    def csteps(self, dynamics, costs, linearizations, previous, targets: np.ndarray, eta: np.ndarray,
+               dual: np.ndarray, policy_weight: np.ndarray) -> _CSteps:
+        """Every condition's C-step (:meth:`cstep`) on its augmented cost, from the controllers ``previous``."""
+        augmented = [augmented_cost(cost, linearization, weight, multiplier)
+                     for cost, linearization, weight, multiplier in zip(costs, linearizations, policy_weight, dual)]
+        results = [self.cstep(dynamics[m], augmented[m], previous[m], targets[m], eta[m], policy_weight[m])
+                   for m in range(self.n_conditions)]
+        return _CSteps(
+            controllers=tuple(result.controllers[0] for result in results),
+            kept_reference={m: reason for m, result in enumerate(results) for reason in result.kept_reference.values()},
+            eta=np.concatenate([result.eta for result in results]),
+            kl=np.concatenate([result.kl for result in results]),
+            marginals=Marginals(mean=np.concatenate([result.marginals.mean for result in results]),
+                                cov=np.concatenate([result.marginals.cov for result in results]),
+                                dX=results[0].marginals.dX),
+            backward_passes=np.concatenate([result.backward_passes for result in results]))
+
+    def iteration_result(self, state: BADMMState, models, step_mult: np.ndarray, targets: np.ndarray,
+                         policy_prior, inner: _InnerResult,
+                         seconds: dict[str, float]) -> tuple[BADMMState, IterationReport]:
+        """The next state (ν by its schedule) and the iteration's report, after the inner iterations."""
+        local, csteps, policy_weight = state.local, inner.csteps, state.policy_weight
         # How far the trained policy is from the final controllers, per step, under their marginals.
-        kl_policy = trajectory_kl(marginals, controller_batch, linearization_batch, per_step=True)
-        kl_policy_mean = np.maximum(kl_policy - covariance_kl(controller_batch, linearization_batch), 0.0)
-        new_policy_weight = scheduled_policy_weight(policy_weight, kl_policy.mean(axis=1), config)
+        kl_policy = trajectory_kl(csteps.marginals, inner.controllers, inner.linearizations, per_step=True)
+        kl_policy_mean = np.maximum(kl_policy - covariance_kl(inner.controllers, inner.linearizations), 0.0)
+        new_policy_weight = scheduled_policy_weight(policy_weight, kl_policy.mean(axis=1), self.config)
 
         new_state = BADMMState(
-            local=LocalControllerState(controllers=controllers, eta=eta, step_mult=step_mult, priors=models.fit.priors,
-                                       last=LastCStep(reference=local.controllers, dynamics=dynamics, costs=costs)),
-            policy=policy, dual=dual, policy_weight=new_policy_weight, policy_prior=policy_prior)
-        metrics = {**cstep_metrics(models.fit, kl, targets, eta, step_mult, backward_passes, kept_reference),
-                   "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.sum(axis=1).tolist(),
+            local=LocalControllerState(controllers=csteps.controllers, eta=csteps.eta, step_mult=step_mult,
+                                       priors=models.fit.priors,
+                                       last=LastCStep(reference=local.controllers, dynamics=models.fit.dynamics,
+                                                      costs=models.costs)),
+            policy=state.policy, dual=inner.dual, policy_weight=new_policy_weight, policy_prior=policy_prior)
+        metrics = {**cstep_metrics(models.fit, csteps.kl, targets, csteps.eta, step_mult, inner.backward_passes,
+                                   inner.kept_reference),
+                   "policy_loss": float(inner.sstep.final_loss), "kl_policy": kl_policy.sum(axis=1).tolist(),
                    "kl_policy_mean": kl_policy_mean.sum(axis=1).tolist(), "policy_weight": policy_weight.tolist()}
-        return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
+        return new_state, IterationReport(sample_cost=models.sample_cost, metrics=metrics, seconds=seconds)
 
     def cstep(self, dynamics, cost: QuadraticCost, previous: LinearGaussianController, kl_target: float,
               eta: float, policy_weight: float):
