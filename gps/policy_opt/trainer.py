@@ -187,6 +187,31 @@ def _weighted_quadratic(diff: torch.Tensor, precision: torch.Tensor) -> torch.Te
     return torch.einsum("bi,bij,bj->b", diff, precision, diff)
 
 
+@dataclass(frozen=True)
+class _DeviceRows:
+    """The S-step's rows on its device: observations (num, d) float32, images (num, C, H, W) uint8 or
+    None, target means (num, dU) and precisions (num, dU, dU) float32, and weights (num,) float32,
+    scaled to mean 1."""
+
+    obs: torch.Tensor
+    images: torch.Tensor | None
+    mean: torch.Tensor
+    precision: torch.Tensor
+    weight: torch.Tensor
+
+    @classmethod
+    def from_arrays(cls, inputs: PolicyInputs, target_mean: np.ndarray, target_precision: np.ndarray,
+                    weights: np.ndarray, device: torch.device) -> _DeviceRows:
+        return cls(
+            obs=torch.as_tensor(inputs.obs, dtype=torch.float32, device=device),
+            images=None if inputs.images is None else torch.as_tensor(inputs.images, device=device),
+            mean=torch.as_tensor(target_mean, dtype=torch.float32, device=device),
+            precision=torch.as_tensor(target_precision, dtype=torch.float32, device=device),
+            # Weights scaled to mean 1, so the step size does not depend on their overall scale.
+            weight=torch.as_tensor(weights / weights.mean(), dtype=torch.float32, device=device),
+        )
+
+
 class PolicyTrainer:
     """Runs S-steps: ``train(policy, inputs, target_mean, target_precision, time_steps, weights)``."""
 
@@ -218,7 +243,46 @@ class PolicyTrainer:
             prediction: the predictor's targets; required exactly when the network has a predictor.
         """
         started = time.perf_counter()
-        config = self.config
+        config, device = self.config, self.device
+        num, inputs, target_mean, target_precision, time_steps, weights, predicted_rows = self._checked_rows(
+            policy, inputs, target_mean, target_precision, time_steps, weights, prediction)
+        first = not policy.normalization_fitted
+        self._fit_statistics(policy, inputs, target_precision, time_steps, prediction, predicted_rows, first)
+        tensors = _DeviceRows.from_arrays(inputs, target_mean, target_precision, weights, device)
+
+        rows = inputs.num
+        seed = int(np.random.SeedSequence([config.seed, int(iteration)]).generate_state(1)[0])
+        generator = torch.Generator(device="cpu").manual_seed(seed)
+        predictor = self._predictor(policy, tensors, predicted_rows, prediction, iteration)
+        model = policy.model
+        previous_threads = torch.get_num_threads()
+        if config.num_threads is not None:
+            torch.set_num_threads(config.num_threads)
+        model.to(device).train()
+        try:
+            optimizer = torch.optim.Adam(
+                model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
+            )
+            batches = _Minibatches(rows, min(config.batch_size, rows), generator)
+            loss_history = self._descend(policy, optimizer, batches, predictor, first, tensors)
+            final_loss, mean_actions = self._full_loss(policy, tensors.obs, tensors.images, tensors.mean,
+                                                       tensors.precision, tensors.weight)
+            if rows != num or device.type != "cpu":
+                mean_actions = None
+            prediction_error = None if predictor is None else predictor.rms_error()
+        finally:
+            model.to("cpu").eval()
+            torch.set_num_threads(previous_threads)
+        return SStepResult(loss_history=loss_history, final_loss=final_loss, num_rows=rows,
+                           seconds=time.perf_counter() - started, prediction_error=prediction_error,
+                           mean_actions=mean_actions)
+
+    def _checked_rows(self, policy: GlobalPolicy, inputs: PolicyInputs, target_mean: np.ndarray,
+                      target_precision: np.ndarray, time_steps: np.ndarray, weights: np.ndarray | None,
+                      prediction: PredictionData | None) -> tuple:
+        """The arguments of :meth:`train` checked, as float64 arrays, and the rows with w > 0 of each:
+        (num, inputs, target_mean, target_precision, time_steps, weights, predicted_rows), num the rows
+        given; ValueError for a wrong shape, an all-zero weight or a non-finite value in a kept row."""
         policy.check_inputs(inputs)
         num, action_dim = inputs.num, policy.action_dim
         target_mean = np.asarray(target_mean, dtype=np.float64)
@@ -253,9 +317,15 @@ class PolicyTrainer:
         predicted_rows = None if prediction is None else prediction.rows[kept]
         if predicted_rows is not None and not np.all(np.isfinite(predicted_rows)):
             raise ValueError("prediction targets contain NaN or inf in rows with weight > 0")
+        return num, inputs, target_mean, target_precision, time_steps, weights, predicted_rows
 
+    def _fit_statistics(self, policy: GlobalPolicy, inputs: PolicyInputs, target_precision: np.ndarray,
+                        time_steps: np.ndarray, prediction: PredictionData | None, predicted_rows: np.ndarray | None,
+                        first: bool) -> None:
+        """Set the policy's per-step covariance Σ_t from the rows' precisions and, at the first S-step or
+        with ``refit_normalization``, its observation normalisation (and the predictor's target scale)."""
+        config, network = self.config, policy.model.network
         covariance = covariance_from_precisions(target_precision, time_steps, policy.horizon)
-        first = not policy.normalization_fitted
         if config.refit_normalization or first:
             policy.set_normalization(ObservationNormalization.from_data(inputs.obs, config.normalization_min_std))
             if prediction is not None:
@@ -267,70 +337,46 @@ class PolicyTrainer:
                     network.predicted_std.copy_(torch.from_numpy(scale.std))
         policy.set_covariance(covariance)
 
-        device = self.device
-        obs_t = torch.as_tensor(inputs.obs, dtype=torch.float32, device=device)
-        images_t = None if inputs.images is None else torch.as_tensor(inputs.images, device=device)
-        mean_t = torch.as_tensor(target_mean, dtype=torch.float32, device=device)
-        precision_t = torch.as_tensor(target_precision, dtype=torch.float32, device=device)
-        # Weights scaled to mean 1, so the step size does not depend on their overall scale.
-        weight_t = torch.as_tensor(weights / weights.mean(), dtype=torch.float32, device=device)
+    def _predictor(self, policy: GlobalPolicy, tensors: _DeviceRows, predicted_rows: np.ndarray | None,
+                   prediction: PredictionData | None, iteration: int) -> _PredictionLoss | None:
+        """The ŝ regression of a network with a predictor, its scenes' order seeded with (seed, iteration,
+        1); None without one."""
+        if prediction is None:
+            return None
+        scene_seed = int(np.random.SeedSequence([self.config.seed, int(iteration), 1]).generate_state(1)[0])
+        return _PredictionLoss(policy, tensors.obs, tensors.images, predicted_rows, prediction, self.config,
+                               self.device, scene_seed)
 
-        rows = inputs.num
-        batch_size = min(config.batch_size, rows)
-        seed = int(np.random.SeedSequence([config.seed, int(iteration)]).generate_state(1)[0])
-        generator = torch.Generator(device="cpu").manual_seed(seed)
-        predictor = None
-        if prediction is not None:
-            scene_seed = int(np.random.SeedSequence([config.seed, int(iteration), 1]).generate_state(1)[0])
-            predictor = _PredictionLoss(policy, obs_t, images_t, predicted_rows, prediction, config, device, scene_seed)
+    def _descend(self, policy: GlobalPolicy, optimizer: torch.optim.Optimizer, batches: _Minibatches,
+                 predictor: _PredictionLoss | None, first: bool, tensors: _DeviceRows) -> np.ndarray:
+        """Adam's steps: at the first S-step of a network with a predictor ``pretrain_iterations`` on ŝ
+        alone, then ``iterations`` on the whole loss. Returns the action loss of each step, (iterations,)."""
+        config, device = self.config, self.device
+        obs_t, images_t, mean_t, precision_t, weight_t = (tensors.obs, tensors.images, tensors.mean,
+                                                          tensors.precision, tensors.weight)
         # Kept on the device and read once at the end: a per-step .item() would sync a GPU.
         losses = torch.empty(config.iterations, dtype=torch.float32, device=device)
-        model = policy.model
-        previous_threads = torch.get_num_threads()
-        if config.num_threads is not None:
-            torch.set_num_threads(config.num_threads)
-        model.to(device).train()
-        try:
-            optimizer = torch.optim.Adam(
-                model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
-            )
-            batches = _Minibatches(rows, batch_size, generator)
-            if predictor is not None and first:
-                for _ in range(config.pretrain_iterations):
-                    loss = predictor.loss(batches.next(device))
-                    optimizer.zero_grad(set_to_none=True)
-                    loss.backward()
-                    optimizer.step()
-            for step in range(config.iterations):
-                batch = batches.next(device)
-                if predictor is None:
-                    predicted = policy.forward_tensors(obs_t[batch], None if images_t is None else images_t[batch])
-                    extra = 0.0
-                else:
-                    predicted, estimate = predictor.forward(batch)
-                    extra = predictor.loss(batch, estimate)
-                quadratic = _weighted_quadratic(predicted - mean_t[batch], precision_t[batch])
-                loss = (weight_t[batch] * quadratic).mean()
+        if predictor is not None and first:
+            for _ in range(config.pretrain_iterations):
+                loss = predictor.loss(batches.next(device))
                 optimizer.zero_grad(set_to_none=True)
-                (loss + extra).backward()
+                loss.backward()
                 optimizer.step()
-                losses[step] = loss.detach()
-            loss_history = losses.cpu().numpy().astype(np.float64)
-            final_loss, mean_actions = self._full_loss(policy, obs_t, images_t, mean_t, precision_t, weight_t)
-            if rows != num or device.type != "cpu":
-                mean_actions = None
-            prediction_error = None if predictor is None else predictor.rms_error()
-        finally:
-            model.to("cpu").eval()
-            torch.set_num_threads(previous_threads)
-        return SStepResult(
-            loss_history=loss_history,
-            final_loss=final_loss,
-            num_rows=rows,
-            seconds=time.perf_counter() - started,
-            prediction_error=prediction_error,
-            mean_actions=mean_actions,
-        )
+        for step in range(config.iterations):
+            batch = batches.next(device)
+            if predictor is None:
+                predicted = policy.forward_tensors(obs_t[batch], None if images_t is None else images_t[batch])
+                extra = 0.0
+            else:
+                predicted, estimate = predictor.forward(batch)
+                extra = predictor.loss(batch, estimate)
+            quadratic = _weighted_quadratic(predicted - mean_t[batch], precision_t[batch])
+            loss = (weight_t[batch] * quadratic).mean()
+            optimizer.zero_grad(set_to_none=True)
+            (loss + extra).backward()
+            optimizer.step()
+            losses[step] = loss.detach()
+        return losses.cpu().numpy().astype(np.float64)
 
     @staticmethod
     def _full_loss(
