@@ -159,6 +159,23 @@ def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1
     check_can_create(out, "evaluation file")
     if video is not None:
         check_can_create(video, "--video")
+    task = _evaluation_task(config, conditions, episodes, seed, initial_joint_noise, video, camera, video_size)
+    policies = rollout_policies(run_dir, config, iteration, task, conditions, episodes)
+    batches, figures = _noiseless_rollouts(task, policies)
+    record = _evaluation_record(run_dir, config, iteration, conditions, episodes, seed, initial_joint_noise, task,
+                                policies, batches, figures)
+    if video is not None:
+        record["video"] = _write_video(config, conditions, episodes, task, batches, figures, video, camera,
+                                       video_size, video_layout)
+    _write_evaluation(out, record)
+    return record
+
+
+def _evaluation_task(config: ExperimentConfig, conditions: str, episodes: int, seed: int,
+                     initial_joint_noise: float, video: Path | None, camera: str | None,
+                     video_size: tuple[int, int]) -> Any:
+    """The run's task on the evaluated conditions (see :func:`evaluate_run`), checked able to render
+    the video if one is asked for; a ``UserError`` for either, before any rollout."""
     try:
         task = config.task.build(conditions=conditions, episodes=episodes, seed=seed,
                                  initial_joint_noise=initial_joint_noise)
@@ -171,13 +188,25 @@ def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1
             task.check_video(camera, height=video_size[1], width=video_size[0])
         except ValueError as error:
             raise UserError(f"--video: {error}") from None
-    policies = rollout_policies(run_dir, config, iteration, task, conditions, episodes)
+    return task
+
+
+def _noiseless_rollouts(task: Any, policies: list) -> tuple[list, list]:
+    """One episode of each condition's policy without exploration noise, and the task's figures of
+    each: (batches, [(metrics, success)]), one per condition of ``task``."""
     agent = task.agent
     batches = []
     with single_threaded():
         for condition, policy in enumerate(policies):
             batches.append(agent.sample(policy, condition, np.zeros((1, agent.T, agent.dU))))
     figures = [task_figures(task, batch) for batch in batches]
+    return batches, figures
+
+
+def _episode_figures(task: Any, policies: list, batches: list, figures: list,
+                     episodes: int) -> tuple[tuple[Metric, ...], dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """The metrics described, and per base condition and repeat (M, episodes) each metric, success and
+    cost; a task that scores episodes of its own adds those, from one such episode per condition."""
     # Condition c of the built task is base condition c // episodes, repeat c % episodes.
     metrics = {metric.name: np.concatenate([f[metric.name] for f, _ in figures]).reshape(-1, episodes)
                for metric in task.metric_specs}
@@ -190,7 +219,15 @@ def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1
         specs += tuple(task.episode_metric_specs)
         for metric in task.episode_metric_specs:
             metrics[metric.name] = np.array([float(score[metric.name]) for score in scores]).reshape(-1, episodes)
-    record = {
+    return specs, metrics, success, costs
+
+
+def _evaluation_record(run_dir: Path, config: ExperimentConfig, iteration: int, conditions: str, episodes: int,
+                       seed: int, initial_joint_noise: float, task: Any, policies: list, batches: list,
+                       figures: list) -> dict:
+    """The evaluation record of :func:`evaluate_run` (without its video)."""
+    specs, metrics, success, costs = _episode_figures(task, policies, batches, figures, episodes)
+    return {
         "run": str(run_dir), "iteration": iteration,
         "evaluated": "global_policy" if trains_global_policy(config) else "local_controllers",
         "conditions": conditions, "episodes_per_condition": episodes,
@@ -201,21 +238,28 @@ def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1
         "overall": _summary(specs, {name: values.ravel() for name, values in metrics.items()}, success.ravel(),
                             costs.ravel()),
     }
-    if video is not None:
-        try:
-            captions = _captions(config, conditions, episodes, task, figures)
-            task.write_video(batches, list(range(agent.n_conditions)), Path(video), camera=camera,
-                             width=video_size[0], height=video_size[1], captions=captions, layout=video_layout)
-        except ValueError as error:
-            raise UserError(f"--video: {error}") from None
-        except OSError as error:
-            raise UserError(f"--video: cannot write {describe_os_error(error)}") from None
-        record["video"] = str(video)
+
+
+def _write_video(config: ExperimentConfig, conditions: str, episodes: int, task: Any, batches: list, figures: list,
+                 video: Path, camera: str | None, video_size: tuple[int, int], video_layout: str) -> str:
+    """Render every episode of ``batches`` into ``video``, captioned; its path, as the record names it."""
+    try:
+        captions = _captions(config, conditions, episodes, task, figures)
+        task.write_video(batches, list(range(task.agent.n_conditions)), Path(video), camera=camera,
+                         width=video_size[0], height=video_size[1], captions=captions, layout=video_layout)
+    except ValueError as error:
+        raise UserError(f"--video: {error}") from None
+    except OSError as error:
+        raise UserError(f"--video: cannot write {describe_os_error(error)}") from None
+    return str(video)
+
+
+def _write_evaluation(out: Path, record: dict) -> None:
+    """Write ``record`` to ``out`` (atomically); a ``UserError`` if it cannot be written."""
     try:
         atomic_write_json(out, record)
     except OSError as error:
         raise UserError(f"cannot write the evaluation: {describe_os_error(error)}") from None
-    return record
 
 
 def run_export_metadata(config: ExperimentConfig, task: Any) -> dict:
