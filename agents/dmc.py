@@ -30,10 +30,9 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from agents.checks import check_condition, checked_noise
 from agents.errors import SimulationError
 from agents.rendering import select_gl_backend
-from gps.checks import distinct, non_negative, not_empty, one_of, positive, require
+from gps.checks import batch_array, condition_index, distinct, non_negative, not_empty, one_of, positive, require
 from gps.config import Config
 from gps.costs import (ActionCost, ActionCostConfig, StateBoundsCost, StateBoundsCostConfig, StateCost,
                        StateCostConfig, WeightedSumCost)
@@ -173,7 +172,7 @@ class SuiteAgent:
     def start_episode(self, condition: int):
         """Put the condition's physics at its initial state, as the suite's ``env.reset()`` leaves it;
         returns the condition's environment."""
-        check_condition(condition, self.n_conditions)
+        condition_index(condition, self.n_conditions)
         env = self.environments[condition]
         physics = env.physics
         with physics.reset_context():  # mj_resetData, then (on exit) the suite's own forward pass
@@ -244,8 +243,8 @@ class SuiteAgent:
         Raises:
             SimulationError: the suite's physics reports an invalid state, or a non-finite action.
         """
-        check_condition(condition, self.n_conditions)
-        noise = checked_noise(noise, self.T, self.dU)
+        condition_index(condition, self.n_conditions)
+        noise = batch_array("noise", noise, (self.T, self.dU))
         N = noise.shape[0]
         X = np.empty((N, self.T, self.dX))
         U = np.empty((N, self.T, self.dU))
@@ -267,7 +266,7 @@ class SuiteAgent:
             the suite's return (the sum of its rewards), the reward of its last step, and the number
             of steps.
         """
-        check_condition(condition, self.n_conditions)
+        condition_index(condition, self.n_conditions)
         env = _load_suite().load(self.config.domain, self.config.task,
                                  task_kwargs={"random": self.config.seeds[condition]})
         step = env.reset()

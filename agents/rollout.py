@@ -26,11 +26,10 @@ import numpy as np
 from agents.batch_rollout import batch_rollouts
 from agents.camera import DEFAULT_CAMERA, CameraConfig, CameraRenderer, camera_id
 from agents.video_scene import VIDEO_DECORATION_GEOMS
-from agents.checks import check_condition, checked_noise
 from agents.errors import SimulationError
 from agents.rendering import select_gl_backend
 from agents.sensors import Sensor
-from gps.checks import non_negative, positive
+from gps.checks import batch_array, condition_index, non_negative, positive
 from gps.config import Config
 from gps.controllers import LinearGaussianController
 from gps.controllers.stacked import StackedControllers
@@ -165,7 +164,7 @@ class MujocoAgent:
 
     def initial_state(self, condition: int) -> np.ndarray:
         """The state x_0 of a condition (at rest), (dX,)."""
-        check_condition(condition, self.n_conditions)
+        condition_index(condition, self.n_conditions)
         self._reset(condition)
         x = np.empty(self.dX)
         self._observe(x, np.empty((self._jacobian_rows, self.physics.model.ptr.nv)))
@@ -179,7 +178,7 @@ class MujocoAgent:
         Raises:
             ValueError: the state holds no ``JointState`` slices, or the model has actuator activations.
         """
-        check_condition(condition, self.n_conditions)
+        condition_index(condition, self.n_conditions)
         if self._lineariser is None:
             from agents.linearise import ControlStepLineariser
 
@@ -207,8 +206,8 @@ class MujocoAgent:
         Raises:
             SimulationError: NaN or runaway accelerations, or a non-finite action.
         """
-        check_condition(condition, self.n_conditions)
-        noise = checked_noise(noise, self.T, self.dU)
+        condition_index(condition, self.n_conditions)
+        noise = batch_array("noise", noise, (self.T, self.dU))
         N = noise.shape[0]
         X = np.empty((N, self.T, self.dX))
         U = np.empty((N, self.T, self.dU))
@@ -248,8 +247,8 @@ class MujocoAgent:
             raise ValueError(f"threads must be a positive int, got {threads!r}")
         checked = []
         for condition, noise in zip(conditions, noises):
-            check_condition(condition, self.n_conditions)
-            checked.append(checked_noise(noise, self.T, self.dU))
+            condition_index(condition, self.n_conditions)
+            checked.append(batch_array("noise", noise, (self.T, self.dU)))
         noises = checked
         counts = [noise.shape[0] for noise in noises]
         batched = (self.rollout.camera is None and sum(counts) > 0
@@ -337,7 +336,7 @@ class MujocoAgent:
 
     def start_episode(self, condition: int) -> None:
         """Put the simulator at rest at the condition's start (joint angles, mocap bodies)."""
-        check_condition(condition, self.n_conditions)
+        condition_index(condition, self.n_conditions)
         self._reset(condition)
 
     def observe(self, x: np.ndarray, jacobian: np.ndarray) -> None:
@@ -430,7 +429,7 @@ class MujocoAgent:
             ValueError: bad shape or unknown camera (the message lists the model's cameras).
             agents.rendering.RenderingUnavailableError: no OpenGL backend works.
         """
-        check_condition(condition, self.n_conditions)
+        condition_index(condition, self.n_conditions)
         X = np.asarray(X, dtype=np.float64)
         if X.ndim not in (2, 3) or X.shape[-1] != self.dX:
             raise ValueError(f"X must be (T, {self.dX}) or (N, T, {self.dX}), got {X.shape}")

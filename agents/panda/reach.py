@@ -19,7 +19,6 @@ from typing import ClassVar
 
 import numpy as np
 
-from agents.checks import check_condition
 from agents.panda.agent import PandaAgentConfig, joint_centring_cost, joint_limit_cost
 from agents.panda.conditions import (ReachCondition, default_reach_conditions, default_test_conditions,
                                      scene_reach_conditions, scene_target_box)
@@ -28,7 +27,7 @@ from agents.panda.target import TARGET_BODY, add_target
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import JointState, SitePoints, WorldSitePoints, point_coordinates
 from agents.panda.task import PandaTask, PandaTaskConfig
-from gps.checks import require
+from gps.checks import condition_index, require
 from gps.costs import EndEffectorCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
@@ -78,7 +77,7 @@ class PandaReachAgent(MujocoAgent):
 
     def condition_info(self, condition: int) -> dict:
         """JSON-ready description of a condition: ``initial_qpos`` (7, rad) and ``target`` (3, m)."""
-        check_condition(condition, self.n_conditions)
+        condition_index(condition, self.n_conditions)
         c = self.config.conditions[condition]
         return {"initial_qpos": list(c.initial_qpos), "target": list(c.target)}
 
