@@ -9,30 +9,20 @@ from agents.panda.conditions import default_reach_conditions
 from agents.panda.reach import PandaReachConfig, ReachTaskConfig
 from gps.algorithms.initial import InitialControllerConfig
 from gps.algorithms.local_controllers import LocalControllerConfig
-from gps.algorithms.pilqr import PILQRConfig, ResidualStepConfig
+from gps.algorithms.pilqr import PILQRConfig
 from gps.algorithms.traj_opt import TrajOptConfig
 from gps.costs import EndEffectorCostConfig
 from gps.dynamics.prior import DynamicsPriorConfig
-from gps.traj_opt.dual import KLConstrainedLQR
 from gps.traj_opt.path_integral import PathIntegralConfig
-from gps.traj_opt.step_size import StepSizeConfig
 
 CENTRE_POINT_ONLY = (1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 task = ReachTaskConfig(
-    agent=PandaReachConfig(
-        conditions=default_reach_conditions(),
-        T=100,
-        control_period=0.05,
-        physics_timestep=0.005,
-        noise_smoothing=1.5,
-    ),
-    samples_per_condition=5,
-    action_weight=1.0,
+    agent=PandaReachConfig(conditions=default_reach_conditions()),
     # The three end-effector points are all measured from the one target position, so only the
     # centre point (the tool centre point) is drawn to it; the others would pull it 2-3 cm off.
-    ee_running=EndEffectorCostConfig(point_weights=CENTRE_POINT_ONLY, l1=0.1, l2=10.0, alpha=1e-5, ramp="linear"),
-    ee_final=EndEffectorCostConfig(point_weights=CENTRE_POINT_ONLY, l1=1.0, l2=10.0, alpha=1e-5, ramp="final_only",
+    ee_running=EndEffectorCostConfig(point_weights=CENTRE_POINT_ONLY, l1=0.1, l2=10.0, ramp="linear"),
+    ee_final=EndEffectorCostConfig(point_weights=CENTRE_POINT_ONLY, l1=1.0, l2=10.0, ramp="final_only",
                                    final_weight=10.0, velocity_weight=1.0),
     # A point target fixes 3 of the arm's 7 degrees of freedom; without a posture term the arm can
     # drift through its null space into a twisted configuration (joint 0 past 2 rad, joint 2 past
@@ -44,22 +34,12 @@ task = ReachTaskConfig(
 
 algorithms = {
     "traj_opt": TrajOptConfig(
-        local=LocalControllerConfig(
-            dynamics=DynamicsPriorConfig(max_trajectories=20, max_clusters=20, min_points_per_cluster=40,
-                                         strength=1.0, regularization=1e-6, mixture_warm_max_iterations=2),
-            lqr=KLConstrainedLQR(kl_tolerance=0.1),
-            step_size=StepSizeConfig(base_kl_step=1.0, min_step_mult=0.01, max_step_mult=10.0),
-            initial_controller=InitialControllerConfig(kind="lqr", noise_fraction=0.02, stiffness=1.0,
-                                                       stiffness_vel=0.5, final_weight=1.0),
-            initial_eta=1.0,
-            initial_step_mult=1.0,
-        ),
+        local=LocalControllerConfig(dynamics=DynamicsPriorConfig(mixture_warm_max_iterations=2),
+                                    initial_controller=InitialControllerConfig(noise_fraction=0.02)),
     ),
 }
 # PILQR on the same local controllers (experiments/arm_reach_pilqr): the LQR step of TrajOpt plus a
 # PI² correction on the cost the fitted model mispredicts (the reference's residual thresholds). The
 # PI² step may widen the LQR's covariance but not shrink it: with min_covariance_scale 0.5, seed 0's
 # condition 0 stalled at 21 cm (too little exploration for its models); with 1 it ends at 0.7 cm.
-algorithms["pilqr"] = PILQRConfig(local=algorithms["traj_opt"].local,
-                                  pi2=PathIntegralConfig(kl_bound=1.0, min_covariance_scale=1.0),
-                                  step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05))
+algorithms["pilqr"] = PILQRConfig(local=algorithms["traj_opt"].local, pi2=PathIntegralConfig(min_covariance_scale=1.0))

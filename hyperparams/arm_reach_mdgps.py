@@ -32,7 +32,6 @@ from agents.panda.conditions import default_test_conditions, spread_reach_condit
 from gps.algorithms.badmm import BADMMConfig
 from gps.algorithms.global_policy import GlobalPolicyConfig
 from gps.algorithms.mdgps import MDGPSConfig
-from gps.policy_opt.linearization import PolicyLinearizationConfig
 from gps.policy_opt.networks import NetworkConfig
 from gps.policy_opt.trainer import SStepConfig
 from hyperparams import arm_reach
@@ -64,31 +63,17 @@ _mdgps_local = dataclasses.replace(
     LOCAL, step_size=dataclasses.replace(LOCAL.step_size, max_step_mult=MDGPS_MAX_STEP_MULT),
     dynamics=dataclasses.replace(LOCAL.dynamics, check_under_reference=True))
 _policy = GlobalPolicyConfig(
-    network=NetworkConfig(kind="mlp", hidden=(128, 128)),
-    sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=1500, num_threads=1),
+    network=NetworkConfig(hidden=(128, 128)),
+    sstep=SStepConfig(batch_size=128, iterations=1500, num_threads=1),
 )
-_policy_linearization = PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0)
 
 algorithms = {
-    "mdgps": MDGPSConfig(
-        local=_mdgps_local,
-        policy=_policy,
-        policy_linearization=_policy_linearization,
-        sample_on_policy=False,
-    ),
+    "mdgps": MDGPSConfig(local=_mdgps_local, policy=_policy),
     "badmm": BADMMConfig(
         local=LOCAL,
         policy=dataclasses.replace(_policy, sstep=dataclasses.replace(_policy.sstep, iterations=500)),
-        policy_linearization=_policy_linearization,
-        sample_on_policy=False,
-        inner_iterations=4,
-        initial_policy_weight=0.01,
-        policy_weight_growth=2.0,
-        min_policy_weight=1e-4,
-        max_policy_weight=1e3,
         kl_policy_target=KL_POLICY_TARGET,
         kl_policy_band=1.5,
-        dual_step=0.1,
         final_sstep_iterations=FINAL_SSTEP,
         max_weight_ratio=2.0,
     ),

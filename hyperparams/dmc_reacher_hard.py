@@ -28,49 +28,28 @@ from gps.algorithms.mdgps import MDGPSConfig
 from gps.algorithms.traj_opt import TrajOptConfig
 from gps.costs import StateBoundsCostConfig, StateCostConfig
 from gps.dynamics.prior import DynamicsPriorConfig
-from gps.policy_opt.linearization import PolicyLinearizationConfig
-from gps.policy_opt.networks import NetworkConfig
 from gps.policy_opt.trainer import SStepConfig
-from gps.traj_opt.dual import KLConstrainedLQR
-from gps.traj_opt.step_size import StepSizeConfig
 
 #: reacher's wrist range, ±160°, rad (the shoulder turns freely).
 WRIST_LIMIT = 2.7925268
 
 task = SuiteTaskConfig(
-    agent=SuiteAgentConfig(domain="reacher", task="hard", seeds=tuple(range(8)), T=100, noise_smoothing=1.0,
-                           observations=("to_target",)),
+    agent=SuiteAgentConfig(seeds=tuple(range(8))),
     test_seeds=tuple(range(1000, 1032)),
-    samples_per_condition=5,
     action_weight=1.0,
     state_costs=(
-        StateCostConfig(slice_name="to_target", target=(0.0, 0.0), l1=1.0, l2=100.0, alpha=1e-4, ramp="constant",
-                        final_weight=10.0),
-        StateCostConfig(slice_name="joint_vel", target=(0.0, 0.0), l2=1.0, ramp="final_only", final_weight=10.0),
+        StateCostConfig(slice_name="to_target", target=(0.0, 0.0), l1=1.0, l2=100.0, alpha=1e-4, final_weight=10.0),
+        StateCostConfig(slice_name="joint_vel", target=(0.0, 0.0), ramp="final_only", final_weight=10.0),
     ),
     bounds_costs=(StateBoundsCostConfig(slice_name="joint_pos", lower=(-1e3, -WRIST_LIMIT), upper=(1e3, WRIST_LIMIT),
                                         margin=0.35, weight=10.0),),
 )
 
-_local = LocalControllerConfig(
-    dynamics=DynamicsPriorConfig(max_trajectories=20, max_clusters=20, min_points_per_cluster=40, strength=1.0,
-                                 regularization=1e-6, mixture_warm_max_iterations=2),
-    lqr=KLConstrainedLQR(kl_tolerance=0.1),
-    step_size=StepSizeConfig(base_kl_step=1.0, min_step_mult=0.01, max_step_mult=10.0),
-    initial_controller=InitialControllerConfig(kind="lqr", noise_fraction=0.3, stiffness=1.0, stiffness_vel=0.5,
-                                               final_weight=1.0),
-    initial_eta=1.0,
-    initial_step_mult=1.0,
-)
+_local = LocalControllerConfig(dynamics=DynamicsPriorConfig(mixture_warm_max_iterations=2),
+                               initial_controller=InitialControllerConfig(noise_fraction=0.3))
 
 algorithms = {
     "traj_opt": TrajOptConfig(local=_local),
-    "mdgps": MDGPSConfig(
-        local=_local,
-        policy=GlobalPolicyConfig(network=NetworkConfig(kind="mlp", hidden=(64, 64)),
-                                  sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=1000,
-                                                    num_threads=1)),
-        policy_linearization=PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0),
-        sample_on_policy=False,
-    ),
+    "mdgps": MDGPSConfig(local=_local,
+                         policy=GlobalPolicyConfig(sstep=SStepConfig(batch_size=128, iterations=1000, num_threads=1))),
 }

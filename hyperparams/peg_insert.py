@@ -29,19 +29,15 @@ pegs settled beside the hole, against the blocks' outer face).
 import dataclasses
 
 from agents.panda.peg import PandaPegConfig, PegTaskConfig, default_peg_conditions
-from gps.algorithms.pilqr import PILQRConfig, ResidualStepConfig
+from gps.algorithms.pilqr import PILQRConfig
 from gps.costs import EndEffectorCostConfig
 from gps.traj_opt.path_integral import PathIntegralConfig
 from hyperparams import arm_reach
 
 task = PegTaskConfig(
-    agent=PandaPegConfig(conditions=default_peg_conditions(), T=100, control_period=0.05, physics_timestep=0.005,
-                         noise_smoothing=1.5),
-    samples_per_condition=5,
-    action_weight=1.0,
-    ee_running=EndEffectorCostConfig(l1=1.0, l2=10.0, alpha=1e-5, ramp="linear"),
-    ee_final=EndEffectorCostConfig(l1=1.0, l2=10.0, alpha=1e-5, ramp="final_only", final_weight=10.0,
-                                   velocity_weight=1.0),
+    agent=PandaPegConfig(conditions=default_peg_conditions()),
+    ee_running=EndEffectorCostConfig(l1=1.0, l2=10.0, ramp="linear"),
+    ee_final=EndEffectorCostConfig(l1=1.0, l2=10.0, ramp="final_only", final_weight=10.0, velocity_weight=1.0),
     joint_velocity_weight=1.0,
 )
 
@@ -55,6 +51,5 @@ _local = dataclasses.replace(
 algorithms = {
     "traj_opt": dataclasses.replace(_traj_opt, local=_local),
     # experiments/peg_insert_pilqr: the same local controllers, with PILQR's PI² correction on the residual.
-    "pilqr": PILQRConfig(local=_local, pi2=PathIntegralConfig(kl_bound=1.0, min_covariance_scale=1.0),  # as arm_reach's
-                         step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05)),
+    "pilqr": PILQRConfig(local=_local, pi2=PathIntegralConfig(min_covariance_scale=1.0)),  # as arm_reach's
 }

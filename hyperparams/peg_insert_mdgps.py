@@ -13,7 +13,6 @@ import dataclasses
 from agents.panda.peg_conditions import TRAINING_HOLES, peg_conditions
 from gps.algorithms.global_policy import GlobalPolicyConfig
 from gps.algorithms.mdgps import MDGPSConfig
-from gps.policy_opt.linearization import PolicyLinearizationConfig
 from gps.policy_opt.networks import NetworkConfig
 from gps.policy_opt.trainer import SStepConfig
 from hyperparams import peg_insert
@@ -33,12 +32,8 @@ _traj_opt = peg_insert.algorithms["traj_opt"]
 algorithms = {
     "mdgps": MDGPSConfig(
         local=_traj_opt.local,
-        policy=GlobalPolicyConfig(
-            network=NetworkConfig(kind="mlp", hidden=(128, 128)),
-            sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=1500, num_threads=1),
-        ),
-        policy_linearization=PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0),
-        sample_on_policy=False,
+        policy=GlobalPolicyConfig(network=NetworkConfig(hidden=(128, 128)),
+                                  sstep=SStepConfig(batch_size=128, iterations=1500, num_threads=1)),
     ),
     "traj_opt": _traj_opt,
 }

@@ -64,13 +64,11 @@ algorithms = {
     "mdgps": dataclasses.replace(
         peg_insert_mdgps.algorithms["mdgps"],
         policy=GlobalPolicyConfig(
-            network=NetworkConfig(kind="visuomotor", conv_channels=(16, 16, 16), kernel_size=3, first_stride=2,
-                                  num_kp=None, hidden=(128, 128)),
+            network=NetworkConfig(kind="visuomotor", conv_channels=(16, 16, 16), hidden=(128, 128)),
             observed_state=("joint_pos", "joint_vel", "ee_point_vel", "peg_points"),
             predicted_state=("ee_points",),
             scenes=2000,
-            sstep=SStepConfig(learning_rate=1e-3, batch_size=64, iterations=1000, num_threads=1,
-                              scene_batch_size=32, pretrain_iterations=2000),
+            sstep=SStepConfig(iterations=1000, num_threads=1, pretrain_iterations=2000),
         ),
     ),
 }

@@ -1,6 +1,6 @@
 """Hyperparameters of the point-mass task: a known linear system, for smoke tests and tutorials."""
 
-from agents.linear_system import PointMassConfig, PointMassTaskConfig
+from agents.linear_system import PointMassTaskConfig
 from gps.algorithms.badmm import BADMMConfig
 from gps.algorithms.global_policy import GlobalPolicyConfig
 from gps.algorithms.initial import InitialControllerConfig
@@ -15,21 +15,18 @@ from gps.policy_opt.networks import NetworkConfig
 from gps.policy_opt.trainer import SStepConfig
 from gps.traj_opt.step_size import StepSizeConfig
 
-task = PointMassTaskConfig(
-    system=PointMassConfig(dim=2, T=40, dt=0.05, initial_positions=((0.5, -0.3), (-0.4, 0.6))),
-    samples_per_condition=5,
-)
+task = PointMassTaskConfig()
 
 # The same local controllers for every algorithm.
 _local = LocalControllerConfig(
-    dynamics=DynamicsPriorConfig(max_trajectories=20, max_clusters=4, min_points_per_cluster=40),
+    dynamics=DynamicsPriorConfig(max_clusters=4),
     step_size=StepSizeConfig(base_kl_step=2.0),
-    initial_controller=InitialControllerConfig(kind="lqr", noise_fraction=0.1),
+    initial_controller=InitialControllerConfig(noise_fraction=0.1),
 )
 # A small state MLP with short S-steps: the point-mass runs are smoke tests that take seconds.
-_policy = GlobalPolicyConfig(network=NetworkConfig(kind="mlp", hidden=(32, 32)),
+_policy = GlobalPolicyConfig(network=NetworkConfig(hidden=(32, 32)),
                              observed_state=("joint_pos", "joint_vel"),
-                             sstep=SStepConfig(learning_rate=3e-3, batch_size=64, iterations=200, num_threads=1))
+                             sstep=SStepConfig(learning_rate=3e-3, iterations=200, num_threads=1))
 
 algorithms = {
     "traj_opt": TrajOptConfig(local=_local),

@@ -16,9 +16,8 @@ import dataclasses
 from agents.panda.push import PushTaskConfig
 from gps.algorithms.global_policy import GlobalPolicyConfig
 from gps.algorithms.pi2 import PI2Config
-from gps.algorithms.pilqr import PILQRConfig, ResidualStepConfig
+from gps.algorithms.pilqr import PILQRConfig
 from gps.algorithms.pilqr_mdgps import PILQRMDGPSConfig
-from gps.policy_opt.linearization import PolicyLinearizationConfig
 from gps.policy_opt.networks import NetworkConfig
 from gps.policy_opt.trainer import SStepConfig
 from gps.traj_opt.path_integral import PathIntegralConfig
@@ -28,7 +27,7 @@ task = PushTaskConfig()  # the task as agents/panda/push.py defines it
 
 _traj_opt = peg_insert.algorithms["traj_opt"]
 _local = _traj_opt.local
-_pi2 = PathIntegralConfig(kl_bound=1.0, covariance_damping=2.0, min_covariance_scale=0.5)
+_pi2 = PathIntegralConfig()
 # PILQR's PI² step may shrink the LQR step's covariance to half per iteration, as PI²'s may: measured
 # (bench_pilqr.py --algorithms pilqr --seeds 0,1,2,3 --set algorithm.pi2.min_covariance_scale=1.0),
 # not shrinking it (what arm_reach needs) keeps the exploration wide and the samples' cost high: mean
@@ -38,20 +37,18 @@ _pilqr_pi2 = _pi2
 algorithms = {
     "traj_opt": _traj_opt,
     "pi2": PI2Config(local=_local, pi2=_pi2),
-    "pilqr": PILQRConfig(local=_local, pi2=_pilqr_pi2, step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05)),
+    "pilqr": PILQRConfig(local=_local, pi2=_pilqr_pi2),
     "pilqr_mdgps": PILQRMDGPSConfig(
         local=_local,
-        policy=GlobalPolicyConfig(network=NetworkConfig(kind="mlp", hidden=(128, 128)),
+        policy=GlobalPolicyConfig(network=NetworkConfig(hidden=(128, 128)),
                                   # 3000 gradient steps per S-step, not arm_reach's and peg_insert's 1500: over
                                   # seeds 0-9 (block cost's last step then at 10) both of gps eval's bars hold on 8 seeds against 7, the worst
                                   # training / held-out success 78 / 61 % against 72 / 56 % (README: PILQR-MDGPS).
-                                  sstep=SStepConfig(learning_rate=1e-3, batch_size=128, iterations=3000, num_threads=1)),
-        policy_linearization=PolicyLinearizationConfig(max_clusters=20, min_points_per_cluster=40, strength=1.0),
+                                  sstep=SStepConfig(batch_size=128, iterations=3000, num_threads=1)),
         # Never below the LQR's covariance (the algorithm's default, gps/algorithms/pilqr_mdgps.py): at
         # 0.5 the shrink compounds through the policy (README: PILQR-MDGPS).
         pi2=dataclasses.replace(_pilqr_pi2, min_covariance_scale=1.0),
-        # The LQR step follows the policy's improvement (step_rule "policy", the default); the residual
-        # rule below is used only under --set algorithm.step_rule=residual (README: PILQR-MDGPS).
-        step=ResidualStepConfig(decrease_above=0.2, increase_below=0.05),
+        # The LQR step follows the policy's improvement (step_rule "policy", the default); under
+        # --set algorithm.step_rule=residual it takes ResidualStepConfig's default thresholds.
     ),
 }
