@@ -58,7 +58,7 @@ import numpy as np
 from gps.algorithms.base import IterationReport
 from gps.algorithms.checkpoint import stored_array
 from gps.algorithms.global_policy import (GlobalPolicyAlgorithm, GlobalPolicyConfig, controller_targets,
-                                          linearize_global_policy, policy_inputs, row_time_steps, stream_seed)
+                                          row_time_steps, stream_seed)
 from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig, LocalControllerState,
                                               cstep_metrics)
 from gps.checks import non_negative, positive, require
@@ -339,7 +339,7 @@ class BADMM(GlobalPolicyAlgorithm):
         dynamics, costs = models.fit.dynamics, models.costs
 
         policy, trainer = state.policy, PolicyTrainer(config.policy.sstep)
-        rows = _PolicyRows(policy, policy_inputs(samples, self.observed, policy.uses_images), row_time_steps(samples),
+        rows = _PolicyRows(policy, self.policy_rows(policy, samples), row_time_steps(samples),
                            self.prediction_data(samples, seed), (config.inner_iterations + 1) * iteration)
         if not policy.normalization_fitted:
             # The first iteration catches the untrained policy up with the initial controllers (λ = 0).
@@ -348,9 +348,8 @@ class BADMM(GlobalPolicyAlgorithm):
                 rows.train(trainer, mean, precision)
 
         with timed(seconds, "policy_fit"):
-            policy_prior, linearizations = linearize_global_policy(policy, rows.inputs, samples, state.policy_prior,
-                                                                   stream_seed(seed, iteration, 2),
-                                                                   config.policy_linearization)
+            policy_prior, linearizations = self.linearize(policy, rows.inputs, samples, state.policy_prior,
+                                                          stream_seed(seed, iteration, 2))
 
         # Per condition, as TrajOpt: the task cost's predicted versus actual improvement of the
         # controllers sampled this iteration over those sampled the iteration before.
@@ -391,8 +390,7 @@ class BADMM(GlobalPolicyAlgorithm):
 
             with timed(seconds, "policy_fit"):
                 policy_mean = rows.policy.mean_actions(rows.inputs)
-                _, linearizations = linearize_global_policy(rows.policy, rows.inputs, samples, policy_prior, None,
-                                                            config.policy_linearization, policy_mean)
+                _, linearizations = self.linearize(rows.policy, rows.inputs, samples, policy_prior, None, policy_mean)
                 controller_batch = ControllerBatch.stack(controllers)
                 linearization_batch = ControllerBatch.stack(linearizations)
                 dual = dual_step(dual, policy_weight, controller_batch.inv_cov,

@@ -18,7 +18,7 @@ from gps.errors import UserError
 from gps.policy_opt.linearization import PolicyLinearizationConfig, fit_policy_prior, linearize_policy
 from gps.policy_opt.networks import NetworkConfig
 from gps.policy_opt.policy import GlobalPolicy, PolicyInputs
-from gps.policy_opt.trainer import PredictionData, SStepConfig
+from gps.policy_opt.trainer import PolicyTrainer, PredictionData, SStepConfig
 from gps.samples import SampleBatch, StateLayout
 from gps.task import DrawsScenes, Task
 
@@ -227,6 +227,24 @@ class GlobalPolicyAlgorithm(LocalControllerAlgorithm):
             states, images = self.task.random_scenes(count, stream_seed(seed, 0, 3))
             self._scenes = (PolicyInputs(obs=states[:, self.observed], images=images), states[:, self.predicted])
         return PredictionData(rows, *self._scenes)
+
+    def policy_rows(self, policy: GlobalPolicy, samples: list[SampleBatch]) -> PolicyInputs:
+        """What the policy sees at every sampled (n, t): the rows of every S-step and linearisation."""
+        return policy_inputs(samples, self.observed, policy.uses_images)
+
+    def sstep(self, trainer: PolicyTrainer, policy: GlobalPolicy, inputs: PolicyInputs, samples: list[SampleBatch],
+              controllers, iteration: int, stream: int, seed: int):
+        """Fit π_θ to the controllers' actions at the sampled states, weighted by their precisions."""
+        mean, precision = controller_targets(samples, controllers)
+        return trainer.train(policy, inputs, mean, precision, row_time_steps(samples),
+                             iteration=2 * iteration + stream, prediction=self.prediction_data(samples, seed))
+
+    def linearize(self, policy: GlobalPolicy, inputs: PolicyInputs, samples: list[SampleBatch],
+                  previous: NormalisedMixture | None, seed: int | None, policy_mean: np.ndarray | None = None):
+        """Refit the policy prior (unless ``seed`` is None: reuse ``previous``) and linearise per condition
+        (``policy_mean``: μ_θ at the rows if known, e.g. from the S-step)."""
+        return linearize_global_policy(policy, inputs, samples, previous, seed, self.config.policy_linearization,
+                                       policy_mean)
 
     def new_policy(self) -> GlobalPolicy:
         try:

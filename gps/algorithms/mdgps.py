@@ -19,9 +19,8 @@ from typing import Callable
 import numpy as np
 
 from gps.algorithms.base import IterationReport
-from gps.algorithms.global_policy import (POLICY_FILE, GlobalPolicyAlgorithm, GlobalPolicyConfig,
-                                          controller_targets, linearize_global_policy, load_policy_into,
-                                          policy_inputs, row_time_steps, stream_seed)
+from gps.algorithms.global_policy import (POLICY_FILE, GlobalPolicyAlgorithm, GlobalPolicyConfig, load_policy_into,
+                                          stream_seed)
 from gps.algorithms.local_controllers import (LastCStep, LocalControllerConfig, LocalControllerState, LocalModels,
                                               cost_estimates, cstep_metrics)
 from gps.checks import one_of
@@ -106,7 +105,7 @@ class MDGPS(GlobalPolicyAlgorithm):
         seconds: dict[str, float] = {}
         local = state.local
         policy, trainer = state.policy, PolicyTrainer(self.config.policy.sstep)
-        inputs = policy_inputs(samples, self.observed, policy.uses_images)
+        inputs = self.policy_rows(policy, samples)
         if not policy.normalization_fitted:
             # The first iteration catches the untrained policy up with the initial controllers.
             with timed(seconds, "sstep"):
@@ -162,20 +161,6 @@ class MDGPS(GlobalPolicyAlgorithm):
         targets = self.local.kl_targets(step_mult)
         result = self.config.local.lqr.solve(models.fit.dynamics, models.costs, linearizations, targets, local.eta)
         return step_mult, result, tuple(result.controllers), {}
-
-    def sstep(self, trainer: PolicyTrainer, policy: GlobalPolicy, inputs, samples, controllers, iteration: int,
-              stream: int, seed: int):
-        """Fit π_θ to the controllers' actions at the sampled states, weighted by their precisions."""
-        mean, precision = controller_targets(samples, controllers)
-        return trainer.train(policy, inputs, mean, precision, row_time_steps(samples),
-                             iteration=2 * iteration + stream, prediction=self.prediction_data(samples, seed))
-
-    def linearize(self, policy: GlobalPolicy, inputs, samples: list[SampleBatch],
-                  previous: NormalisedMixture | None, seed: int | None, policy_mean: np.ndarray | None = None):
-        """Refit the policy prior (unless ``seed`` is None: reuse ``previous``) and linearise per condition
-        (``policy_mean``: μ_θ at the rows if known, e.g. from the S-step)."""
-        return linearize_global_policy(policy, inputs, samples, previous, seed, self.config.policy_linearization,
-                                       policy_mean)
 
     def adapted_step_mult(self, local: LocalControllerState, linearizations, dynamics, costs) -> np.ndarray:
         """(M,) multipliers from predicted versus actual improvement, per the config's step rule.
