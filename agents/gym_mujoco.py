@@ -1,0 +1,379 @@
+"""gymnasium's MuJoCo environments as GPS agents and tasks: the env's own model, reset, step and reward.
+
+A condition is a seed of the env's own ``reset(seed=…)``, which places the arm, the objects and the
+goal; its MuJoCo state right after that reset is kept once, and every rollout of the condition
+restores exactly that state (``mj_setState``, then ``mj_forward`` as the env's own ``set_state``
+does) and steps the env's own ``step``. The same actions therefore visit the same states, bit for
+bit, as ``env.reset(seed=…)`` followed by ``env.step`` (tests/test_gym_mujoco.py checks it).
+
+State x: ``joint_pos`` and ``joint_vel`` (the actuated joints' qpos and qvel, one per action, in
+actuator order), ``other_pos`` and ``other_vel`` (the rest of qpos and qvel: for Pusher the
+object's and the goal's slide joints, for Reacher the target's), then one entry per point the
+hyperparameter file names: body A's position minus body B's, metres, world frame (Pusher:
+``tip_to_object``, ``object_to_goal``). Action u: the actuators' controls, clipped to the env's
+action space.
+
+The cost is a smooth cost named in the hyperparameter file (``gps.costs``), typically mirroring the
+env's reward terms. The env's own figures are reported: :meth:`GymTask.score_episode` runs a policy
+through the env's registered episode (``gymnasium.make``, its time limit) and sums its reward, the
+return benchmark tables quote. A policy is asked for step min(t, T − 1) past the training horizon.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from agents.errors import SimulationError
+from gps.checks import batch_array, condition_index, distinct, non_negative, not_empty, positive, require
+from gps.config import Config
+from gps.costs import (ActionCost, ActionCostConfig, StateBoundsCost, StateBoundsCostConfig, StateCost,
+                       StateCostConfig, WeightedSumCost)
+from gps.policy import Policy
+from gps.samples import SampleBatch, StateLayout
+from gps.task import CONDITION_SETS, Metric
+
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # everything mj_step reads: time, qpos, qvel, act, warm start, ctrl...
+
+
+def _make(env_id: str):
+    """``gymnasium.make(env_id)``: the env with its registered wrappers (time limit), or ValueError."""
+    import gymnasium
+
+    try:
+        return gymnasium.make(env_id)
+    except gymnasium.error.Error as error:
+        raise ValueError(f"gymnasium cannot make {env_id!r}: {error}") from None
+
+
+@dataclass(frozen=True)
+class GymAgentConfig(Config):
+    """A gymnasium MuJoCo env as a GPS agent.
+
+    Args:
+        env_id: the registered id, e.g. ``"Pusher-v5"``.
+        seeds: one condition per seed of the env's ``reset(seed=…)``.
+        T: control steps per training rollout (the env's episode may be longer).
+        noise_smoothing: σ of the Gaussian time filter of the exploration noise, steps.
+        points: ``(name, body_a, body_b)``: a state entry ``name`` holding body_a's position minus
+            body_b's (MuJoCo's ``xpos``, metres, world frame).
+        qpos_offsets: per condition, added to qpos after the env's reset (rad or m), for perturbed
+            repeats of a seed (``GymTaskConfig.build``); empty: none.
+    """
+
+    env_id: str = "Pusher-v5"
+    seeds: tuple[int, ...] = tuple(range(8))
+    T: int = 100
+    noise_smoothing: float = 1.0
+    points: tuple[tuple[str, str, str], ...] = ()
+    qpos_offsets: tuple[tuple[float, ...], ...] = ()
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        not_empty("GymAgentConfig.env_id", self.env_id)
+        not_empty("GymAgentConfig.seeds", self.seeds)
+        require(all(0 <= seed < 2**32 for seed in self.seeds), f"GymAgentConfig.seeds must be in [0, 2**32), "
+                f"got {self.seeds!r}")
+        require(self.T >= 2, f"GymAgentConfig.T must be at least 2, got {self.T}")
+        non_negative("GymAgentConfig.noise_smoothing", self.noise_smoothing)
+        distinct("GymAgentConfig.points' names", [name for name, _, _ in self.points])
+        require(not self.qpos_offsets or len(self.qpos_offsets) == len(self.seeds),
+                f"qpos_offsets must be empty or one per seed ({len(self.seeds)}), got {len(self.qpos_offsets)}")
+
+
+class GymAgent:
+    """Rolls out policies on a gymnasium MuJoCo env: one env, its state restored per rollout.
+
+    Attributes:
+        config: the agent's configuration.
+        env: the unwrapped gymnasium env whose ``step`` every rollout calls.
+        layout: ``joint_pos``, ``joint_vel`` (dU each), ``other_pos``, ``other_vel``, then the points.
+        dU, T, dX: action dimension (the actuators), steps per rollout, state dimension.
+        dt: the env's control period, s (``frame_skip`` physics steps).
+        n_conditions: number of conditions (seeds).
+        action_low, action_high: the env's action bounds, (dU,); actions are clipped to them.
+    Raises:
+        ValueError: an unknown env or body, or a model the adapter cannot represent (activations, or
+            an actuator that does not drive a hinge or slide joint of its own).
+    """
+
+    def __init__(self, config: GymAgentConfig) -> None:
+        self.config = config
+        self.env = _make(config.env_id).unwrapped
+        model = self.env.model
+        if not isinstance(model, mujoco.MjModel):
+            raise ValueError(f"{config.env_id} is not a MuJoCo env")
+        if model.na:
+            raise ValueError(f"{config.env_id} has actuator activations, which the state omits")
+        joints = model.actuator_trnid[:, 0]
+        kinds = model.jnt_type[joints]
+        if (model.actuator_trntype != mujoco.mjtTrn.mjTRN_JOINT).any() or len(set(joints)) != model.nu or not np.isin(
+                kinds, (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)).all():
+            raise ValueError(f"{config.env_id}: every actuator must drive a hinge or slide joint of its own")
+        self._qpos = model.jnt_qposadr[joints]
+        self._dofs = model.jnt_dofadr[joints]
+        self._other_qpos = np.setdiff1d(np.arange(model.nq), self._qpos)
+        self._other_dofs = np.setdiff1d(np.arange(model.nv), self._dofs)
+        self._bodies = [(name, self._body(a), self._body(b)) for name, a, b in config.points]
+        if any(len(offset) != model.nq for offset in config.qpos_offsets):
+            raise ValueError(f"qpos_offsets must each have nq = {model.nq} entries")
+        space = self.env.action_space
+        self.action_low = np.asarray(space.low, dtype=np.float64)
+        self.action_high = np.asarray(space.high, dtype=np.float64)
+        self.dU, self.T = int(model.nu), config.T
+        self.dt = float(self.env.dt)
+        self.n_conditions = len(config.seeds)
+        self.layout = StateLayout((("joint_pos", self.dU), ("joint_vel", self.dU),
+                                   ("other_pos", len(self._other_qpos)), ("other_vel", len(self._other_dofs)))
+                                  + tuple((name, 3) for name, _, _ in config.points))
+        self.dX = self.layout.dim
+        self._starts = [self._start_state(m) for m in range(self.n_conditions)]
+
+    def _body(self, name: str) -> int:
+        index = mujoco.mj_name2id(self.env.model, mujoco.mjtObj.mjOBJ_BODY, name)
+        if index < 0:
+            bodies = [mujoco.mj_id2name(self.env.model, mujoco.mjtObj.mjOBJ_BODY, i) for i in range(self.env.model.nbody)]
+            raise ValueError(f"{self.config.env_id} has no body {name!r}; it has {bodies}")
+        return index
+
+    def _start_state(self, condition: int) -> np.ndarray:
+        """The env's state right after ``reset(seed=seeds[condition])`` (its qpos offset added)."""
+        reset(self.env, self.config.seeds[condition], self.config.qpos_offsets[condition] if self.config.qpos_offsets
+              else None)
+        state = np.empty(mujoco.mj_stateSize(self.env.model, _STATE))
+        mujoco.mj_getState(self.env.model, self.env.data, state, _STATE)
+        return state
+
+    def start_episode(self, condition: int) -> None:
+        """Put the env at the condition's initial state, as its ``reset`` left it."""
+        condition_index(condition, self.n_conditions)
+        mujoco.mj_setState(self.env.model, self.env.data, self._starts[condition], _STATE)
+        mujoco.mj_forward(self.env.model, self.env.data)
+
+    def observe(self, x: np.ndarray) -> None:
+        """Write the env's current state into x (dX,)."""
+        data, layout = self.env.data, self.layout
+        x[layout["joint_pos"]] = data.qpos[self._qpos]
+        x[layout["joint_vel"]] = data.qvel[self._dofs]
+        x[layout["other_pos"]] = data.qpos[self._other_qpos]
+        x[layout["other_vel"]] = data.qvel[self._other_dofs]
+        for name, a, b in self._bodies:
+            x[layout[name]] = data.xpos[a] - data.xpos[b]
+
+    def initial_state(self, condition: int) -> np.ndarray:
+        """The state x_0 of a condition, (dX,)."""
+        self.start_episode(condition)
+        x = np.empty(self.dX)
+        self.observe(x)
+        return x
+
+    def action_gains(self, condition: int) -> np.ndarray:
+        """Joint acceleration per unit action at the condition's start, (dU,): the change of the driven
+        joint's qacc when action i goes from 0 to its upper bound (MuJoCo's forward dynamics)."""
+        model = self.env.model
+        data = mujoco.MjData(model)
+        mujoco.mj_setState(model, data, self._starts[condition], _STATE)
+        gains = np.empty(self.dU)
+        data.ctrl[:] = 0.0
+        mujoco.mj_forward(model, data)
+        rest = data.qacc[self._dofs].copy()
+        for i in range(self.dU):  # dU forward passes of a small model
+            data.ctrl[:] = 0.0
+            data.ctrl[i] = self.action_high[i]
+            mujoco.mj_forward(model, data)
+            gains[i] = (data.qacc[self._dofs[i]] - rest[i]) / self.action_high[i]
+        return gains
+
+    def apply_action(self, u: np.ndarray, out: np.ndarray, where: str) -> float:
+        """One env step: clip u (dU,) to the action space into ``out`` and call the env's ``step``;
+        its reward. SimulationError for a non-finite action or state (``where`` names the step)."""
+        np.clip(u, self.action_low, self.action_high, out=out)
+        if not np.isfinite(out).all():
+            raise SimulationError(f"{where}: the policy returned a non-finite action {u}")
+        _, reward, _, _, _ = self.env.step(out.copy())  # the env may keep the array it is given
+        if not (np.isfinite(self.env.data.qpos).all() and np.isfinite(self.env.data.qvel).all()):
+            raise SimulationError(f"{where}: simulation blew up (non-finite state)")
+        return float(reward)
+
+    def sample(self, policy: Policy, condition: int, noise: np.ndarray) -> SampleBatch:
+        """Roll out N episodes of T steps of ``policy`` from ``condition``.
+
+        Args:
+            policy: anything with ``act(t, x, noise) -> u`` (u: (dU,)).
+            condition: index of the condition.
+            noise: standard-normal, time-smoothed noise, (N, T, dU).
+        Returns:
+            a SampleBatch with X (N, T, dX) (x_t is the state at which u_t is applied), U (N, T, dU)
+            clipped actions, and the noise.
+        """
+        condition_index(condition, self.n_conditions)
+        noise = batch_array("noise", noise, (self.T, self.dU))
+        N = noise.shape[0]
+        X, U = np.empty((N, self.T, self.dX)), np.empty((N, self.T, self.dU))
+        for n in range(N):  # the env is stateful: rollouts and steps are sequential
+            self.start_episode(condition)
+            for t in range(self.T):
+                self.observe(X[n, t])
+                self.apply_action(policy.act(t, X[n, t], noise[n, t]), U[n, t],
+                                  f"condition {condition}, sample {n}, step {t}")
+        return SampleBatch(X=X, U=U, noise=noise, layout=self.layout)
+
+    def env_episode(self, policy: Policy, condition: int) -> tuple[float, float, int]:
+        """Run ``policy`` without noise through the env's registered episode from ``condition``: a
+        fresh ``gymnasium.make`` (its time limit), reset with the condition's seed (and qpos offset),
+        stepped until it terminates or truncates; the policy is asked for step min(t, T − 1).
+
+        Returns:
+            the env's return (the sum of its rewards), the reward of its last step, the steps.
+        """
+        condition_index(condition, self.n_conditions)
+        env = _make(self.config.env_id)
+        reset(env.unwrapped, self.config.seeds[condition],
+              self.config.qpos_offsets[condition] if self.config.qpos_offsets else None, wrapped=env)
+        agent_env, self.env = self.env, env.unwrapped  # observe the fresh env
+        try:
+            x, u, zero = np.empty(self.dX), np.empty(self.dU), np.zeros(self.dU)
+            total, reward, t, done = 0.0, 0.0, 0, False
+            while not done:
+                self.observe(x)
+                np.clip(policy.act(min(t, self.T - 1), x, zero), self.action_low, self.action_high, out=u)
+                _, reward, terminated, truncated, _ = env.step(u.copy())
+                total, t, done = total + float(reward), t + 1, terminated or truncated
+        finally:
+            self.env = agent_env
+            env.close()
+        return total, float(reward), t
+
+
+def reset(env, seed: int, qpos_offset: tuple[float, ...] | None, wrapped=None) -> None:
+    """``reset(seed=seed)`` (through ``wrapped`` when given, so its wrappers reset too), then add
+    ``qpos_offset`` to qpos through the env's own ``set_state``."""
+    (wrapped if wrapped is not None else env).reset(seed=seed)
+    if qpos_offset is not None and any(qpos_offset):
+        env.set_state(env.data.qpos + np.asarray(qpos_offset, dtype=np.float64), env.data.qvel.copy())
+
+
+@dataclass(frozen=True)
+class GymTaskConfig(Config):
+    """A gymnasium MuJoCo env for GPS: its conditions, a smooth cost and a success test.
+
+    Args:
+        agent: the env, its training seeds, the training horizon and the state's points.
+        test_seeds: held-out seeds for ``gps eval --conditions test``.
+        samples_per_condition: rollouts per condition per iteration.
+        action_weight: w of the action cost 0.5 w Σ_i (u_i / bound_i)² per step.
+        state_costs: the state terms of the cost (``gps.costs.StateCost``), summed.
+        bounds_costs: soft bounds on state slices (``gps.costs.StateBoundsCost``).
+        success_point: the point entry whose norm at the last step is the task's distance (Pusher:
+            ``object_to_goal``), metres.
+        success_radius: a sample succeeds when that distance is at most this, metres.
+    """
+
+    agent: GymAgentConfig = field(default_factory=GymAgentConfig)
+    test_seeds: tuple[int, ...] = tuple(range(1000, 1016))
+    samples_per_condition: int = 5
+    action_weight: float = 1e-3
+    state_costs: tuple[StateCostConfig, ...] = ()
+    bounds_costs: tuple[StateBoundsCostConfig, ...] = ()
+    success_point: str = "object_to_goal"
+    success_radius: float = 0.05
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        positive("GymTaskConfig.samples_per_condition", self.samples_per_condition)
+        non_negative("GymTaskConfig.action_weight", self.action_weight)
+        not_empty("GymTaskConfig.state_costs", self.state_costs)
+        positive("GymTaskConfig.success_radius", self.success_radius)
+        require(all(0 <= seed < 2**32 for seed in self.test_seeds),
+                f"GymTaskConfig.test_seeds must be in [0, 2**32), got {self.test_seeds!r}")
+        require(self.success_point in [name for name, _, _ in self.agent.points],
+                f"GymTaskConfig.success_point {self.success_point!r} is not one of agent.points")
+
+    def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
+              initial_joint_noise: float = 0.0) -> "GymTask":
+        """The task on its training seeds, its held-out ``"test"`` seeds or ``"all"``; each repeated
+        ``episodes`` times (condition index = base · episodes + e), repeat e > 0 starting with the
+        actuated joints perturbed by N(0, initial_joint_noise²) rad, drawn from ``seed``."""
+        seeds = {"train": self.agent.seeds, "test": self.test_seeds,
+                 "all": self.agent.seeds + self.test_seeds}.get(conditions)
+        if seeds is None:
+            raise ValueError(f"conditions must be one of {CONDITION_SETS}, got {conditions!r}")
+        if not seeds:
+            raise ValueError("the task defines no test seeds")
+        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+            raise ValueError(f"episodes must be at least 1, got {episodes!r}")
+        if not 0 <= initial_joint_noise < math.inf:
+            raise ValueError(f"initial_joint_noise must be finite and non-negative, got {initial_joint_noise}")
+        if episodes == 1 and seeds == self.agent.seeds:
+            return GymTask(self)
+        offsets: list[tuple[float, ...]] = []
+        if episodes > 1:
+            model = _make(self.agent.env_id).unwrapped.model
+            actuated = model.jnt_qposadr[model.actuator_trnid[:, 0]]
+            rng = np.random.default_rng(seed)
+            for _ in seeds:  # draws in condition order: the same seed gives the same starts
+                offsets.append((0.0,) * model.nq)
+                for _ in range(episodes - 1):
+                    offset = np.zeros(model.nq)
+                    offset[actuated] = initial_joint_noise * rng.standard_normal(len(actuated))
+                    offsets.append(tuple(offset.tolist()))
+        agent = dataclasses.replace(self.agent, seeds=tuple(s for s in seeds for _ in range(episodes)),
+                                    qpos_offsets=tuple(offsets))
+        return GymTask(dataclasses.replace(self, agent=agent))
+
+
+class GymTask:
+    """The task protocol (``gps.task.Task``) for a gymnasium MuJoCo env; it scores the env's own
+    episodes (``gps.task.ScoresEpisodes``)."""
+
+    image_shape = None  # no camera
+
+    def __init__(self, config: GymTaskConfig) -> None:
+        self.config = config
+        self.agent = GymAgent(config.agent)
+        self.layout = self.agent.layout
+        self.samples_per_condition = config.samples_per_condition
+        self.noise_smoothing = config.agent.noise_smoothing
+        self.success_parameters = {"success_radius": config.success_radius}
+        self.metric_specs = (Metric("final_distance", f"final {config.success_point.replace('_', ' ')} distance", "m",
+                                    "dist", threshold=config.success_radius, log_scale=True),)
+        self.episode_metric_specs = (Metric("env_return", f"{config.agent.env_id} return", "", "return"),
+                                     Metric("env_final_reward", "env reward at the episode's last step", "",
+                                            "last reward"))
+        weights = tuple(float(w) for w in config.action_weight / self.action_scale() ** 2)
+        self.cost = WeightedSumCost(terms=((ActionCost(ActionCostConfig(weights=weights)), 1.0),)
+                                    + tuple((StateCost(c), 1.0) for c in config.state_costs)
+                                    + tuple((StateBoundsCost(c), 1.0) for c in config.bounds_costs))
+
+    def initial_state(self, condition: int) -> np.ndarray:
+        return self.agent.initial_state(condition)
+
+    def action_scale(self) -> np.ndarray:
+        """The largest |action| the env allows per dimension, (dU,)."""
+        return np.maximum(np.abs(self.agent.action_low), np.abs(self.agent.action_high))
+
+    def action_gains(self, condition: int) -> np.ndarray:
+        """Joint acceleration per unit action at the condition's start, (dU,)."""
+        return self.agent.action_gains(condition)
+
+    def final_distances(self, samples: SampleBatch) -> np.ndarray:
+        """The norm of ``success_point`` at the last step, metres, (N,)."""
+        return np.linalg.norm(samples.state(self.config.success_point)[:, -1], axis=-1)
+
+    def metrics(self, samples: SampleBatch) -> dict[str, np.ndarray]:
+        """``final_distance``: the success point's norm at the last step, metres, (N,)."""
+        return {"final_distance": self.final_distances(samples)}
+
+    def success(self, samples: SampleBatch) -> np.ndarray:
+        """The success point ends within ``success_radius``, bool (N,)."""
+        return self.final_distances(samples) <= self.config.success_radius
+
+    def score_episode(self, policy: Policy, condition: int) -> dict[str, float]:
+        """The env's own episode from ``condition`` (see :meth:`GymAgent.env_episode`): ``env_return``
+        (the sum of its rewards) and ``env_final_reward``."""
+        total, last, _ = self.agent.env_episode(policy, condition)
+        return {"env_return": total, "env_final_reward": last}

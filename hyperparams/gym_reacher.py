@@ -1,0 +1,44 @@
+"""Hyperparameters of gym_reacher: gymnasium's ``Reacher-v5`` (a two-link planar arm reaches a target)
+as a GPS task, scored by the env's own reward.
+
+Conditions are seeds of the env's own ``reset(seed=…)`` (it draws the arm's start and the target);
+the state is the arm's joint angles and velocities, the target's slide joints (``other_pos``,
+``other_vel``) and the fingertip minus the target (``fingertip_to_target``, metres). Training
+rollouts are the env's whole 50-step episode (1 s).
+
+The cost mirrors the env's reward, −(‖fingertip − target‖ + ‖u‖²) per step: an l1-like penalty
+(√(d² + α)) of weight 1 on the distance, a quadratic term for curvature near the target, and the
+action cost 0.5 w Σ u_i² with w = 2, which is ‖u‖². ``gps eval`` reports the env's return; its
+registered ``reward_threshold`` is −3.75.
+"""
+
+from agents.gym_mujoco import GymAgentConfig, GymTaskConfig
+from gps.algorithms.global_policy import GlobalPolicyConfig
+from gps.algorithms.initial import InitialControllerConfig
+from gps.algorithms.local_controllers import LocalControllerConfig
+from gps.algorithms.mdgps import MDGPSConfig
+from gps.algorithms.traj_opt import TrajOptConfig
+from gps.costs import StateCostConfig
+from gps.dynamics.prior import DynamicsPriorConfig
+from gps.policy_opt.networks import NetworkConfig
+from gps.policy_opt.trainer import SStepConfig
+
+task = GymTaskConfig(
+    agent=GymAgentConfig(env_id="Reacher-v5", seeds=tuple(range(8)), T=50,
+                         points=(("fingertip_to_target", "fingertip", "target"),)),
+    action_weight=2.0,
+    state_costs=(StateCostConfig(slice_name="fingertip_to_target", target=(0.0,) * 3, l1=1.0, l2=10.0,
+                                 alpha=1e-4),),
+    success_point="fingertip_to_target",
+    success_radius=0.02,
+)
+
+_local = LocalControllerConfig(dynamics=DynamicsPriorConfig(mixture_warm_max_iterations=2),
+                               initial_controller=InitialControllerConfig(noise_fraction=0.3))
+
+algorithms = {
+    "traj_opt": TrajOptConfig(local=_local),
+    "mdgps": MDGPSConfig(local=_local,
+                         policy=GlobalPolicyConfig(network=NetworkConfig(hidden=(64, 64)),
+                                                   sstep=SStepConfig(batch_size=128, iterations=1000, num_threads=1))),
+}
