@@ -339,8 +339,11 @@ class GymTask:
         self.samples_per_condition = config.samples_per_condition
         self.noise_smoothing = config.agent.noise_smoothing
         self.success_parameters = {"success_radius": config.success_radius}
+        self._other_points = [name for name, _, _ in config.agent.points if name != config.success_point]
         self.metric_specs = (Metric("final_distance", f"final {config.success_point.replace('_', ' ')} distance", "m",
-                                    "dist", threshold=config.success_radius, log_scale=True),)
+                                    "dist", threshold=config.success_radius, log_scale=True),) + tuple(
+            Metric(f"final_{name}", f"final {name.replace('_', ' ')} distance", "m", name.split("_")[0],
+                   log_scale=True) for name in self._other_points)
         self.episode_metric_specs = (Metric("env_return", f"{config.agent.env_id} return", "", "return"),
                                      Metric("env_final_reward", "env reward at the episode's last step", "",
                                             "last reward"))
@@ -365,8 +368,10 @@ class GymTask:
         return np.linalg.norm(samples.state(self.config.success_point)[:, -1], axis=-1)
 
     def metrics(self, samples: SampleBatch) -> dict[str, np.ndarray]:
-        """``final_distance``: the success point's norm at the last step, metres, (N,)."""
-        return {"final_distance": self.final_distances(samples)}
+        """``final_distance``: the success point's norm at the last step, and ``final_<point>`` the
+        other points' (Pusher: ``final_tip_to_object``), metres, (N,)."""
+        return {"final_distance": self.final_distances(samples),
+                **{f"final_{name}": np.linalg.norm(samples.state(name)[:, -1], axis=-1) for name in self._other_points}}
 
     def success(self, samples: SampleBatch) -> np.ndarray:
         """The success point ends within ``success_radius``, bool (N,)."""

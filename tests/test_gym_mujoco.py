@@ -132,7 +132,9 @@ def test_experiment_runs_and_eval_reports_the_envs_return(tmp_path, experiment, 
                  *sets]) == 0
     assert main(["--quiet", "eval", str(run_dir), "--conditions", conditions]) == 0
     record = json.loads((run_dir / "eval.json").read_text())
-    assert [metric["name"] for metric in record["metrics"]] == ["final_distance", "env_return", "env_final_reward"]
+    points = ["final_tip_to_object"] if experiment.startswith("gym_pusher") else []
+    assert [metric["name"] for metric in record["metrics"]] == ["final_distance", *points, "env_return",
+                                                                "env_final_reward"]
     assert len(record["per_condition"]) == (2 if conditions == "train" else 1)
     for summary in record["per_condition"] + [record["overall"]]:
         assert summary["mean_env_return"] < 0.0  # every step of both envs' rewards is a penalty
