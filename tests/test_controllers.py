@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gps.controllers.init import init_lqr, init_pd
+from gps.algorithms.initial import init_lqr, init_pd
 
 DT = 0.05
 DX, DU = 7, 2  # [q (2), q̇ (2), three other state dimensions]

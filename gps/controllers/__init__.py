@@ -1,4 +1,4 @@
-"""Time-varying linear-Gaussian controllers and their initialisation."""
+"""Time-varying linear-Gaussian controllers (the first ones of a task: gps.algorithms.initial)."""
 
 from gps.controllers.linear_gaussian import LinearGaussianController
 
