@@ -96,6 +96,8 @@ class GymAgent:
         dt: the env's control period, s (``frame_skip`` physics steps).
         n_conditions: number of conditions (seeds).
         action_low, action_high: the env's action bounds, (dU,); actions are clipped to them.
+        actuated_qpos, actuated_dofs: the driven joints' qpos and qvel indices, in actuator order;
+        other_qpos, other_dofs: the rest of qpos and qvel.
     Raises:
         ValueError: an unknown env or body, or a model the adapter cannot represent (activations, or
             an actuator that does not drive a hinge or slide joint of its own).
@@ -114,10 +116,10 @@ class GymAgent:
         if (model.actuator_trntype != mujoco.mjtTrn.mjTRN_JOINT).any() or len(set(joints)) != model.nu or not np.isin(
                 kinds, (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)).all():
             raise ValueError(f"{config.env_id}: every actuator must drive a hinge or slide joint of its own")
-        self._qpos = model.jnt_qposadr[joints]
-        self._dofs = model.jnt_dofadr[joints]
-        self._other_qpos = np.setdiff1d(np.arange(model.nq), self._qpos)
-        self._other_dofs = np.setdiff1d(np.arange(model.nv), self._dofs)
+        self.actuated_qpos = model.jnt_qposadr[joints]
+        self.actuated_dofs = model.jnt_dofadr[joints]
+        self.other_qpos = np.setdiff1d(np.arange(model.nq), self.actuated_qpos)
+        self.other_dofs = np.setdiff1d(np.arange(model.nv), self.actuated_dofs)
         self._bodies = [(name, self._body(a), self._body(b)) for name, a, b in config.points]
         if any(len(offset) != model.nq for offset in config.qpos_offsets):
             raise ValueError(f"qpos_offsets must each have nq = {model.nq} entries")
@@ -128,7 +130,7 @@ class GymAgent:
         self.dt = float(self.env.dt)
         self.n_conditions = len(config.seeds)
         self.layout = StateLayout((("joint_pos", self.dU), ("joint_vel", self.dU),
-                                   ("other_pos", len(self._other_qpos)), ("other_vel", len(self._other_dofs)))
+                                   ("other_pos", len(self.other_qpos)), ("other_vel", len(self.other_dofs)))
                                   + tuple((name, 3) for name, _, _ in config.points))
         self.dX = self.layout.dim
         self._starts = [self._start_state(m) for m in range(self.n_conditions)]
@@ -157,12 +159,19 @@ class GymAgent:
     def observe(self, x: np.ndarray) -> None:
         """Write the env's current state into x (dX,)."""
         data, layout = self.env.data, self.layout
-        x[layout["joint_pos"]] = data.qpos[self._qpos]
-        x[layout["joint_vel"]] = data.qvel[self._dofs]
-        x[layout["other_pos"]] = data.qpos[self._other_qpos]
-        x[layout["other_vel"]] = data.qvel[self._other_dofs]
+        x[layout["joint_pos"]] = data.qpos[self.actuated_qpos]
+        x[layout["joint_vel"]] = data.qvel[self.actuated_dofs]
+        x[layout["other_pos"]] = data.qpos[self.other_qpos]
+        x[layout["other_vel"]] = data.qvel[self.other_dofs]
         for name, a, b in self._bodies:
             x[layout[name]] = data.xpos[a] - data.xpos[b]
+
+    def qpos_qvel(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The MuJoCo qpos (nq,) and qvel (nv,) a state x (dX,) holds."""
+        qpos, qvel = np.empty(self.env.model.nq), np.empty(self.env.model.nv)
+        qpos[self.actuated_qpos], qpos[self.other_qpos] = x[self.layout["joint_pos"]], x[self.layout["other_pos"]]
+        qvel[self.actuated_dofs], qvel[self.other_dofs] = x[self.layout["joint_vel"]], x[self.layout["other_vel"]]
+        return qpos, qvel
 
     def initial_state(self, condition: int) -> np.ndarray:
         """The state x_0 of a condition, (dX,)."""
@@ -180,12 +189,12 @@ class GymAgent:
         gains = np.empty(self.dU)
         data.ctrl[:] = 0.0
         mujoco.mj_forward(model, data)
-        rest = data.qacc[self._dofs].copy()
+        rest = data.qacc[self.actuated_dofs].copy()
         for i in range(self.dU):  # dU forward passes of a small model
             data.ctrl[:] = 0.0
             data.ctrl[i] = self.action_high[i]
             mujoco.mj_forward(model, data)
-            gains[i] = (data.qacc[self._dofs[i]] - rest[i]) / self.action_high[i]
+            gains[i] = (data.qacc[self.actuated_dofs[i]] - rest[i]) / self.action_high[i]
         return gains
 
     def apply_action(self, u: np.ndarray, out: np.ndarray, where: str) -> float:
@@ -376,6 +385,48 @@ class GymTask:
     def success(self, samples: SampleBatch) -> np.ndarray:
         """The success point ends within ``success_radius``, bool (N,)."""
         return self.final_distances(samples) <= self.config.success_radius
+
+    def check_video(self, camera: str | None, height: int = 240, width: int = 320) -> None:
+        """ValueError unless ``camera`` (None: the env's own default view) is one of the model's cameras
+        and the size fits its offscreen buffer."""
+        model = self.agent.env.model
+        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+        if camera is not None and camera not in names:
+            raise ValueError(f"camera {camera!r} is not in the {self.config.agent.env_id} model; its cameras are "
+                             f"{names} (or none: the env's default view)")
+        buffer = (model.vis.global_.offwidth, model.vis.global_.offheight)
+        if width > buffer[0] or height > buffer[1]:
+            raise ValueError(f"a {width}x{height} video exceeds the model's offscreen buffer of "
+                             f"{buffer[0]}x{buffer[1]} pixels")
+
+    def write_video(self, batches: list[SampleBatch], conditions: list[int], path, camera: str | None = None,
+                    height: int = 240, width: int = 320, captions: list | None = None, layout: str = "sequence"):
+        """Replay every rollout's qpos and qvel in a rendering copy of the env (its own ``render``, its
+        default view unless ``camera`` names one) and write the clips (:func:`agents.video.write_clips`).
+        The scene's objects sit where each condition's reset put them: they are part of qpos."""
+        import gymnasium
+
+        from agents.rendering import select_gl_backend
+        from agents.video import Caption, write_clips
+
+        self.check_video(camera, height, width)
+        select_gl_backend()
+        env = gymnasium.make(self.config.agent.env_id, render_mode="rgb_array", width=width, height=height,
+                             camera_name=camera)
+        env.reset(seed=0)
+        clips = []
+        try:
+            for batch in batches:
+                for n in range(batch.N):
+                    frames = np.empty((batch.T, height, width, 3), dtype=np.uint8)
+                    for t, x in enumerate(batch.X[n]):
+                        env.unwrapped.set_state(*self.agent.qpos_qvel(x))
+                        frames[t] = env.render()
+                    clips.append(frames)
+        finally:
+            env.close()
+        captions = None if captions is None else [Caption(*c) for c in captions]
+        return write_clips(clips, path, 1.0 / self.agent.dt, captions=captions, layout=layout)
 
     def score_episode(self, policy: Policy, condition: int) -> dict[str, float]:
         """The env's own episode from ``condition`` (see :meth:`GymAgent.env_episode`): ``env_return``

@@ -138,3 +138,24 @@ def test_experiment_runs_and_eval_reports_the_envs_return(tmp_path, experiment, 
     assert len(record["per_condition"]) == (2 if conditions == "train" else 1)
     for summary in record["per_condition"] + [record["overall"]]:
         assert summary["mean_env_return"] < 0.0  # every step of both envs' rewards is a penalty
+
+
+def test_eval_video_renders_through_the_envs_own_view(tmp_path):
+    run_dir, video = tmp_path / "run", tmp_path / "reacher.gif"
+    assert main(["--quiet", "run", str(ROOT / "experiments" / "gym_reacher"), "--iterations", "1", "--out", str(run_dir),
+                 "--set", "task.agent.T=6", "--set", "task.agent.seeds=[0,1]", "--set", "task.samples_per_condition=2"]) == 0
+    assert main(["--quiet", "eval", str(run_dir), "--conditions", "train", "--video", str(video),
+                 "--video-size", "96x64"]) == 0
+    from PIL import Image
+
+    with Image.open(video) as clip:
+        assert clip.size == (96, 64) and clip.n_frames == 12  # two episodes of 6 steps, one after the other
+    assert main(["eval", str(run_dir), "--video", str(tmp_path / "x.gif"), "--camera", "nope"]) == 2
+
+
+def test_the_state_holds_qpos_and_qvel():
+    task = small(gym_pusher, T=5).build()
+    x = task.initial_state(1)
+    qpos, qvel = task.agent.qpos_qvel(x)
+    np.testing.assert_array_equal(qpos, task.agent.env.data.qpos)
+    np.testing.assert_array_equal(qvel, task.agent.env.data.qvel)
