@@ -24,7 +24,6 @@ controller keeps the gains of its last step and a global (stationary) policy kee
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 
 import mujoco
@@ -32,13 +31,13 @@ import numpy as np
 
 from agents.errors import SimulationError
 from agents.rendering import select_gl_backend
+from agents.seeded import SeededTask, chosen_seeds, repeated_starts, smooth_cost
 from gps.checks import batch_array, condition_index, distinct, non_negative, not_empty, one_of, positive, require
 from gps.config import Config
-from gps.costs import (ActionCost, ActionCostConfig, StateBoundsCost, StateBoundsCostConfig, StateCost,
-                       StateCostConfig, WeightedSumCost)
+from gps.costs import StateBoundsCostConfig, StateCostConfig
 from gps.policy import Policy
 from gps.samples import SampleBatch, StateLayout
-from gps.task import CONDITION_SETS, Metric
+from gps.task import Metric
 
 #: Per domain: the observation entry whose norm is the distance the suite rewards, and the suite's own
 #: success radius read from its model (reacher: reward 1 when the finger is within target radius +
@@ -328,39 +327,22 @@ class SuiteTaskConfig(Config):
         """The task on its training seeds, its held-out ``"test"`` seeds or ``"all"``; each repeated
         ``episodes`` times (condition index = base · episodes + e), repeat e > 0 starting at the
         suite's initial qpos perturbed by N(0, initial_joint_noise²) rad, drawn from ``seed``."""
-        seeds = {"train": self.agent.seeds, "test": self.test_seeds, "all": self.agent.seeds + self.test_seeds}.get(conditions)
-        if seeds is None:
-            raise ValueError(f"conditions must be one of {CONDITION_SETS}, got {conditions!r}")
-        if not seeds:
-            raise ValueError("the task defines no test seeds")
-        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-            raise ValueError(f"episodes must be at least 1, got {episodes!r}")
-        if not 0 <= initial_joint_noise < math.inf:
-            raise ValueError(f"initial_joint_noise must be finite and non-negative, got {initial_joint_noise}")
+        seeds = chosen_seeds(self.agent.seeds, self.test_seeds, conditions, episodes, initial_joint_noise)
         if episodes == 1 and seeds == self.agent.seeds:
             return SuiteTask(self)
-        offsets = ()
-        if episodes > 1:
-            nq = _load_suite().load(self.agent.domain, self.agent.task).physics.model.nq
-            rng = np.random.default_rng(seed)
-            offsets = []
-            for _ in seeds:  # draws in condition order: the same seed gives the same starts
-                offsets.append((0.0,) * nq)
-                offsets += [tuple((initial_joint_noise * rng.standard_normal(nq)).tolist()) for _ in range(episodes - 1)]
-        agent = dataclasses.replace(self.agent, seeds=tuple(s for s in seeds for _ in range(episodes)),
-                                    qpos_offsets=tuple(offsets))
+        nq = _load_suite().load(self.agent.domain, self.agent.task).physics.model.nq if episodes > 1 else 0
+        seeds, offsets = repeated_starts(seeds, episodes, seed, initial_joint_noise, nq, np.arange(nq))
+        agent = dataclasses.replace(self.agent, seeds=seeds, qpos_offsets=offsets)
         return SuiteTask(dataclasses.replace(self, agent=agent))
 
 
-class SuiteTask:
+class SuiteTask(SeededTask):
     """The task protocol (``gps.task.Task``) for a suite task; it scores the suite's own episodes
     (``gps.task.ScoresEpisodes``).
 
     Attributes (besides the protocol's):
         success_radius: the success test's radius, metres.
     """
-
-    image_shape = None  # no camera
 
     def __init__(self, config: SuiteTaskConfig) -> None:
         self.config = config
@@ -377,22 +359,7 @@ class SuiteTask:
         self.episode_metric_specs = (Metric("suite_return", "suite return", "", "return"),
                                      Metric("suite_final_reward", "suite reward at the episode's last step", "",
                                             "last reward"))
-        bounds = np.maximum(np.abs(self.agent.action_low), np.abs(self.agent.action_high))
-        weights = tuple(float(w) for w in config.action_weight / bounds**2)
-        self.cost = WeightedSumCost(terms=((ActionCost(ActionCostConfig(weights=weights)), 1.0),)
-                                    + tuple((StateCost(c), 1.0) for c in config.state_costs)
-                                    + tuple((StateBoundsCost(c), 1.0) for c in config.bounds_costs))
-
-    def initial_state(self, condition: int) -> np.ndarray:
-        return self.agent.initial_state(condition)
-
-    def action_scale(self) -> np.ndarray:
-        """The largest |action| the suite allows per dimension, (dU,)."""
-        return np.maximum(np.abs(self.agent.action_low), np.abs(self.agent.action_high))
-
-    def action_gains(self, condition: int) -> np.ndarray:
-        """Joint acceleration per unit action at the condition's start, (dU,)."""
-        return self.agent.action_gains(condition)
+        self.cost = smooth_cost(self.action_scale(), config.action_weight, config.state_costs, config.bounds_costs)
 
     def final_distances(self, samples: SampleBatch) -> np.ndarray:
         """The norm of the domain's distance observation at the last step, metres, (N,)."""

@@ -22,20 +22,19 @@ return benchmark tables quote. A policy is asked for step min(t, T − 1) past t
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
 from agents.errors import SimulationError
+from agents.seeded import SeededTask, chosen_seeds, repeated_starts, smooth_cost
 from gps.checks import batch_array, condition_index, distinct, non_negative, not_empty, positive, require
 from gps.config import Config
-from gps.costs import (ActionCost, ActionCostConfig, StateBoundsCost, StateBoundsCostConfig, StateCost,
-                       StateCostConfig, WeightedSumCost)
+from gps.costs import StateBoundsCostConfig, StateCostConfig
 from gps.policy import Policy
 from gps.samples import SampleBatch, StateLayout
-from gps.task import CONDITION_SETS, Metric
+from gps.task import Metric
 
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # everything mj_step reads: time, qpos, qvel, act, warm start, ctrl...
 
@@ -307,39 +306,19 @@ class GymTaskConfig(Config):
         """The task on its training seeds, its held-out ``"test"`` seeds or ``"all"``; each repeated
         ``episodes`` times (condition index = base · episodes + e), repeat e > 0 starting with the
         actuated joints perturbed by N(0, initial_joint_noise²) rad, drawn from ``seed``."""
-        seeds = {"train": self.agent.seeds, "test": self.test_seeds,
-                 "all": self.agent.seeds + self.test_seeds}.get(conditions)
-        if seeds is None:
-            raise ValueError(f"conditions must be one of {CONDITION_SETS}, got {conditions!r}")
-        if not seeds:
-            raise ValueError("the task defines no test seeds")
-        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-            raise ValueError(f"episodes must be at least 1, got {episodes!r}")
-        if not 0 <= initial_joint_noise < math.inf:
-            raise ValueError(f"initial_joint_noise must be finite and non-negative, got {initial_joint_noise}")
+        seeds = chosen_seeds(self.agent.seeds, self.test_seeds, conditions, episodes, initial_joint_noise)
         if episodes == 1 and seeds == self.agent.seeds:
             return GymTask(self)
-        offsets: list[tuple[float, ...]] = []
-        if episodes > 1:
-            model = _make(self.agent.env_id).unwrapped.model
-            actuated = model.jnt_qposadr[model.actuator_trnid[:, 0]]
-            rng = np.random.default_rng(seed)
-            for _ in seeds:  # draws in condition order: the same seed gives the same starts
-                offsets.append((0.0,) * model.nq)
-                for _ in range(episodes - 1):
-                    offset = np.zeros(model.nq)
-                    offset[actuated] = initial_joint_noise * rng.standard_normal(len(actuated))
-                    offsets.append(tuple(offset.tolist()))
-        agent = dataclasses.replace(self.agent, seeds=tuple(s for s in seeds for _ in range(episodes)),
-                                    qpos_offsets=tuple(offsets))
+        model = _make(self.agent.env_id).unwrapped.model
+        seeds, offsets = repeated_starts(seeds, episodes, seed, initial_joint_noise, model.nq,
+                                         model.jnt_qposadr[model.actuator_trnid[:, 0]])
+        agent = dataclasses.replace(self.agent, seeds=seeds, qpos_offsets=offsets)
         return GymTask(dataclasses.replace(self, agent=agent))
 
 
-class GymTask:
+class GymTask(SeededTask):
     """The task protocol (``gps.task.Task``) for a gymnasium MuJoCo env; it scores the env's own
     episodes (``gps.task.ScoresEpisodes``)."""
-
-    image_shape = None  # no camera
 
     def __init__(self, config: GymTaskConfig) -> None:
         self.config = config
@@ -356,21 +335,7 @@ class GymTask:
         self.episode_metric_specs = (Metric("env_return", f"{config.agent.env_id} return", "", "return"),
                                      Metric("env_final_reward", "env reward at the episode's last step", "",
                                             "last reward"))
-        weights = tuple(float(w) for w in config.action_weight / self.action_scale() ** 2)
-        self.cost = WeightedSumCost(terms=((ActionCost(ActionCostConfig(weights=weights)), 1.0),)
-                                    + tuple((StateCost(c), 1.0) for c in config.state_costs)
-                                    + tuple((StateBoundsCost(c), 1.0) for c in config.bounds_costs))
-
-    def initial_state(self, condition: int) -> np.ndarray:
-        return self.agent.initial_state(condition)
-
-    def action_scale(self) -> np.ndarray:
-        """The largest |action| the env allows per dimension, (dU,)."""
-        return np.maximum(np.abs(self.agent.action_low), np.abs(self.agent.action_high))
-
-    def action_gains(self, condition: int) -> np.ndarray:
-        """Joint acceleration per unit action at the condition's start, (dU,)."""
-        return self.agent.action_gains(condition)
+        self.cost = smooth_cost(self.action_scale(), config.action_weight, config.state_costs, config.bounds_costs)
 
     def final_distances(self, samples: SampleBatch) -> np.ndarray:
         """The norm of ``success_point`` at the last step, metres, (N,)."""

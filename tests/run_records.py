@@ -1,4 +1,4 @@
-"""What tests of whole runs share: a point-mass experiment folder and a run's metrics without timings."""
+"""What tests of whole runs share: an experiment folder, and a run's metrics (with or without timings)."""
 
 from __future__ import annotations
 
@@ -6,15 +6,48 @@ import json
 from pathlib import Path
 
 
+def experiment_folder(tmp_path: Path, task: str, algorithm: str, iterations: int, settings: dict | None = None,
+                      name: str = "exp") -> Path:
+    """An experiment folder ``tmp_path/name`` running ``algorithm`` on ``hyperparams/<task>.py``, with
+    ``settings`` (dotted key -> number or string) as its ``[set]`` table."""
+    exp = tmp_path / name
+    exp.mkdir(exist_ok=True)
+    lines = [f'task = "{task}"', f'algorithm = "{algorithm}"', f"iterations = {iterations}"]
+    if settings:
+        lines += ["[set]"] + [f'"{key}" = {json.dumps(value)}' for key, value in settings.items()]
+    (exp / "experiment.toml").write_text("\n".join(lines) + "\n")
+    return exp
+
+
 def point_mass_experiment(tmp_path: Path, algorithm: str, iterations: int) -> Path:
     """An experiment folder under ``tmp_path`` running ``algorithm`` on hyperparams/point_mass.py."""
-    exp = tmp_path / f"exp_{algorithm}"
-    exp.mkdir(exist_ok=True)
-    (exp / "experiment.toml").write_text(f'task = "point_mass"\nalgorithm = "{algorithm}"\niterations = {iterations}\n')
-    return exp
+    return experiment_folder(tmp_path, "point_mass", algorithm, iterations, name=f"exp_{algorithm}")
+
+
+def run_metrics(run_dir: Path) -> list[dict]:
+    """Each iteration's line of ``metrics.jsonl``."""
+    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
 
 
 def metrics_without_seconds(run_dir: Path) -> list[dict]:
     """Each iteration's line of ``metrics.jsonl`` without ``seconds`` (timings differ between runs)."""
     return [{k: v for k, v in json.loads(line).items() if k != "seconds"}
             for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def short_seeded_run_evaluated(tmp_path: Path, experiment: str, conditions: str) -> dict:
+    """One short iteration of a shipped experiment whose conditions are simulator seeds (dm_control,
+    gymnasium: 2 training seeds, 1 held-out, T = 10, 2 samples) through the command line, then
+    ``gps eval --conditions conditions``; the evaluation's record."""
+    from gps.cli import main
+
+    run_dir = tmp_path / "run"
+    sets = ["--set", "task.agent.T=10", "--set", "task.agent.seeds=[0,1]", "--set", "task.test_seeds=[1000]",
+            "--set", "task.samples_per_condition=2"]
+    if experiment.endswith("mdgps"):
+        sets += ["--set", "algorithm.policy.sstep.iterations=20"]
+    experiments = Path(__file__).resolve().parents[1] / "experiments"
+    assert main(["--quiet", "run", str(experiments / experiment), "--iterations", "1", "--out", str(run_dir),
+                 *sets]) == 0
+    assert main(["--quiet", "eval", str(run_dir), "--conditions", conditions]) == 0
+    return json.loads((run_dir / "eval.json").read_text())

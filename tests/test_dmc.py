@@ -4,7 +4,6 @@ and an experiment runs and is evaluated (with the suite's return) through the co
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +13,7 @@ from agents.dmc import SuiteAgentConfig, SuiteTaskConfig, _load_suite
 from gps.cli import main
 from gps.task import ScoresEpisodes
 from hyperparams import dmc_reacher_hard
+from tests.run_records import short_seeded_run_evaluated
 
 ROOT = Path(__file__).resolve().parents[1]
 LINKS = 0.12  # reacher's arm and hand: shoulder to wrist and wrist to finger, metres
@@ -156,15 +156,7 @@ def test_build_repeats_and_held_out_seeds():
 @pytest.mark.parametrize("experiment, conditions", [("dmc_reacher_hard", "train"), ("dmc_reacher_hard_mdgps", "test")])
 def test_experiment_runs_and_eval_reports_the_suite_return(tmp_path, experiment, conditions):
     """One short iteration of each experiment through the CLI; gps eval reports the suite's return."""
-    run_dir = tmp_path / "run"
-    sets = ["--set", "task.agent.T=10", "--set", "task.agent.seeds=[0,1]", "--set", "task.test_seeds=[1000]",
-            "--set", "task.samples_per_condition=2"]
-    if experiment.endswith("mdgps"):
-        sets += ["--set", "algorithm.policy.sstep.iterations=20"]
-    assert main(["--quiet", "run", str(ROOT / "experiments" / experiment), "--iterations", "1", "--out", str(run_dir),
-                 *sets]) == 0
-    assert main(["--quiet", "eval", str(run_dir), "--conditions", conditions]) == 0
-    record = json.loads((run_dir / "eval.json").read_text())
+    record = short_seeded_run_evaluated(tmp_path, experiment, conditions)
     assert [metric["name"] for metric in record["metrics"]] == ["final_distance", "suite_return", "suite_final_reward"]
     assert record["success_radius"] == pytest.approx(0.025)
     assert len(record["per_condition"]) == (2 if conditions == "train" else 1)

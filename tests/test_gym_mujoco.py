@@ -5,7 +5,6 @@ are evaluated through the command line."""
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import gymnasium
@@ -18,6 +17,7 @@ from gps.cli import main
 from gps.errors import ConfigError
 from gps.task import ScoresEpisodes
 from hyperparams import gym_pusher, gym_reacher
+from tests.run_records import short_seeded_run_evaluated
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -123,15 +123,7 @@ def test_a_non_finite_action_is_a_simulation_error():
                                                     ("gym_reacher", "train")])
 def test_experiment_runs_and_eval_reports_the_envs_return(tmp_path, experiment, conditions):
     """One short iteration of each experiment through the CLI; gps eval reports the env's return."""
-    run_dir = tmp_path / "run"
-    sets = ["--set", "task.agent.T=10", "--set", "task.agent.seeds=[0,1]", "--set", "task.test_seeds=[1000]",
-            "--set", "task.samples_per_condition=2"]
-    if experiment.endswith("mdgps"):
-        sets += ["--set", "algorithm.policy.sstep.iterations=20"]
-    assert main(["--quiet", "run", str(ROOT / "experiments" / experiment), "--iterations", "1", "--out", str(run_dir),
-                 *sets]) == 0
-    assert main(["--quiet", "eval", str(run_dir), "--conditions", conditions]) == 0
-    record = json.loads((run_dir / "eval.json").read_text())
+    record = short_seeded_run_evaluated(tmp_path, experiment, conditions)
     points = ["final_tip_to_object"] if experiment.startswith("gym_pusher") else []
     assert [metric["name"] for metric in record["metrics"]] == ["final_distance", *points, "env_return",
                                                                 "env_final_reward"]

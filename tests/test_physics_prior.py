@@ -19,6 +19,7 @@ from gps.dynamics.physics_prior import PhysicsLinearisation, physics_niw_prior, 
 from gps.dynamics.prior import DynamicsPrior, DynamicsPriorConfig, transition_tuples
 from gps.errors import UserError
 from gps.task import LinearisesDynamics
+from tests.run_records import experiment_folder
 
 
 def open_loop(T: int, dU: int, dX: int, k: np.ndarray) -> LinearGaussianController:
@@ -227,10 +228,7 @@ def test_a_physics_prior_needs_an_agent_that_linearises(point_mass_samples):
 def test_trajopt_with_the_physics_prior_runs_on_the_point_mass(tmp_path):
     from gps.cli import main
 
-    exp = tmp_path / "exp"
-    exp.mkdir()
-    (exp / "experiment.toml").write_text('task = "point_mass"\nalgorithm = "traj_opt"\niterations = 2\n'
-                                         '[set]\n"algorithm.local.dynamics.prior" = "gmm+physics"\n'
-                                         '"task.samples_per_condition" = 2\n')
+    exp = experiment_folder(tmp_path, "point_mass", "traj_opt", 2, {"algorithm.local.dynamics.prior": "gmm+physics",
+                                                                   "task.samples_per_condition": 2})
     assert main(["--quiet", "run", str(exp), "--out", str(tmp_path / "run")]) == 0
     assert (tmp_path / "run" / "metrics.jsonl").read_text().count("\n") == 2

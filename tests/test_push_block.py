@@ -18,7 +18,7 @@ from agents.sensors import NamedJointState, RelativeSitePoints
 from gps.cli import main
 from gps.costs import StateCostConfig
 from gps.samples import SampleBatch
-from tests.run_records import metrics_without_seconds
+from tests.run_records import experiment_folder, metrics_without_seconds, run_metrics
 from tests.random_controllers import random_controllers
 from tests.test_batch_sampling import assert_identical
 
@@ -203,13 +203,10 @@ def test_batched_samples_are_the_loops_bit_for_bit(threads):
 
 
 def test_a_short_push_run_records_its_metrics_and_success(tmp_path):
-    exp = tmp_path / "exp"
-    exp.mkdir()
-    (exp / "experiment.toml").write_text('task = "push_block"\nalgorithm = "traj_opt"\niterations = 1\n'
-                                         '[set]\n"task.samples_per_condition" = 2\n"task.agent.T" = 20\n')
+    exp = experiment_folder(tmp_path, "push_block", "traj_opt", 1, {"task.samples_per_condition": 2, "task.agent.T": 20})
     run_dir = tmp_path / "run"
     assert main(["--quiet", "run", str(exp), "--out", str(run_dir)]) == 0
-    records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    records = run_metrics(run_dir)
     assert len(records) == 1
     record = records[0]
     assert len(record["block_distance"]) == len(record["pusher_distance"]) == len(record["success_rate"]) == 4
@@ -266,11 +263,8 @@ def test_the_gym_environment_visits_the_gps_rollouts_states_and_earns_minus_its_
 
 
 def test_an_interrupted_push_run_resumes_bit_identically(tmp_path):
-    exp = tmp_path / "exp"
-    exp.mkdir()
-    (exp / "experiment.toml").write_text('task = "push_block"\nalgorithm = "traj_opt"\niterations = 2\n'
-                                         '[set]\n"task.samples_per_condition" = 2\n"task.agent.T" = 20\n'
-                                         '"task.agent.block_mass" = 0.3\n')
+    exp = experiment_folder(tmp_path, "push_block", "traj_opt", 2, {"task.samples_per_condition": 2, "task.agent.T": 20,
+                                                                   "task.agent.block_mass": 0.3})
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
     assert main(["--quiet", "run", str(exp), "--out", str(straight)]) == 0
     assert main(["--quiet", "run", str(exp), "--out", str(resumed), "--iterations", "1"]) == 0

@@ -1,0 +1,75 @@
+"""What the tasks share whose conditions are seeds of a foreign simulator's own initialisation
+(dm_control's suite, :mod:`agents.dmc`; gymnasium's MuJoCo envs, :mod:`agents.gym_mujoco`): which seeds
+a build runs, the perturbed repeats of a seed, the smooth cost, and the task methods that only pass
+through to the agent."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gps.costs import (ActionCost, ActionCostConfig, StateBoundsCost, StateBoundsCostConfig, StateCost,
+                       StateCostConfig, WeightedSumCost)
+from gps.task import CONDITION_SETS
+
+
+def chosen_seeds(train: tuple[int, ...], test: tuple[int, ...], conditions: str, episodes: int,
+                 initial_joint_noise: float) -> tuple[int, ...]:
+    """The seeds of the training (``"train"``), held-out (``"test"``) or ``"all"`` conditions, after
+    checking the build's other arguments; ValueError naming a bad one."""
+    seeds = {"train": train, "test": test, "all": train + test}.get(conditions)
+    if seeds is None:
+        raise ValueError(f"conditions must be one of {CONDITION_SETS}, got {conditions!r}")
+    if not seeds:
+        raise ValueError("the task defines no test seeds")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {episodes!r}")
+    if not 0 <= initial_joint_noise < math.inf:
+        raise ValueError(f"initial_joint_noise must be finite and non-negative, got {initial_joint_noise}")
+    return seeds
+
+
+def repeated_starts(seeds: tuple[int, ...], episodes: int, seed: int, initial_joint_noise: float, nq: int,
+                    perturbed: np.ndarray) -> tuple[tuple[int, ...], tuple[tuple[float, ...], ...]]:
+    """Each seed repeated ``episodes`` times, and the qpos offset (nq,) of every repeat: zero for the
+    first, N(0, initial_joint_noise²) on the ``perturbed`` qpos indices for the others, drawn from
+    ``seed`` in condition order (the same seed gives the same starts). No offsets for one episode."""
+    offsets: list[tuple[float, ...]] = []
+    if episodes > 1:
+        rng = np.random.default_rng(seed)
+        for _ in seeds:
+            offsets.append((0.0,) * nq)
+            for _ in range(episodes - 1):
+                offset = np.zeros(nq)
+                offset[perturbed] = initial_joint_noise * rng.standard_normal(len(perturbed))
+                offsets.append(tuple(offset.tolist()))
+    return tuple(s for s in seeds for _ in range(episodes)), tuple(offsets)
+
+
+def smooth_cost(action_scale: np.ndarray, action_weight: float, state_costs: tuple[StateCostConfig, ...],
+                bounds_costs: tuple[StateBoundsCostConfig, ...]) -> WeightedSumCost:
+    """0.5 ``action_weight`` Σ_i (u_i / scale_i)² per step, plus the state and bounds terms, summed."""
+    weights = tuple(float(w) for w in action_weight / action_scale**2)
+    return WeightedSumCost(terms=((ActionCost(ActionCostConfig(weights=weights)), 1.0),)
+                           + tuple((StateCost(c), 1.0) for c in state_costs)
+                           + tuple((StateBoundsCost(c), 1.0) for c in bounds_costs))
+
+
+class SeededTask:
+    """The task methods that pass through to an agent with ``initial_state``, ``action_gains`` and the
+    action bounds ``action_low``, ``action_high`` (dU,)."""
+
+    image_shape = None  # no camera
+
+    def initial_state(self, condition: int) -> np.ndarray:
+        """The state x_0 of a condition, (dX,)."""
+        return self.agent.initial_state(condition)
+
+    def action_scale(self) -> np.ndarray:
+        """The largest |action| the simulator allows per dimension, (dU,)."""
+        return np.maximum(np.abs(self.agent.action_low), np.abs(self.agent.action_high))
+
+    def action_gains(self, condition: int) -> np.ndarray:
+        """Joint acceleration per unit action at the condition's start, (dU,)."""
+        return self.agent.action_gains(condition)
