@@ -101,6 +101,7 @@ def main(root: Path) -> None:
     graph, lazy_graph = {}, {}
     long_functions = []
     globals_found = []
+    hand_type_checks = 0  # isinstance calls inside __post_init__: types a config checks by hand
     for path, tree in trees.items():
         relative = str(path.relative_to(root))
         if relative.startswith("gps/"):
@@ -113,6 +114,9 @@ def main(root: Path) -> None:
                 length = node.end_lineno - node.lineno + 1
                 if length > MAX_FUNCTION_LINES and not relative.startswith(LQR_KERNELS):
                     long_functions.append(f"{relative}:{node.lineno} {node.name} ({length} lines)")
+                if node.name == "__post_init__":
+                    hand_type_checks += sum(isinstance(call, ast.Call) and getattr(call.func, "id", None) == "isinstance"
+                                            for call in ast.walk(node))
     evaluation = trees.get(root / "gps" / "evaluation.py")
     from_algorithms = sorted(f"{node.module}.{alias.name}" for node in ast.walk(evaluation)
                              if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("gps.algorithms")
@@ -137,6 +141,9 @@ def main(root: Path) -> None:
     print(f"functions over {MAX_FUNCTION_LINES} lines in gps/ and agents/ (LQR kernels aside): {len(long_functions)}")
     for item in long_functions:
         print("  " + item)
+    print(f"isinstance checks in __post_init__ of gps/ and agents/: {hand_type_checks}")
+    helpers = ("gps/checks.py", "gps/costs/_checks.py", "agents/checks.py")
+    print("validation helper modules: " + ", ".join(h for h in helpers if (root / h).exists()))
     print(f"gps/evaluation.py imports from gps.algorithms: {len(from_algorithms)}")
     for item in from_algorithms:
         print("  " + item)
