@@ -78,7 +78,7 @@ def test_background_samples_and_errors_are_the_drivers():
 def test_background_sampling_runs_the_local_backend_only():
     with pytest.raises(ValueError, match="local backend only"):
         BackgroundSampler(_small_vision_task(), SamplingConfig(backend="ray"))
-    with pytest.raises(ValueError, match="sampling.overlap must be true or false"):
+    with pytest.raises(ValueError, match="SamplingConfig.overlap: expected true or false"):
         SamplingConfig(overlap=1)
 
 
