@@ -22,7 +22,7 @@ return benchmark tables quote. A policy is asked for step min(t, T − 1) past t
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -64,7 +64,7 @@ class GymAgentConfig(Config):
             repeats of a seed (``GymTaskConfig.build``); empty: none.
     """
 
-    env_id: str = "Pusher-v5"
+    env_id: str
     seeds: tuple[int, ...] = tuple(range(8))
     T: int = 100
     noise_smoothing: float = 1.0
@@ -281,7 +281,7 @@ class GymTaskConfig(Config):
         success_radius: a sample succeeds when that distance is at most this, metres.
     """
 
-    agent: GymAgentConfig = field(default_factory=GymAgentConfig)
+    agent: GymAgentConfig
     test_seeds: tuple[int, ...] = tuple(range(1000, 1016))
     samples_per_condition: int = 5
     action_weight: float = 1e-3

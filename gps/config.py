@@ -137,12 +137,16 @@ def _check_tuple(value: Any, args: tuple[Any, ...], where: str, deep: bool) -> t
     if not isinstance(value, (tuple, list)):
         raise ConfigError(f"{where}: expected a list, got {value!r}")
     if len(args) == 2 and args[1] is Ellipsis:
-        return tuple(check_value(v, args[0], f"{where}[{i}]", deep) for i, v in enumerate(value))
-    if args and len(args) != len(value):
+        items = tuple(check_value(v, args[0], f"{where}[{i}]", deep) for i, v in enumerate(value))
+    elif args and len(args) != len(value):
         raise ConfigError(f"{where}: expected {len(args)} values, got {len(value)}")
-    if not args:
-        return tuple(value)
-    return tuple(check_value(v, a, f"{where}[{i}]", deep) for i, (v, a) in enumerate(zip(value, args)))
+    elif not args:
+        items = tuple(value)
+    else:
+        items = tuple(check_value(v, a, f"{where}[{i}]", deep) for i, (v, a) in enumerate(zip(value, args)))
+    # A tuple already in canonical form is kept as it is (memoised condition tuples stay the same object).
+    same = isinstance(value, tuple) and all(a is b for a, b in zip(items, value))
+    return value if same else items
 
 
 def _check_table(value: Any, args: tuple[Any, ...], where: str, deep: bool) -> dict:

@@ -34,7 +34,7 @@ task = GymTaskConfig(
     agent=GymAgentConfig(env_id="Pusher-v5", seeds=tuple(range(4)), points=POINTS),
     action_weight=0.8,
     state_costs=(
-        StateCostConfig(slice_name="tip_to_object", target=(0.0,) * 3, l1=0.5, l2=1.0, alpha=1e-4),
+        StateCostConfig(slice_name="tip_to_object", target=(0.0,) * 3, l1=0.5, alpha=1e-4),
         StateCostConfig(slice_name="object_to_goal", target=(0.0,) * 3, l1=1.0, l2=10.0, alpha=1e-4),
     ),
 )

@@ -20,7 +20,6 @@ from gps.algorithms.mdgps import MDGPSConfig
 from gps.algorithms.traj_opt import TrajOptConfig
 from gps.costs import StateCostConfig
 from gps.dynamics.prior import DynamicsPriorConfig
-from gps.policy_opt.networks import NetworkConfig
 from gps.policy_opt.trainer import SStepConfig
 
 task = GymTaskConfig(
@@ -39,6 +38,5 @@ _local = LocalControllerConfig(dynamics=DynamicsPriorConfig(mixture_warm_max_ite
 algorithms = {
     "traj_opt": TrajOptConfig(local=_local),
     "mdgps": MDGPSConfig(local=_local,
-                         policy=GlobalPolicyConfig(network=NetworkConfig(hidden=(64, 64)),
-                                                   sstep=SStepConfig(batch_size=128, iterations=1000, num_threads=1))),
+                         policy=GlobalPolicyConfig(sstep=SStepConfig(batch_size=128, iterations=1000, num_threads=1))),
 }

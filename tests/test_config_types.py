@@ -47,7 +47,7 @@ def _example(cls: type):
     """A valid instance: the defaults, or for a config with required fields the one a shipped default holds."""
     try:
         return cls()
-    except TypeError:
+    except (TypeError, ValueError):  # required fields, or defaults that are not a valid config alone
         pass
     from agents.panda.peg import PegTaskConfig
     from agents.panda.push import PushTaskConfig
@@ -65,6 +65,8 @@ def _example(cls: type):
         "WeightedSumCost": lambda: gps.costs.WeightedSumCost(
             ((gps.costs.ActionCost(gps.costs.ActionCostConfig((1.0,))), 1.0),)),
         "RolloutConfig": lambda: ReachTaskConfig().agent.rollout(),
+        "GymTaskConfig": lambda: importlib.import_module("hyperparams.gym_reacher").task,
+        "GymAgentConfig": lambda: importlib.import_module("hyperparams.gym_reacher").task.agent,
         "ExperimentConfig": lambda: load_experiment(Path(__file__).parents[1] / "experiments" / "arm_reach")[0],
     }
     return holders[cls.__name__]()

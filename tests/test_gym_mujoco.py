@@ -108,7 +108,7 @@ def test_bad_settings_are_one_clear_error():
     with pytest.raises(ConfigError, match="success_point 'nowhere'"):
         dataclasses.replace(gym_reacher.task, success_point="nowhere")
     with pytest.raises(ConfigError, match="T must be at least 2"):
-        GymAgentConfig(T=1)
+        GymAgentConfig(env_id="Reacher-v5", T=1)
 
 
 def test_a_non_finite_action_is_a_simulation_error():
