@@ -31,8 +31,8 @@ import numpy as np
 
 from agents.errors import SimulationError
 from agents.rendering import select_gl_backend
-from agents.seeded import SeededTask, chosen_seeds, repeated_starts, smooth_cost
-from gps.checks import batch_array, condition_index, distinct, non_negative, not_empty, one_of, positive, require
+from agents.seeded import SeededAgent, SeededTask, chosen_seeds, repeated_starts, smooth_cost
+from gps.checks import condition_index, distinct, non_negative, not_empty, one_of, positive, require
 from gps.config import Config
 from gps.costs import StateBoundsCostConfig, StateCostConfig
 from gps.policy import Policy
@@ -98,7 +98,7 @@ class SuiteAgentConfig(Config):
                 f"qpos_offsets must be empty or one per seed ({len(self.seeds)}), got {len(self.qpos_offsets)}")
 
 
-class SuiteAgent:
+class SuiteAgent(SeededAgent):
     """Rolls out policies on a dm_control suite task, one suite environment per condition.
 
     Attributes:
@@ -228,31 +228,6 @@ class SuiteAgent:
             env.task.after_step(physics)
         except self._physics_error as error:
             raise SimulationError(f"condition {condition}, sample {n}, step {t}: simulation blew up ({error})") from None
-
-    def sample(self, policy: Policy, condition: int, noise: np.ndarray) -> SampleBatch:
-        """Roll out N episodes of T steps of ``policy`` from ``condition``.
-
-        Args:
-            policy: anything with ``act(t, x, noise) -> u`` (u: (dU,)).
-            condition: index of the condition.
-            noise: standard-normal, time-smoothed noise, (N, T, dU).
-        Returns:
-            a SampleBatch with X (N, T, dX) (x_t is the state at which u_t is applied), U (N, T, dU)
-            clipped actions, and the noise.
-        Raises:
-            SimulationError: the suite's physics reports an invalid state, or a non-finite action.
-        """
-        condition_index(condition, self.n_conditions)
-        noise = batch_array("noise", noise, (self.T, self.dU))
-        N = noise.shape[0]
-        X = np.empty((N, self.T, self.dX))
-        U = np.empty((N, self.T, self.dU))
-        for n in range(N):  # the simulator is stateful: rollouts and steps are sequential
-            env = self.start_episode(condition)
-            for t in range(self.T):
-                self.observe(env, X[n, t])
-                self.apply_action(env, policy.act(t, X[n, t], noise[n, t]), U[n, t], condition, n, t)
-        return SampleBatch(X=X, U=U, noise=noise, layout=self.layout)
 
     def suite_episode(self, policy: Policy, condition: int) -> tuple[float, float, int]:
         """Run ``policy`` without noise through the suite's own episode from ``condition``.

@@ -28,8 +28,8 @@ import mujoco
 import numpy as np
 
 from agents.errors import SimulationError
-from agents.seeded import SeededTask, chosen_seeds, repeated_starts, smooth_cost
-from gps.checks import batch_array, condition_index, distinct, non_negative, not_empty, positive, require
+from agents.seeded import SeededAgent, SeededTask, chosen_seeds, repeated_starts, smooth_cost
+from gps.checks import condition_index, distinct, non_negative, not_empty, positive, require
 from gps.config import Config
 from gps.costs import StateBoundsCostConfig, StateCostConfig
 from gps.policy import Policy
@@ -84,7 +84,7 @@ class GymAgentConfig(Config):
                 f"qpos_offsets must be empty or one per seed ({len(self.seeds)}), got {len(self.qpos_offsets)}")
 
 
-class GymAgent:
+class GymAgent(SeededAgent):
     """Rolls out policies on a gymnasium MuJoCo env: one env, its state restored per rollout.
 
     Attributes:
@@ -149,15 +149,16 @@ class GymAgent:
         mujoco.mj_getState(self.env.model, self.env.data, state, _STATE)
         return state
 
-    def start_episode(self, condition: int) -> None:
-        """Put the env at the condition's initial state, as its ``reset`` left it."""
+    def start_episode(self, condition: int):
+        """Put the env at the condition's initial state, as its ``reset`` left it; returns the env."""
         condition_index(condition, self.n_conditions)
         mujoco.mj_setState(self.env.model, self.env.data, self._starts[condition], _STATE)
         mujoco.mj_forward(self.env.model, self.env.data)
+        return self.env
 
-    def observe(self, x: np.ndarray) -> None:
-        """Write the env's current state into x (dX,)."""
-        data, layout = self.env.data, self.layout
+    def observe(self, env, x: np.ndarray) -> None:
+        """Write the state of the (unwrapped) env ``env`` into x (dX,)."""
+        data, layout = env.data, self.layout
         x[layout["joint_pos"]] = data.qpos[self.actuated_qpos]
         x[layout["joint_vel"]] = data.qvel[self.actuated_dofs]
         x[layout["other_pos"]] = data.qpos[self.other_qpos]
@@ -174,9 +175,8 @@ class GymAgent:
 
     def initial_state(self, condition: int) -> np.ndarray:
         """The state x_0 of a condition, (dX,)."""
-        self.start_episode(condition)
         x = np.empty(self.dX)
-        self.observe(x)
+        self.observe(self.start_episode(condition), x)
         return x
 
     def action_gains(self, condition: int) -> np.ndarray:
@@ -196,39 +196,19 @@ class GymAgent:
             gains[i] = (data.qacc[self.actuated_dofs[i]] - rest[i]) / self.action_high[i]
         return gains
 
-    def apply_action(self, u: np.ndarray, out: np.ndarray, where: str) -> float:
-        """One env step: clip u (dU,) to the action space into ``out`` and call the env's ``step``;
-        its reward. SimulationError for a non-finite action or state (``where`` names the step)."""
+    def apply_action(self, env, u: np.ndarray, out: np.ndarray, condition: int, n: int, t: int) -> None:
+        """One call of the env's own ``step`` with u (dU,) clipped to the action space into ``out``.
+
+        Raises:
+            SimulationError: a non-finite action, or a non-finite state after the step.
+        """
         np.clip(u, self.action_low, self.action_high, out=out)
+        where = f"condition {condition}, sample {n}, step {t}"
         if not np.isfinite(out).all():
             raise SimulationError(f"{where}: the policy returned a non-finite action {u}")
-        _, reward, _, _, _ = self.env.step(out.copy())  # the env may keep the array it is given
-        if not (np.isfinite(self.env.data.qpos).all() and np.isfinite(self.env.data.qvel).all()):
+        env.step(out.copy())  # the env may keep the array it is given
+        if not (np.isfinite(env.data.qpos).all() and np.isfinite(env.data.qvel).all()):
             raise SimulationError(f"{where}: simulation blew up (non-finite state)")
-        return float(reward)
-
-    def sample(self, policy: Policy, condition: int, noise: np.ndarray) -> SampleBatch:
-        """Roll out N episodes of T steps of ``policy`` from ``condition``.
-
-        Args:
-            policy: anything with ``act(t, x, noise) -> u`` (u: (dU,)).
-            condition: index of the condition.
-            noise: standard-normal, time-smoothed noise, (N, T, dU).
-        Returns:
-            a SampleBatch with X (N, T, dX) (x_t is the state at which u_t is applied), U (N, T, dU)
-            clipped actions, and the noise.
-        """
-        condition_index(condition, self.n_conditions)
-        noise = batch_array("noise", noise, (self.T, self.dU))
-        N = noise.shape[0]
-        X, U = np.empty((N, self.T, self.dX)), np.empty((N, self.T, self.dU))
-        for n in range(N):  # the env is stateful: rollouts and steps are sequential
-            self.start_episode(condition)
-            for t in range(self.T):
-                self.observe(X[n, t])
-                self.apply_action(policy.act(t, X[n, t], noise[n, t]), U[n, t],
-                                  f"condition {condition}, sample {n}, step {t}")
-        return SampleBatch(X=X, U=U, noise=noise, layout=self.layout)
 
     def env_episode(self, policy: Policy, condition: int) -> tuple[float, float, int]:
         """Run ``policy`` without noise through the env's registered episode from ``condition``: a
@@ -242,17 +222,15 @@ class GymAgent:
         env = _make(self.config.env_id)
         reset(env.unwrapped, self.config.seeds[condition],
               self.config.qpos_offsets[condition] if self.config.qpos_offsets else None, wrapped=env)
-        agent_env, self.env = self.env, env.unwrapped  # observe the fresh env
         try:
             x, u, zero = np.empty(self.dX), np.empty(self.dU), np.zeros(self.dU)
             total, reward, t, done = 0.0, 0.0, 0, False
             while not done:
-                self.observe(x)
+                self.observe(env.unwrapped, x)
                 np.clip(policy.act(min(t, self.T - 1), x, zero), self.action_low, self.action_high, out=u)
                 _, reward, terminated, truncated, _ = env.step(u.copy())
                 total, t, done = total + float(reward), t + 1, terminated or truncated
         finally:
-            self.env = agent_env
             env.close()
         return total, float(reward), t
 

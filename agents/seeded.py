@@ -1,7 +1,7 @@
 """What the tasks share whose conditions are seeds of a foreign simulator's own initialisation
-(dm_control's suite, :mod:`agents.dmc`; gymnasium's MuJoCo envs, :mod:`agents.gym_mujoco`): which seeds
-a build runs, the perturbed repeats of a seed, the smooth cost, and the task methods that only pass
-through to the agent."""
+(dm_control's suite, :mod:`agents.dmc`; gymnasium's MuJoCo envs, :mod:`agents.gym_mujoco`): the
+rollout loop, which seeds a build runs, the perturbed repeats of a seed, the smooth cost, and the task
+methods that only pass through to the agent."""
 
 from __future__ import annotations
 
@@ -9,8 +9,11 @@ import math
 
 import numpy as np
 
+from gps.checks import batch_array, condition_index
 from gps.costs import (ActionCost, ActionCostConfig, StateBoundsCost, StateBoundsCostConfig, StateCost,
                        StateCostConfig, WeightedSumCost)
+from gps.policy import Policy
+from gps.samples import SampleBatch
 from gps.task import CONDITION_SETS
 
 
@@ -54,6 +57,37 @@ def smooth_cost(action_scale: np.ndarray, action_weight: float, state_costs: tup
     return WeightedSumCost(terms=((ActionCost(ActionCostConfig(weights=weights)), 1.0),)
                            + tuple((StateCost(c), 1.0) for c in state_costs)
                            + tuple((StateBoundsCost(c), 1.0) for c in bounds_costs))
+
+
+class SeededAgent:
+    """The rollout loop of an agent that restores a condition's start (``start_episode(condition) -> env``),
+    reads the state (``observe(env, x)``) and steps the simulator's own step with an action
+    (``apply_action(env, u, out, condition, n, t)``, writing the clipped action into ``out``); it has
+    ``T``, ``dU``, ``dX``, ``layout`` and ``n_conditions``."""
+
+    def sample(self, policy: Policy, condition: int, noise: np.ndarray) -> SampleBatch:
+        """Roll out N episodes of T steps of ``policy`` from ``condition``.
+
+        Args:
+            policy: anything with ``act(t, x, noise) -> u`` (u: (dU,)).
+            condition: index of the condition.
+            noise: standard-normal, time-smoothed noise, (N, T, dU).
+        Returns:
+            a SampleBatch with X (N, T, dX) (x_t is the state at which u_t is applied), U (N, T, dU)
+            clipped actions, and the noise.
+        Raises:
+            SimulationError: the simulator reports an invalid state, or a non-finite action.
+        """
+        condition_index(condition, self.n_conditions)
+        noise = batch_array("noise", noise, (self.T, self.dU))
+        N = noise.shape[0]
+        X, U = np.empty((N, self.T, self.dX)), np.empty((N, self.T, self.dU))
+        for n in range(N):  # the simulator is stateful: rollouts and steps are sequential
+            env = self.start_episode(condition)
+            for t in range(self.T):
+                self.observe(env, X[n, t])
+                self.apply_action(env, policy.act(t, X[n, t], noise[n, t]), U[n, t], condition, n, t)
+        return SampleBatch(X=X, U=U, noise=noise, layout=self.layout)
 
 
 class SeededTask:

@@ -13,14 +13,8 @@ registered ``reward_threshold`` is −3.75.
 """
 
 from agents.gym_mujoco import GymAgentConfig, GymTaskConfig
-from gps.algorithms.global_policy import GlobalPolicyConfig
-from gps.algorithms.initial import InitialControllerConfig
-from gps.algorithms.local_controllers import LocalControllerConfig
-from gps.algorithms.mdgps import MDGPSConfig
-from gps.algorithms.traj_opt import TrajOptConfig
 from gps.costs import StateCostConfig
-from gps.dynamics.prior import DynamicsPriorConfig
-from gps.policy_opt.trainer import SStepConfig
+from hyperparams import dmc_reacher_hard
 
 task = GymTaskConfig(
     agent=GymAgentConfig(env_id="Reacher-v5", seeds=tuple(range(8)), T=50,
@@ -32,11 +26,6 @@ task = GymTaskConfig(
     success_radius=0.02,
 )
 
-_local = LocalControllerConfig(dynamics=DynamicsPriorConfig(mixture_warm_max_iterations=2),
-                               initial_controller=InitialControllerConfig(noise_fraction=0.3))
-
-algorithms = {
-    "traj_opt": TrajOptConfig(local=_local),
-    "mdgps": MDGPSConfig(local=_local,
-                         policy=GlobalPolicyConfig(sstep=SStepConfig(batch_size=128, iterations=1000, num_threads=1))),
-}
+# The local controllers and the policy of dm_control's reacher, the same kind of arm (a two-link planar
+# reacher): its exploration and its S-step.
+algorithms = dmc_reacher_hard.algorithms
