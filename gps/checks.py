@@ -34,12 +34,6 @@ def non_negative(where: str, value: float | int | None) -> None:
         raise ConfigError(f"{where} must be >= 0, got {value!r}")
 
 
-def at_most(where: str, value: float | int, maximum: float | int) -> None:
-    """``value`` ≤ ``maximum``."""
-    if not value <= maximum:
-        raise ConfigError(f"{where} must be <= {maximum}, got {value!r}")
-
-
 def fraction(where: str, value: float, *, open_low: bool = True) -> None:
     """``value`` in (0, 1], or [0, 1] with ``open_low=False``."""
     low_ok = value > 0 if open_low else value >= 0
