@@ -7,10 +7,11 @@ rollout of the condition starts from exactly that physics state (kept once, rest
 ``task.before_step``, ``control_timestep / physics timestep`` physics steps, ``task.after_step`` — so
 a rollout visits exactly the states that ``env.step`` visits with the same (clipped) actions.
 
-State x: ``joint_pos`` (qpos, nq), ``joint_vel`` (qvel, nv), then the suite task's observation
-entries named in the config that are not qpos or qvel already (reacher: ``to_target``, the finger-to-
-target vector in the plane, metres; a function of qpos and the condition's target). Action u: the
-actuators' controls, clipped to the suite's action spec (reacher: [−1, 1], ×0.05 N·m of gear).
+State x: ``joint_pos`` and ``joint_vel`` (the actuated joints' qpos and qvel, one per action), then
+``other_pos`` and ``other_vel`` where the model has unactuated joints (finger: the spinner's hinge),
+then the suite task's observation entries named in the config (reacher: ``to_target``, the finger-to-
+target vector in the plane, metres; finger-turn: ``dist_to_target``, the tip's signed distance to the
+target's surface). Action u: the actuators' controls, clipped to the suite's action spec.
 
 The cost is not the suite's reward (reacher's is 1 inside the target and 0 elsewhere, which has no
 useful derivatives) but a smooth quadratic named in the hyperparameter file (``gps.costs``). The
@@ -39,11 +40,15 @@ from gps.policy import Policy
 from gps.samples import SampleBatch, StateLayout
 from gps.task import Metric
 
-#: Per domain: the observation entry whose norm is the distance the suite rewards, and the suite's own
-#: success radius read from its model (reacher: reward 1 when the finger is within target radius +
-#: finger radius of the target's centre).
+#: Per domain: the observation entry that measures the distance the suite rewards, the suite's own
+#: success radius read from its model, and whether the entry is a signed distance to the target's surface
+#: (then the distance to its centre is the entry plus that radius) rather than a vector to its centre.
+#: Reacher: reward 1 when the finger is within target radius + finger radius of the target's centre;
+#: finger-turn: when the spinner's tip is within the target's radius.
 SUCCESS_DISTANCES = {
-    "reacher": ("to_target", lambda physics: float(physics.named.model.geom_size[["target", "finger"], 0].sum())),
+    "reacher": ("to_target", lambda physics: float(physics.named.model.geom_size[["target", "finger"], 0].sum()),
+                False),
+    "finger": ("dist_to_target", lambda physics: float(physics.named.model.site_size["target", 0]), True),
 }
 
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # everything mj_step reads: time, qpos, qvel, act, warm start, ctrl...
@@ -103,7 +108,8 @@ class SuiteAgent(SeededAgent):
 
     Attributes:
         config: the agent's configuration.
-        layout: ``joint_pos`` (nq), ``joint_vel`` (nv), then the configured observation entries.
+        layout: ``joint_pos``, ``joint_vel`` (dU each), ``other_pos``, ``other_vel`` (the unactuated
+            joints, if any), then the configured observation entries.
         dU, T: action dimension (the actuators), steps per rollout.
         dt: the suite's control timestep, s.
         n_conditions: number of conditions (seeds).
@@ -129,14 +135,16 @@ class SuiteAgent(SeededAgent):
         model = physics.model.ptr
         if model.na:
             raise ValueError(f"{config.domain}-{config.task} has actuator activations, which the state omits")
-        if not model.nq == model.nv == model.nu:
-            raise ValueError(f"{config.domain}-{config.task}: the initial controllers need one joint per action "
-                             f"(nq = nv = nu), got nq={model.nq}, nv={model.nv}, nu={model.nu}")
+        if model.nq != model.nv or model.nu > model.nq:
+            raise ValueError(f"{config.domain}-{config.task}: the state needs hinge and slide joints only (nq = nv) "
+                             f"and the initial controllers one joint per action, got nq={model.nq}, nv={model.nv}, "
+                             f"nu={model.nu}")
         if any(len(offset) != model.nq for offset in config.qpos_offsets):
             raise ValueError(f"qpos_offsets must each have nq = {model.nq} entries")
         dofs = model.jnt_dofadr[model.actuator_trnid[:, 0]]
         if (model.actuator_trntype != mujoco.mjtTrn.mjTRN_JOINT).any() or (dofs != np.arange(model.nu)).any():
-            raise ValueError(f"{config.domain}-{config.task}: actuator i must drive joint i")
+            raise ValueError(f"{config.domain}-{config.task}: actuator i must drive joint i (the unactuated "
+                             "joints after them)")
         spec = self.environments[0].action_spec()
         self.action_low = np.broadcast_to(np.asarray(spec.minimum, dtype=np.float64), spec.shape).copy()
         self.action_high = np.broadcast_to(np.asarray(spec.maximum, dtype=np.float64), spec.shape).copy()
@@ -149,7 +157,9 @@ class SuiteAgent(SeededAgent):
         for name in config.observations:
             if name not in observed:
                 raise ValueError(f"{config.domain}-{config.task} has no observation {name!r}; it has {list(observed)}")
-        self.layout = StateLayout((("joint_pos", int(model.nq)), ("joint_vel", int(model.nv)))
+        unactuated = int(model.nq - model.nu)
+        self.layout = StateLayout((("joint_pos", self.dU), ("joint_vel", self.dU))
+                                  + ((("other_pos", unactuated), ("other_vel", unactuated)) if unactuated else ())
                                   + tuple((name, int(np.size(observed[name]))) for name in config.observations))
         self.dX = self.layout.dim
         self._observed = [(name, self.layout[name]) for name in config.observations]
@@ -181,11 +191,23 @@ class SuiteAgent(SeededAgent):
     def observe(self, env, x: np.ndarray) -> None:
         """Write the state of ``env``'s physics into x (dX,)."""
         physics = env.physics
-        x[self.layout["joint_pos"]] = physics.data.qpos
-        x[self.layout["joint_vel"]] = physics.data.qvel
+        self._write_joints(x, physics.data.qpos, physics.data.qvel)
         observation = env.task.get_observation(physics)
         for name, part in self._observed:
             x[part] = np.ravel(observation[name])
+
+    def _write_joints(self, x: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """qpos (nq,) and qvel (nv,) into x: the actuated joints first, the others after."""
+        x[self.layout["joint_pos"]], x[self.layout["joint_vel"]] = qpos[:self.dU], qvel[:self.dU]
+        if "other_pos" in self.layout.names:
+            x[self.layout["other_pos"]], x[self.layout["other_vel"]] = qpos[self.dU:], qvel[self.dU:]
+
+    def qpos_qvel(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The MuJoCo qpos (nq,) and qvel (nv,) a state x (dX,) holds."""
+        names = ("joint_pos", "other_pos") if "other_pos" in self.layout.names else ("joint_pos",)
+        qpos = np.concatenate([x[self.layout[name]] for name in names])
+        qvel = np.concatenate([x[self.layout[name.replace("pos", "vel")]] for name in names])
+        return qpos, qvel
 
     def initial_state(self, condition: int) -> np.ndarray:
         """The state x_0 of a condition, (dX,)."""
@@ -305,8 +327,10 @@ class SuiteTaskConfig(Config):
         seeds = chosen_seeds(self.agent.seeds, self.test_seeds, conditions, episodes, initial_joint_noise)
         if episodes == 1 and seeds == self.agent.seeds:
             return SuiteTask(self)
-        nq = _load_suite().load(self.agent.domain, self.agent.task).physics.model.nq if episodes > 1 else 0
-        seeds, offsets = repeated_starts(seeds, episodes, seed, initial_joint_noise, nq, np.arange(nq))
+        model = _load_suite().load(self.agent.domain, self.agent.task).physics.model if episodes > 1 else None
+        nq, nu = (model.nq, model.nu) if model is not None else (0, 0)
+        # the actuated joints are perturbed (reacher: every joint; finger: not the spinner)
+        seeds, offsets = repeated_starts(seeds, episodes, seed, initial_joint_noise, nq, np.arange(nu))
         agent = dataclasses.replace(self.agent, seeds=seeds, qpos_offsets=offsets)
         return SuiteTask(dataclasses.replace(self, agent=agent))
 
@@ -325,9 +349,9 @@ class SuiteTask(SeededTask):
         self.layout = self.agent.layout
         self.samples_per_condition = config.samples_per_condition
         self.noise_smoothing = config.agent.noise_smoothing
-        self._distance, suite_radius = SUCCESS_DISTANCES[config.agent.domain]
-        self.success_radius = (suite_radius(self.agent.environments[0].physics) if config.success_radius is None
-                               else config.success_radius)
+        self._distance, suite_radius, self._signed = SUCCESS_DISTANCES[config.agent.domain]
+        self._target_radius = suite_radius(self.agent.environments[0].physics)
+        self.success_radius = self._target_radius if config.success_radius is None else config.success_radius
         self.success_parameters = {"success_radius": self.success_radius}
         self.metric_specs = (Metric("final_distance", "final distance", "m", "dist", threshold=self.success_radius,
                                     log_scale=True),)
@@ -337,8 +361,10 @@ class SuiteTask(SeededTask):
         self.cost = smooth_cost(self.action_scale(), config.action_weight, config.state_costs, config.bounds_costs)
 
     def final_distances(self, samples: SampleBatch) -> np.ndarray:
-        """The norm of the domain's distance observation at the last step, metres, (N,)."""
-        return np.linalg.norm(samples.state(self._distance)[:, -1], axis=-1)
+        """The distance the suite rewards at the last step, metres, (N,): the norm of the domain's
+        distance observation, or for a signed surface distance the distance to the target's centre."""
+        final = samples.state(self._distance)[:, -1]
+        return final[:, 0] + self._target_radius if self._signed else np.linalg.norm(final, axis=-1)
 
     def metrics(self, samples: SampleBatch) -> dict[str, np.ndarray]:
         """``final_distance``: e.g. reacher's finger-to-target distance at the last step, metres, (N,)."""
@@ -381,8 +407,7 @@ class SuiteTask(SeededTask):
                 frames = np.empty((batch.T, height, width, 3), dtype=np.uint8)
                 for t in range(batch.T):
                     with physics.reset_context():  # the suite's forward pass on exit
-                        physics.data.qpos[:] = batch.X[n, t, self.layout["joint_pos"]]
-                        physics.data.qvel[:] = batch.X[n, t, self.layout["joint_vel"]]
+                        physics.data.qpos[:], physics.data.qvel[:] = self.agent.qpos_qvel(batch.X[n, t])
                     frames[t] = physics.render(height=height, width=width, camera_id=camera_id)
                 clips.append(frames)
         captions = None if captions is None else [Caption(*c) for c in captions]

@@ -12,7 +12,7 @@ import pytest
 from agents.dmc import SuiteAgentConfig, SuiteTaskConfig, _load_suite
 from gps.cli import main
 from gps.task import ScoresEpisodes
-from hyperparams import dmc_reacher_hard
+from hyperparams import dmc_finger_turn_hard, dmc_reacher_hard
 from tests.run_records import short_seeded_run_evaluated
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -153,12 +153,14 @@ def test_build_repeats_and_held_out_seeds():
         SuiteAgentConfig(T=1)
 
 
-@pytest.mark.parametrize("experiment, conditions", [("dmc_reacher_hard", "train"), ("dmc_reacher_hard_mdgps", "test")])
-def test_experiment_runs_and_eval_reports_the_suite_return(tmp_path, experiment, conditions):
+@pytest.mark.parametrize("experiment, conditions, radius", [("dmc_reacher_hard", "train", 0.025),
+                                                            ("dmc_reacher_hard_mdgps", "test", 0.025),
+                                                            ("dmc_finger_turn_hard", "train", 0.03)])
+def test_experiment_runs_and_eval_reports_the_suite_return(tmp_path, experiment, conditions, radius):
     """One short iteration of each experiment through the CLI; gps eval reports the suite's return."""
     record = short_seeded_run_evaluated(tmp_path, experiment, conditions)
     assert [metric["name"] for metric in record["metrics"]] == ["final_distance", "suite_return", "suite_final_reward"]
-    assert record["success_radius"] == pytest.approx(0.025)
+    assert record["success_radius"] == pytest.approx(radius)
     assert len(record["per_condition"]) == (2 if conditions == "train" else 1)
     for summary in record["per_condition"] + [record["overall"]]:
         assert 0.0 <= summary["mean_suite_return"] <= 1000.0
@@ -188,3 +190,27 @@ def test_eval_video_renders_through_the_suites_physics(tmp_path):
     assert frames.shape[1:3] == (64, 96) and frames.shape[0] >= 2
     assert all(path.is_file() for path in poster_paths(video, 2))
     assert main(["eval", str(run_dir), "--video", str(tmp_path / "x.gif"), "--camera", "nope"]) == 2
+
+
+def test_a_contact_task_with_an_unactuated_joint_steps_the_suite_bit_for_bit():
+    """finger-turn_hard: the spinner's hinge is in the state as ``other_pos``/``other_vel``; a rollout
+    is the suite's own stepping, and the final distance is the tip's distance to the target's centre."""
+    config = dataclasses.replace(dmc_finger_turn_hard.task, agent=dataclasses.replace(
+        dmc_finger_turn_hard.task.agent, seeds=(4,), T=40))
+    task = config.build()
+    agent = task.agent
+    assert agent.layout.fields == (("joint_pos", 2), ("joint_vel", 2), ("other_pos", 1), ("other_vel", 1),
+                                   ("dist_to_target", 1), ("target_position", 2))
+    U = np.random.default_rng(2).uniform(-1, 1, (agent.T, agent.dU))
+    batch = agent.sample(FixedActions(U), 0, np.zeros((1, agent.T, agent.dU)))
+    env = _load_suite().load("finger", "turn_hard", task_kwargs={"random": 4})
+    env.reset()
+    for t in range(agent.T):
+        qpos, qvel = agent.qpos_qvel(batch.X[0, t])
+        np.testing.assert_array_equal(qpos, env.physics.data.qpos)
+        np.testing.assert_array_equal(qvel, env.physics.data.qvel)
+        to_target = np.linalg.norm(env.physics.to_target())  # the tip to the target's centre at x_t
+        env.step(U[t])
+    assert task.success_radius == pytest.approx(0.03)
+    assert task.final_distances(batch)[0] == pytest.approx(to_target, abs=1e-12)
+    assert task.initial_state(0).shape == (agent.dX,) and (task.action_gains(0) > 0).all()
