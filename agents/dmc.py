@@ -209,12 +209,6 @@ class SuiteAgent(SeededAgent):
         qvel = np.concatenate([x[self.layout[name.replace("pos", "vel")]] for name in names])
         return qpos, qvel
 
-    def initial_state(self, condition: int) -> np.ndarray:
-        """The state x_0 of a condition, (dX,)."""
-        x = np.empty(self.dX)
-        self.observe(self.start_episode(condition), x)
-        return x
-
     def action_gains(self, condition: int) -> np.ndarray:
         """Joint acceleration per unit action at the condition's start, (dU,): the actuated joint's
         row of M⁻¹ (its mass matrix) times the actuator's moment, through MuJoCo's forward dynamics

@@ -173,12 +173,6 @@ class GymAgent(SeededAgent):
         qvel[self.actuated_dofs], qvel[self.other_dofs] = x[self.layout["joint_vel"]], x[self.layout["other_vel"]]
         return qpos, qvel
 
-    def initial_state(self, condition: int) -> np.ndarray:
-        """The state x_0 of a condition, (dX,)."""
-        x = np.empty(self.dX)
-        self.observe(self.start_episode(condition), x)
-        return x
-
     def action_gains(self, condition: int) -> np.ndarray:
         """Joint acceleration per unit action at the condition's start, (dU,): the change of the driven
         joint's qacc when action i goes from 0 to its upper bound (MuJoCo's forward dynamics)."""

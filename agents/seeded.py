@@ -65,6 +65,12 @@ class SeededAgent:
     (``apply_action(env, u, out, condition, n, t)``, writing the clipped action into ``out``); it has
     ``T``, ``dU``, ``dX``, ``layout`` and ``n_conditions``."""
 
+    def initial_state(self, condition: int) -> np.ndarray:
+        """The state x_0 of a condition, (dX,)."""
+        x = np.empty(self.dX)
+        self.observe(self.start_episode(condition), x)
+        return x
+
     def sample(self, policy: Policy, condition: int, noise: np.ndarray) -> SampleBatch:
         """Roll out N episodes of T steps of ``policy`` from ``condition``.
 
