@@ -32,7 +32,7 @@ import numpy as np
 
 from agents.errors import SimulationError
 from agents.rendering import select_gl_backend
-from agents.seeded import SeededAgent, SeededTask, chosen_seeds, repeated_starts, smooth_cost
+from agents.seeded import SeededAgent, SeededTask, check_seeds, chosen_seeds, repeated_starts, smooth_cost
 from gps.checks import condition_index, distinct, non_negative, not_empty, one_of, positive, require
 from gps.config import Config
 from gps.costs import StateBoundsCostConfig, StateCostConfig
@@ -62,11 +62,6 @@ def _load_suite():
     return suite
 
 
-def _check_seeds(where: str, seeds: tuple[int, ...]) -> None:
-    """Every seed a valid ``numpy.random.RandomState`` seed: 0 ≤ seed < 2**32."""
-    require(all(0 <= seed < 2**32 for seed in seeds), f"{where} must be ints in [0, 2**32), got {seeds!r}")
-
-
 @dataclass(frozen=True)
 class SuiteAgentConfig(Config):
     """A dm_control suite task rolled out as a GPS agent.
@@ -94,7 +89,7 @@ class SuiteAgentConfig(Config):
         super().__post_init__()
         for name in ("domain", "task", "seeds"):
             not_empty(f"SuiteAgentConfig.{name}", getattr(self, name))
-        _check_seeds("SuiteAgentConfig.seeds", self.seeds)
+        check_seeds("SuiteAgentConfig.seeds", self.seeds)
         require(self.T >= 2, f"SuiteAgentConfig.T must be an int >= 2, got {self.T!r}")
         non_negative("SuiteAgentConfig.noise_smoothing", self.noise_smoothing)
         distinct("SuiteAgentConfig.observations", self.observations)
@@ -310,7 +305,7 @@ class SuiteTaskConfig(Config):
         non_negative("SuiteTaskConfig.action_weight", self.action_weight)
         not_empty("SuiteTaskConfig.state_costs", self.state_costs)
         positive("SuiteTaskConfig.success_radius", self.success_radius)
-        _check_seeds("SuiteTaskConfig.test_seeds", self.test_seeds)
+        check_seeds("SuiteTaskConfig.test_seeds", self.test_seeds)
         one_of("the suite domain (the success test)", self.agent.domain, SUCCESS_DISTANCES)
 
     def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,

@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 
 from agents.errors import SimulationError
-from agents.seeded import SeededAgent, SeededTask, chosen_seeds, repeated_starts, smooth_cost
+from agents.seeded import SeededAgent, SeededTask, check_seeds, chosen_seeds, repeated_starts, smooth_cost
 from gps.checks import condition_index, distinct, non_negative, not_empty, positive, require
 from gps.config import Config
 from gps.costs import StateBoundsCostConfig, StateCostConfig
@@ -75,8 +75,7 @@ class GymAgentConfig(Config):
         super().__post_init__()
         not_empty("GymAgentConfig.env_id", self.env_id)
         not_empty("GymAgentConfig.seeds", self.seeds)
-        require(all(0 <= seed < 2**32 for seed in self.seeds), f"GymAgentConfig.seeds must be in [0, 2**32), "
-                f"got {self.seeds!r}")
+        check_seeds("GymAgentConfig.seeds", self.seeds)
         require(self.T >= 2, f"GymAgentConfig.T must be at least 2, got {self.T}")
         non_negative("GymAgentConfig.noise_smoothing", self.noise_smoothing)
         distinct("GymAgentConfig.points' names", [name for name, _, _ in self.points])
@@ -268,8 +267,7 @@ class GymTaskConfig(Config):
         non_negative("GymTaskConfig.action_weight", self.action_weight)
         not_empty("GymTaskConfig.state_costs", self.state_costs)
         positive("GymTaskConfig.success_radius", self.success_radius)
-        require(all(0 <= seed < 2**32 for seed in self.test_seeds),
-                f"GymTaskConfig.test_seeds must be in [0, 2**32), got {self.test_seeds!r}")
+        check_seeds("GymTaskConfig.test_seeds", self.test_seeds)
         require(self.success_point in [name for name, _, _ in self.agent.points],
                 f"GymTaskConfig.success_point {self.success_point!r} is not one of agent.points")
 

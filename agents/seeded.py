@@ -9,12 +9,17 @@ import math
 
 import numpy as np
 
-from gps.checks import batch_array, condition_index
+from gps.checks import batch_array, condition_index, require
 from gps.costs import (ActionCost, ActionCostConfig, StateBoundsCost, StateBoundsCostConfig, StateCost,
                        StateCostConfig, WeightedSumCost)
 from gps.policy import Policy
 from gps.samples import SampleBatch
 from gps.task import CONDITION_SETS
+
+
+def check_seeds(where: str, seeds: tuple[int, ...]) -> None:
+    """Every seed a valid seed of the simulator's initialisation (``numpy.random.RandomState``): 0 ≤ seed < 2**32."""
+    require(all(0 <= seed < 2**32 for seed in seeds), f"{where} must be ints in [0, 2**32), got {seeds!r}")
 
 
 def chosen_seeds(train: tuple[int, ...], test: tuple[int, ...], conditions: str, episodes: int,
