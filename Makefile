@@ -7,14 +7,14 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.gps-installed
 export MUJOCO_GL ?= egl
 
-.PHONY: run test bench system-deps clean-venv
+.PHONY: run test bench system-deps clean-venv robot-sim robot-sim-venv
 
 $(STAMP): setup.cfg pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	# The CPU wheel of torch first: a looser spec can pull a multi-GB CUDA build.
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[dev,ray]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,ray,deploy]'
 	@$(MAKE) --no-print-directory system-deps
 	@touch $(STAMP)
 
@@ -36,5 +36,13 @@ test: $(STAMP)
 bench: $(STAMP)
 	for script in benchmarks/bench_*.py; do echo "== $$script"; $(BIN)/python $$script || exit 1; done
 
+# The robot side for deployment tests and demos: franka-sim (the Franka protocol server) in its own
+# environment, .venv-robot-sim, serving the project's Panda on 127.0.0.1 until Ctrl+C.
+robot-sim-venv: $(STAMP)
+	$(BIN)/python -m agents.franka.robot_sim --create-only
+
+robot-sim: $(STAMP)
+	$(BIN)/python -m agents.franka.robot_sim
+
 clean-venv:
-	rm -rf $(VENV)
+	rm -rf $(VENV) .venv-robot-sim

@@ -47,6 +47,17 @@ _positive_int = _int_parser(1, "a positive integer")
 _non_negative_int = _int_parser(0, "a non-negative integer")
 
 
+def _positive_float(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not 0 < value < math.inf:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
 def _video_size(text: str) -> tuple[int, int]:
     width, _, height = text.lower().partition("x")
     try:
@@ -121,6 +132,21 @@ def build_parser() -> argparse.ArgumentParser:
                         help="torchscript (default), onnx (checked in onnxruntime) or torch-export (.pt2)")
     export.add_argument("--out", type=Path, help="output file (default: RUN_DIR/policy_torchscript.pt, "
                                                  "policy.onnx or policy.pt2)")
+
+    deploy = command("deploy", help="run the run's global policy on a Franka through libfranka (the deploy extra)")
+    deploy.add_argument("run_dir", type=Path)
+    deploy.add_argument("--robot", required=True, metavar="HOST",
+                        help="the robot's address (127.0.0.1 for the simulator of 'make robot-sim')")
+    deploy.add_argument("--iteration", type=_non_negative_int, help="checkpoint to deploy (default: the latest)")
+    deploy.add_argument("--condition", type=_non_negative_int,
+                        help="one training condition (default: each in turn)")
+    deploy.add_argument("--duration", type=_positive_float,
+                        help="seconds of policy control per condition (default: the task's episode)")
+    deploy.add_argument("--dry-run", action="store_true",
+                        help="check the run and the connection, read the robot's state, and send nothing")
+    deploy.add_argument("--report", type=Path,
+                        help="the report (default: RUN_DIR/deploy.json); the state and command log goes beside it "
+                             "as .npz")
     return parser
 
 
@@ -187,8 +213,26 @@ def _command_export(args) -> None:
         print(f"wrote {path} ({how}, normalisation included)")
 
 
+def _command_deploy(args) -> None:
+    with deferred_interrupts():
+        from agents.franka.deploy import DeployConfig
+        from agents.franka.deployment import deploy_run, dry_run, progress_line, summary_line
+
+    config = DeployConfig(duration=args.duration)
+    if args.dry_run:
+        print("\n".join(dry_run(args.run_dir, args.robot, args.iteration, args.condition, config)))
+        return
+    show = None if args.quiet else (lambda report: print(progress_line(report), flush=True))
+    record = deploy_run(args.run_dir, args.robot, args.iteration, args.condition, config, args.report,
+                        on_condition=show)
+    if not args.quiet:
+        print(summary_line(record))
+    if record["summary"]["errors"]:
+        raise RunError(f"the robot stopped the deployment: {record['summary']['errors'][0]}")
+
+
 COMMANDS = MappingProxyType({"run": _command_run, "config": _command_config, "resume": _command_resume,
-                             "eval": _command_eval, "export": _command_export})
+                             "eval": _command_eval, "export": _command_export, "deploy": _command_deploy})
 
 
 def _on_signal(number: int, frame) -> None:

@@ -89,20 +89,26 @@ class PandaSceneConfig(Config):
                 f"camera_pos {self.camera_pos} must differ from camera_lookat {self.camera_lookat}")
 
 
+def _urdf_arm_limits(attribute: str) -> np.ndarray:
+    """One attribute of the URDF's ``<limit>`` of each of the 7 arm joints, (7,)."""
+    root = ET.parse(panda_urdf_path()).getroot()
+    limits = {j.get("name"): j.find("limit") for j in root.iter("joint") if j.find("limit") is not None}
+    return np.array([float(limits[name].get(attribute)) for name in ARM_JOINTS])
+
+
 def urdf_torque_limits() -> np.ndarray:
     """The URDF's effort limits of the 7 arm joints, N·m, (7,)."""
-    root = ET.parse(panda_urdf_path()).getroot()
-    limits = {j.get("name"): float(j.find("limit").get("effort")) for j in root.iter("joint") if j.find("limit") is not None}
-    return np.array([limits[name] for name in ARM_JOINTS])
+    return _urdf_arm_limits("effort")
 
 
 def urdf_joint_limits() -> tuple[np.ndarray, np.ndarray]:
     """The URDF's position limits of the 7 arm joints, rad: (lower (7,), upper (7,))."""
-    root = ET.parse(panda_urdf_path()).getroot()
-    limits = {j.get("name"): j.find("limit") for j in root.iter("joint") if j.find("limit") is not None}
-    lower = np.array([float(limits[name].get("lower")) for name in ARM_JOINTS])
-    upper = np.array([float(limits[name].get("upper")) for name in ARM_JOINTS])
-    return lower, upper
+    return _urdf_arm_limits("lower"), _urdf_arm_limits("upper")
+
+
+def urdf_velocity_limits() -> np.ndarray:
+    """The URDF's speed limits of the 7 arm joints, rad/s, (7,)."""
+    return _urdf_arm_limits("velocity")
 
 
 def _mujoco_ready_urdf() -> str:
@@ -147,14 +153,24 @@ def build_panda_spec(config: PandaSceneConfig = PandaSceneConfig(), gripper: boo
             both, for a tool mounted at ``TOOL_FRAME`` instead.
         name: the model's name.
     """
+    spec = build_arm_spec(config, gripper, name)
+    _add_motors(spec)
+    _add_surroundings(spec, config)
+    return spec
+
+
+def build_arm_spec(config: PandaSceneConfig = PandaSceneConfig(), gripper: bool = True,
+                   name: str = "panda_arm") -> mujoco.MjSpec:
+    """The arm alone as an ``MjSpec``: its bodies (gravity-compensated), joints (with ``config``'s
+    damping and armature), the tool frame and, with ``gripper``, the end-effector sites; no motors,
+    floor, light or camera. The scene of :func:`build_panda_spec` adds those."""
     spec = mujoco.MjSpec.from_string(_mujoco_ready_urdf())
     spec.modelname = name
     _set_options(spec, config)
-    # Before the floor is added: these loops reach every body and geom of the robot, and only those.
+    # Before anything else is added: these loops reach every body and geom of the robot, and only those.
     _set_robot_bodies(spec)
-    _add_motors(spec, config)
+    set_joint_dynamics(spec, config)
     _add_hand_frames(spec, gripper)
-    _add_surroundings(spec, config)
     return spec
 
 
@@ -182,15 +198,20 @@ def _set_robot_bodies(spec: mujoco.MjSpec) -> None:
         geom.rgba = list(ARM_RGBA)
 
 
-def _add_motors(spec: mujoco.MjSpec, config: PandaSceneConfig) -> None:
-    """Each arm joint's damping and armature, and a torque motor on it limited to the URDF's effort limit."""
-    limits = urdf_torque_limits()
-    for name, limit in zip(ARM_JOINTS, limits):
+def set_joint_dynamics(spec: mujoco.MjSpec, config: PandaSceneConfig) -> None:
+    """Each arm joint's viscous damping and armature from ``config``, no dry friction, and gravity
+    compensation kept outside the actuators' force limits."""
+    for name in ARM_JOINTS:
         joint = spec.joint(name)
         joint.damping = [config.joint_damping, 0.0, 0.0]  # MuJoCo 4: (linear, higher-order terms)
         joint.armature = config.joint_armature
         joint.frictionloss = 0.0
         joint.actgravcomp = False  # gravity compensation stays outside the torque limits
+
+
+def _add_motors(spec: mujoco.MjSpec) -> None:
+    """A torque motor on each arm joint, limited to the URDF's effort limit."""
+    for name, limit in zip(ARM_JOINTS, urdf_torque_limits()):
         motor = spec.add_actuator(name=f"motor{name[-1]}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         motor.set_to_motor()
         motor.gear[0] = 1.0

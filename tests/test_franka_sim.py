@@ -1,0 +1,174 @@
+"""Deployment end to end: the real client library (pylibfranka) against a real Franka protocol
+server (franka-sim, in its own environment, on loopback) simulating the project's Panda.
+
+Skipped, with the reason, only where the robot side's environment cannot be created or its server
+cannot start. The policies here are fixed torque laws served by the same policy process as a
+trained run's, so that each test provokes one behaviour; the last tests deploy a trained run
+through ``gps deploy``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from agents.franka.deploy import CYCLE, MOVE, POLICY, DeployConfig, Episode, run_episode
+from agents.franka.deployment import connect, joint_guard
+from agents.franka.observation import ReachObservation
+from agents.franka.policy_process import PolicyProcess
+from agents.franka.robot_sim import (DEFAULT_VENV, FrankaSimServer, RobotSimConfig, RobotSimUnavailable,
+                                     ensure_robot_sim_venv)
+from agents.panda.kinematics import PandaKinematics
+from agents.panda.model import urdf_torque_limits
+from gps.cli import main
+from hyperparams import arm_reach_mdgps
+from tests.run_records import experiment_folder
+
+pylibfranka = pytest.importorskip("pylibfranka", reason="the deploy extra (pylibfranka) is not installed")
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """franka-sim on loopback for this module, aborting motions on limit violations like the robot."""
+    try:
+        ensure_robot_sim_venv(DEFAULT_VENV)
+        sim = FrankaSimServer(RobotSimConfig(), DEFAULT_VENV, tmp_path_factory.mktemp("robot_sim")).start()
+    except RobotSimUnavailable as error:
+        pytest.skip(f"no robot simulator: {error}")
+    yield sim
+    sim.stop()
+
+
+@pytest.fixture(scope="module")
+def robot(server):
+    return connect(server.host)
+
+
+class ConstantTorque:
+    """A policy that always commands ``torque`` (N·m); from ``stall_at_step`` on it hangs ``seconds``."""
+
+    def __init__(self, torque, stall_at_step: int | None = None, seconds: float = 0.0) -> None:
+        self.torque = np.asarray(torque, dtype=np.float64)
+        self.stall_at_step, self.seconds = stall_at_step, seconds
+
+    def __call__(self):
+        def act(t, x):
+            if self.stall_at_step is not None and t >= self.stall_at_step:
+                time.sleep(self.seconds)
+            return self.torque
+        return act
+
+
+def episode(duration_steps: int = 6, condition: int = 0) -> Episode:
+    task = arm_reach_mdgps.task.build()
+    kinematics = PandaKinematics()
+    observation = ReachObservation(task.layout, task.target(condition), kinematics)
+    start = np.asarray(task.config.agent.conditions[condition].initial_qpos)
+    return Episode(start=start, observe=observation, distance=observation.tcp_distance, steps=duration_steps,
+                   control_period=0.05, horizon=duration_steps,
+                   inertia=np.diag(kinematics.mass_matrix(start)) + task.config.agent.joint_armature)
+
+
+def deploy(robot, policy_builder, config: DeployConfig = DeployConfig(), steps: int = 6):
+    with PolicyProcess(policy_builder) as policy:
+        return run_episode(robot, episode(steps), policy, config, joint_guard(config), urdf_torque_limits())
+
+
+def test_a_short_deployment_runs_in_lock_step_within_the_torque_and_rate_limits(robot):
+    torque = np.array([2.0, -1.5, 1.0, 1.0, 0.3, -0.3, 0.2])
+    outcome = deploy(robot, ConstantTorque(torque))
+    assert outcome.errors == [] and outcome.stopped_by is None
+    log = outcome.log.arrays()
+    # Lock step: one state per 1 ms cycle on the robot's clock, missed cycles aside (they are counted).
+    ticks = np.rint(np.diff(log["robot_time"]) / CYCLE)
+    assert ticks.min() >= 1
+    assert np.mean(ticks == 1) > 0.9
+    # The robot reached the start before the policy took over, and then moved under the policy.
+    assert outcome.start_error is not None and outcome.start_error < DeployConfig().start_tolerance
+    policy_rows = log["phase"] == POLICY
+    assert policy_rows.sum() >= 0.9 * 6 * 50 and (log["phase"] == MOVE).any()
+    assert np.abs(log["dq"][policy_rows]).max() > 0.05
+    # Commands: within the joint limits, at most 800 N·m/s per cycle, zero at the end.
+    sent = log["torque"].astype(np.float64)
+    assert np.all(np.abs(sent) <= urdf_torque_limits() + 1e-6)
+    assert np.abs(np.diff(sent, axis=0)).max() <= 0.8 * 1000.0 * CYCLE + 1e-5
+    np.testing.assert_allclose(sent[-1], 0.0, atol=1e-6)
+    np.testing.assert_allclose(sent[policy_rows][-60], torque, atol=1e-5)  # the policy's command, held
+    assert len(outcome.distances) == 6
+    assert outcome.final_distance is not None
+
+
+def test_without_the_rate_limiter_the_robots_reflex_is_caught_reported_and_recovered(robot):
+    outcome = deploy(robot, ConstantTorque([6.0, 0, 0, 0, 0, 0, 0]), DeployConfig(rate_limit=False))
+    assert len(outcome.errors) == 1
+    assert "controller_torque_discontinuity" in outcome.errors[0]
+    assert "\n" not in outcome.errors[0]
+    assert robot.read_once().robot_mode == pylibfranka.RobotMode.Idle  # recovered
+    again = deploy(robot, ConstantTorque(np.zeros(7)), steps=2)  # and it moves again
+    assert again.errors == []
+
+
+def test_a_stalled_policy_ends_in_a_clean_stop_with_a_true_message(robot):
+    outcome = deploy(robot, ConstantTorque(np.full(7, 0.5), stall_at_step=2, seconds=5.0), steps=10)
+    assert outcome.errors == []
+    assert outcome.policy_failed
+    assert outcome.stopped_by.startswith("the policy stalled: no action for 0.2 s at step 2")
+    log = outcome.log.arrays()
+    np.testing.assert_allclose(log["torque"][-1], 0.0, atol=1e-6)
+    policy_start = log["robot_time"][np.argmax(log["phase"] == POLICY)]
+    assert log["robot_time"][-1] - policy_start < 1.0  # stopped at the timeout, not after the 5 s stall
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """One-iteration runs: arm_reach_mdgps (a global policy) and arm_reach's traj_opt (none)."""
+    root = tmp_path_factory.mktemp("deploy_runs")
+    short = {"task.agent.T": 10, "task.samples_per_condition": 2}
+    mdgps = experiment_folder(root, "arm_reach_mdgps", "mdgps", 1,
+                              dict(short, **{"algorithm.policy.sstep.iterations": 20}), name="mdgps")
+    traj_opt = experiment_folder(root, "arm_reach", "traj_opt", 1, short, name="traj_opt")
+    for experiment in (mdgps, traj_opt):
+        assert main(["--quiet", "run", str(experiment), "--out", str(experiment / "run")]) == 0
+    return {"mdgps": mdgps / "run", "traj_opt": traj_opt / "run"}
+
+
+def client_sessions(server) -> int:
+    return server.log().count("Closing client connection")
+
+
+@pytest.mark.parametrize("case", ["missing run", "no global policy", "condition out of range"])
+def test_bad_input_gets_one_line_exit_2_and_nothing_is_sent(server, runs, tmp_path, capsys, case):
+    run = {"missing run": tmp_path / "nowhere", "no global policy": runs["traj_opt"],
+           "condition out of range": runs["mdgps"]}[case]
+    extra = ["--condition", "16"] if case == "condition out of range" else []
+    before = client_sessions(server)
+    assert main(["deploy", str(run), "--robot", server.host, *extra]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error.startswith("gps: error:") and "\n" not in error
+    assert {"missing run": "nowhere", "no global policy": "traj_opt",
+            "condition out of range": "16"}[case] in error
+    assert client_sessions(server) == before
+    assert not (run / "deploy.json").exists()
+
+
+def test_gps_deploy_drives_a_trained_run_and_writes_its_report(server, runs, capsys):
+    run = runs["mdgps"]
+    assert main(["deploy", str(run), "--robot", server.host, "--dry-run", "--condition", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "condition 3: move" in out and "nothing was sent to the robot" in out
+    assert not (run / "deploy.json").exists()
+    status = main(["deploy", str(run), "--robot", server.host, "--condition", "3", "--duration", "0.3"])
+    out = capsys.readouterr().out
+    assert status == 0, out
+    record = json.loads((run / "deploy.json").read_text())
+    (report,) = record["conditions"]
+    assert report["condition"] == 3 and report["errors"] == []
+    assert report["cycles"] > 300 and report["loop_period_ms"]["p50"] is not None
+    assert report["max_torque_rate"] <= 800.0 + 1e-3
+    assert len(report["distance_per_step"]) == 6
+    streams = np.load(run / "deploy.npz")
+    assert streams["c3/q"].shape == (report["cycles"], 7)
+    assert "condition 3:" in out and "of 1 conditions within 5 cm" in out
