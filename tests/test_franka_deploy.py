@@ -1,6 +1,5 @@
 """The deployment layer's parts that need no robot: the robot model written for franka-sim, the
-state rebuilt from the joints, the torque shaping, the joint margins, the move to the start and
-the joint-speed cost that keeps a trained policy inside the robot's limits."""
+state rebuilt from the joints, the torque shaping, the joint margins and the move to the start."""
 
 from __future__ import annotations
 
@@ -13,11 +12,10 @@ from agents.franka.observation import ReachObservation
 from agents.franka.safety import JointGuard, TorqueShaper
 from agents.franka.sim_model import franka_sim_mjcf
 from agents.franka.start_motion import StartMotion
-from agents.panda.agent import joint_speed_cost
 from agents.panda.kinematics import PandaKinematics
 from agents.panda.model import ARM_JOINTS, urdf_joint_limits, urdf_velocity_limits
 from gps.errors import ConfigError, UserError
-from gps.samples import SampleBatch, StateLayout
+from gps.samples import StateLayout
 from hyperparams import arm_reach_mdgps
 
 
@@ -124,19 +122,6 @@ def test_the_start_motion_is_a_minimum_jerk_path_at_the_asked_peak_speed():
     assert np.abs(dq).max() == pytest.approx(0.5, rel=1e-4)
     np.testing.assert_allclose(np.gradient(q, times, axis=0)[1:-1], dq[1:-1], atol=1e-5)
     assert np.allclose(motion.torque(motion.duration + 1.0, q_to, np.zeros(7)), 0.0)
-
-
-def test_the_joint_speed_cost_is_a_hinge_beyond_a_fraction_of_the_speed_limit():
-    cost = joint_speed_cost(weight=4.0, fraction=0.5)
-    layout = StateLayout((("joint_pos", 7), ("joint_vel", 7)))
-    limits = urdf_velocity_limits()
-    X = np.zeros((1, 3, 14))
-    X[0, 1, 7 + 2] = 0.4 * limits[2]  # inside: free
-    X[0, 2, 7 + 4] = -(0.5 * limits[4] + 0.3)  # 0.3 rad/s beyond
-    U = np.zeros((1, 3, 7))
-    expansion = cost.evaluate(SampleBatch(X=X, U=U, noise=U, layout=layout))
-    np.testing.assert_allclose(expansion.l[0], [0.0, 0.0, 0.5 * 4.0 * 0.3**2], atol=1e-12)
-    assert expansion.lx[0, 2, 7 + 4] == pytest.approx(-4.0 * 0.3)
 
 
 def test_deploy_config_ranges():

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.camera import CameraConfig
-from agents.panda.model import PandaSceneConfig, urdf_joint_limits, urdf_velocity_limits
+from agents.panda.model import PandaSceneConfig, urdf_joint_limits
 from agents.rollout import RolloutConfig
 from gps.checks import non_negative, not_empty, positive, require
 from gps.config import Config
@@ -128,22 +128,6 @@ def joint_centring_cost(weight: float) -> StateCost:
     lower, upper = urdf_joint_limits()
     return StateCost(StateCostConfig(slice_name="joint_pos", target=tuple(((lower + upper) / 2).tolist()),
                                      weights=tuple((4.0 / (upper - lower) ** 2).tolist()), l1=0.0, l2=weight))
-
-
-def joint_speed_cost(weight: float, fraction: float) -> StateBoundsCost:
-    """0.5 · weight · ((rad/s) beyond ``fraction`` of the URDF's speed limit)² per joint and step.
-
-    The simulated arm has no speed limit, but the robot does: libfranka stops a motion that
-    exceeds a joint's speed limit (``joint_velocity_violation``), and a deployment stops short of
-    it. A policy trained without this term may reach faster than the robot can move.
-
-    Args:
-        weight: w of the hinge, 1/(rad/s)².
-        fraction: the hinge starts at this fraction of each joint's speed limit.
-    """
-    limits = fraction * urdf_velocity_limits()
-    return StateBoundsCost(StateBoundsCostConfig(slice_name="joint_vel", lower=tuple((-limits).tolist()),
-                                                 upper=tuple(limits.tolist()), margin=0.0, weight=weight))
 
 
 def joint_velocity_cost(weight: float) -> StateCost:

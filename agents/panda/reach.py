@@ -19,8 +19,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from agents.panda.agent import (PandaAgentConfig, joint_centring_cost, joint_limit_cost, joint_speed_cost,
-                                joint_velocity_cost)
+from agents.panda.agent import PandaAgentConfig, joint_centring_cost, joint_limit_cost, joint_velocity_cost
 from agents.panda.conditions import (ReachCondition, default_reach_conditions, default_test_conditions,
                                      scene_reach_conditions, scene_target_box)
 from agents.panda.model import EE_SITES, build_panda_spec, urdf_torque_limits
@@ -28,7 +27,7 @@ from agents.panda.target import TARGET_BODY, add_target
 from agents.rollout import EpisodeStarts, MujocoAgent, physics_from_spec
 from agents.sensors import JointState, SitePoints, WorldSitePoints, point_coordinates
 from agents.panda.task import PandaTask, PandaTaskConfig
-from gps.checks import condition_index, fraction, require
+from gps.checks import condition_index, require
 from gps.costs import EndEffectorCostConfig, WeightedSumCost
 from gps.samples import SampleBatch
 from gps.task import Metric
@@ -104,8 +103,6 @@ class ReachTask(PandaTask):
             terms.append((joint_centring_cost(config.joint_centring_weight), 1.0))
         if config.joint_velocity_weight > 0:
             terms.append((joint_velocity_cost(config.joint_velocity_weight), 1.0))
-        if config.joint_speed_weight > 0:
-            terms.append((joint_speed_cost(config.joint_speed_weight, config.joint_speed_fraction), 1.0))
         self.cost = WeightedSumCost(terms=tuple(terms))
 
     def metrics(self, samples: SampleBatch) -> dict[str, np.ndarray]:
@@ -172,10 +169,10 @@ class ReachTaskConfig(PandaTaskConfig):
         joint_centring_weight: w of 0.5 w Σ_i ((q_i − mid_i) / half-range_i)² per step, the classic
             joint-limit avoidance objective of redundancy resolution: unlike the limit cost it has a
             gradient everywhere, so the C-step sees it before a step carries a joint to its limit.
-        joint_speed_weight: w of 0.5 w Σ_i (rad/s beyond ``joint_speed_fraction`` of joint i's URDF speed
-            limit)² per step (:func:`agents.panda.agent.joint_speed_cost`): the robot stops a motion
-            faster than its limits, the simulation does not. 0 (the default) turns it off.
-        joint_speed_fraction: where that hinge starts, as a fraction of each speed limit.
+        joint_velocity_weight: w of 0.5 w Σ_i q̇_i² per step (rad/s): the simulated arm has no speed limit
+            but the robot has (libfranka stops a motion beyond it, ``joint_velocity_violation``), and
+            a policy trained without this term may reach faster than the robot can move. 0 (the
+            default) turns it off; experiments/arm_reach_franka uses it.
         test_conditions: held-out conditions (targets not seen in training) for ``gps eval``.
         success_distance: a sample succeeds when its tool centre point ends closer than this to
             the target, metres.
@@ -194,7 +191,7 @@ class ReachTaskConfig(PandaTaskConfig):
     task_class: ClassVar[type] = ReachTask
     non_negative_fields: ClassVar[tuple[str, ...]] = ("action_weight", "joint_limit_margin", "joint_limit_weight",
                                                        "joint_centring_weight", "scene_aim_spread",
-                                                       "joint_speed_weight")
+                                                       "joint_velocity_weight")
 
     agent: PandaReachConfig = field(default_factory=PandaReachConfig)
     samples_per_condition: int = 5
@@ -206,9 +203,7 @@ class ReachTaskConfig(PandaTaskConfig):
     joint_limit_margin: float = 0.2
     joint_limit_weight: float = 0.0
     joint_centring_weight: float = 0.0
-    joint_speed_weight: float = 0.0
     joint_velocity_weight: float = 0.0
-    joint_speed_fraction: float = 0.7
     test_conditions: tuple[ReachCondition, ...] = field(default_factory=default_test_conditions)
     success_distance: float = 0.05
     scene_targets: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
@@ -216,7 +211,6 @@ class ReachTaskConfig(PandaTaskConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        fraction("ReachTaskConfig.joint_speed_fraction", self.joint_speed_fraction)
         low, high = self.scene_targets or ((0.0,) * 3, (0.0,) * 3)
         require(all(lo <= hi for lo, hi in zip(low, high)),
                 f"scene_targets must be ((x_min, y_min, z_min), (x_max, y_max, z_max)) with min <= max, metres; "
