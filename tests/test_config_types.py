@@ -55,6 +55,7 @@ def _example(cls: type):
     from gps.experiment import load_experiment
 
     holders = {
+        "ArmCondition": lambda: agents.panda.conditions.ArmCondition(agents.panda.conditions.READY_QPOS),
         "ReachCondition": lambda: ReachTaskConfig().agent.conditions[0],
         "PegCondition": lambda: PegTaskConfig().agent.conditions[0],
         "PushCondition": lambda: PushTaskConfig().agent.conditions[0],

@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from gps.checks import require
@@ -40,7 +41,22 @@ def check_arm_pose(where: str, qpos: tuple[float, ...]) -> None:
 
 
 @dataclass(frozen=True)
-class ReachCondition(Config):
+class ArmCondition(Config):
+    """What every Panda task's condition starts with: the arm at rest; a task's condition adds its scene.
+
+    Args:
+        initial_qpos: the 7 arm joint angles at t = 0, rad (the arm starts at rest).
+    """
+
+    initial_qpos: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_arm_pose(f"{type(self).__name__}.initial_qpos", self.initial_qpos)
+
+
+@dataclass(frozen=True)
+class ReachCondition(ArmCondition):
     """One condition of the reach task.
 
     Args:
@@ -48,17 +64,33 @@ class ReachCondition(Config):
         target: the target position in the world frame, metres.
     """
 
-    initial_qpos: tuple[float, ...]
     target: tuple[float, float, float]
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        check_arm_pose("ReachCondition.initial_qpos", self.initial_qpos)
 
 
 def _condition_from_configurations(kinematics, initial_qpos: np.ndarray, goal_qpos: np.ndarray) -> ReachCondition:
     target = kinematics.ee_points(goal_qpos)[0]
     return ReachCondition(tuple(initial_qpos.tolist()), tuple(target.tolist()))
+
+
+def _draw_conditions(n: int, draw: Callable[[np.ndarray], ReachCondition | None], max_attempts: int,
+                     failure: str) -> tuple[ReachCondition, ...]:
+    """``n`` conditions from ``draw``, which is given the training initial configurations in turn (rad,
+    (7,)) and returns a condition from it or None to be asked again.
+
+    Raises:
+        ValueError: ``failure``, after ``max_attempts`` draws that did not give ``n`` conditions.
+    """
+    ready = np.array(READY_QPOS)
+    conditions: list[ReachCondition] = []
+    attempts = 0
+    while len(conditions) < n:
+        attempts += 1
+        if attempts > max_attempts:
+            raise ValueError(failure)
+        condition = draw(ready + np.array(_TRAINING_OFFSETS[len(conditions) % len(_TRAINING_OFFSETS)][0]))
+        if condition is not None:
+            conditions.append(condition)
+    return tuple(conditions)
 
 
 @functools.cache
@@ -104,28 +136,23 @@ def _random_reach_conditions(n: int, seed: int, min_separation: float,
         raise ValueError(f"random_reach_conditions: min_separation must be a finite number >= 0, got {min_separation}")
     kinematics = PandaKinematics()
     rng = np.random.default_rng(seed)
-    ready = np.array(READY_QPOS)
     scale = np.array([0.8, 1.0, 0.3, 0.6, 0.3, 0.8, 0.0])
     excluded = np.array([c.target for c in exclude]).reshape(-1, 3)
-    conditions: list[ReachCondition] = []
-    attempts = 0
-    while len(conditions) < n:
-        attempts += 1
-        if attempts > 10000 * n:
-            raise ValueError(f"random_reach_conditions: could not place {n} targets "
-                             f"(min_separation {min_separation} m too large?)")
-        initial = ready + np.array(_TRAINING_OFFSETS[len(conditions) % len(_TRAINING_OFFSETS)][0])
+
+    def draw(initial: np.ndarray) -> ReachCondition | None:
         goal = initial + rng.uniform(-1.0, 1.0, 7) * scale
         if np.any(goal < kinematics.lower_limits) or np.any(goal > kinematics.upper_limits):
-            continue
+            return None
         start, target = kinematics.ee_points(initial)[0], kinematics.ee_points(goal)[0]
         if not (0.3 < np.linalg.norm(target - start) < 0.5 and target[0] > 0.3 and 0.12 < target[2] < 0.5
                 and abs(target[1]) < 0.4):
-            continue
+            return None
         if len(excluded) and np.min(np.linalg.norm(excluded - target, axis=1)) < min_separation:
-            continue
-        conditions.append(_condition_from_configurations(kinematics, initial, goal))
-    return tuple(conditions)
+            return None
+        return _condition_from_configurations(kinematics, initial, goal)
+
+    return _draw_conditions(n, draw, 10000 * n, f"random_reach_conditions: could not place {n} targets "
+                                                f"(min_separation {min_separation} m too large?)")
 
 
 def solve_tcp_ik(kinematics, initial_qpos: np.ndarray, target: np.ndarray, iterations: int = 200,
@@ -207,25 +234,20 @@ def _planar_reach_conditions(n: int, seed: int, height: float, x_range: tuple[fl
         raise ValueError(f"planar_reach_conditions: empty ranges x {x_range}, y {y_range}")
     kinematics = PandaKinematics()
     rng = np.random.default_rng(seed)
-    ready = np.array(READY_QPOS)
     taken = [np.asarray(c.target) for c in exclude]
-    conditions: list[ReachCondition] = []
-    attempts = 0
-    while len(conditions) < n:
-        attempts += 1
-        if attempts > 1000 * n:
-            raise ValueError(f"planar_reach_conditions: could not place {n} reachable targets "
-                             f"(min_separation {min_separation} m too large?)")
-        initial = ready + np.array(_TRAINING_OFFSETS[len(conditions) % len(_TRAINING_OFFSETS)][0])
+
+    def draw(initial: np.ndarray) -> ReachCondition | None:
         target = np.array([rng.uniform(*x_range), rng.uniform(*y_range), float(height)])
         if any(np.linalg.norm(target - other) < min_separation for other in taken):
-            continue
+            return None
         _, residual = solve_tcp_ik(kinematics, initial, target)
         if residual >= 1e-3:
-            continue
+            return None
         taken.append(target)
-        conditions.append(ReachCondition(tuple(initial.tolist()), tuple(target.tolist())))
-    return tuple(conditions)
+        return ReachCondition(tuple(initial.tolist()), tuple(target.tolist()))
+
+    return _draw_conditions(n, draw, 1000 * n, f"planar_reach_conditions: could not place {n} reachable targets "
+                                               f"(min_separation {min_separation} m too large?)")
 
 
 @functools.cache

@@ -8,8 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.panda.conditions import check_arm_pose, vertical_tool_pose
-from gps.config import Config
+from agents.panda.conditions import ArmCondition, vertical_tool_pose
 
 PEG_RADIUS = 0.0075  # metres
 PEG_LENGTH = 0.12
@@ -22,15 +21,10 @@ TABLE_TOP = 0.2  # height of the table's surface (the hole's bottom), metres
 
 
 @dataclass(frozen=True)
-class PegCondition(Config):
+class PegCondition(ArmCondition):
     """One condition: the arm's joint angles at t = 0 (rad, at rest) and the hole's (x, y) on the table (m)."""
 
-    initial_qpos: tuple[float, ...]
     hole: tuple[float, float]
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        check_arm_pose("PegCondition.initial_qpos", self.initial_qpos)
 
     @property
     def hole_bottom(self) -> np.ndarray:

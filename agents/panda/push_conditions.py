@@ -9,8 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.panda.conditions import check_arm_pose, vertical_tool_pose
-from gps.config import Config
+from agents.panda.conditions import ArmCondition, vertical_tool_pose
 
 PUSHER_RADIUS = 0.01  # metres
 PUSHER_START = 0.06  # where the pusher leaves the hand, along the hand's z axis from the flange, metres
@@ -25,17 +24,12 @@ STANDOFF = 0.03
 
 
 @dataclass(frozen=True)
-class PushCondition(Config):
+class PushCondition(ArmCondition):
     """One condition: the arm's joint angles at t = 0 (rad, at rest), the block's start (x, y) and the
     goal's (x, y) on the table (m); the block starts unrotated."""
 
-    initial_qpos: tuple[float, ...]
     block: tuple[float, float]
     goal: tuple[float, float]
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        check_arm_pose("PushCondition.initial_qpos", self.initial_qpos)
 
     @property
     def goal_position(self) -> np.ndarray:
