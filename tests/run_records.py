@@ -1,4 +1,5 @@
-"""What tests of whole runs share: an experiment folder, and a run's metrics (with or without timings)."""
+"""What tests of whole runs share: an experiment folder, a run of it, and a run's metrics (with or without
+timings)."""
 
 from __future__ import annotations
 
@@ -27,6 +28,14 @@ def point_mass_experiment(tmp_path: Path, algorithm: str, iterations: int) -> Pa
 def run_metrics(run_dir: Path) -> list[dict]:
     """Each iteration's line of ``metrics.jsonl``."""
     return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def run_experiment(exp: Path, run_dir: Path) -> list[dict]:
+    """``gps --quiet run exp --out run_dir``, which must exit 0; each iteration's line of its ``metrics.jsonl``."""
+    from gps.cli import main
+
+    assert main(["--quiet", "run", str(exp), "--out", str(run_dir)]) == 0
+    return run_metrics(run_dir)
 
 
 def metrics_without_seconds(run_dir: Path) -> list[dict]:

@@ -13,7 +13,7 @@ from agents.panda.peg import HOLE_DEPTH, HOLE_HALF_WIDTH, PandaPegConfig, PegTas
 from agents.panda.peg_conditions import INSERTED, PEG_POINTS, PEG_RADIUS, TEST_HOLES, TRAINING_HOLES
 from gps.cli import main
 from gps.samples import SampleBatch
-from tests.run_records import experiment_folder, metrics_without_seconds, run_metrics
+from tests.run_records import experiment_folder, metrics_without_seconds, run_experiment
 
 
 class ZeroTorque:
@@ -99,8 +99,7 @@ def test_metrics_and_success_from_the_tip_position(task):
 def test_a_short_peg_run_records_its_metrics_and_success(tmp_path):
     exp = experiment_folder(tmp_path, "peg_insert", "traj_opt", 2, {"task.samples_per_condition": 2, "task.agent.T": 30})
     run_dir = tmp_path / "run"
-    assert main(["--quiet", "run", str(exp), "--out", str(run_dir)]) == 0
-    records = run_metrics(run_dir)
+    records = run_experiment(exp, run_dir)
     assert len(records) == 2
     for record in records:
         assert len(record["tip_distance"]) == len(record["insertion_depth"]) == len(record["success_rate"]) == 4

@@ -11,7 +11,7 @@ import pytest
 from gps.cli import main
 from gps.traj_opt.path_integral import (PathIntegralConfig, costs_to_go, open_loop_samples, path_integral_weights,
                                         pi2_update, temperatures, weights_kl)
-from tests.run_records import metrics_without_seconds, point_mass_experiment
+from tests.run_records import metrics_without_seconds, point_mass_experiment, run_experiment
 
 
 def random_costs(seed: int, N: int = 12, T: int = 30, scale: float = 50.0) -> np.ndarray:
@@ -132,8 +132,7 @@ def test_pi2_lowers_the_point_mass_cost_with_its_gains_fixed(tmp_path):
 
     exp = point_mass_experiment(tmp_path, "pi2", 8)
     run_dir = tmp_path / "run"
-    assert main(["--quiet", "run", str(exp), "--out", str(run_dir)]) == 0
-    history = metrics_without_seconds(run_dir)
+    history = run_experiment(exp, run_dir)
     first, last = history[0], history[-1]
     assert np.mean(last["cost"]) < 0.25 * np.mean(first["cost"])
     assert all(np.allclose(r["pi2_weight_kl"], 1.0, atol=1e-6) for r in history)  # the bound is active

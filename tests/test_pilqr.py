@@ -23,7 +23,7 @@ from gps.samples import SampleBatch, StateLayout
 from gps.traj_opt.path_integral import PathIntegralConfig, costs_to_go, weights_kl
 from gps.traj_opt.predicted_costs import predicted_step_costs, residual_share
 from gps.traj_opt.step_size import StepSizeConfig
-from tests.run_records import metrics_without_seconds, point_mass_experiment
+from tests.run_records import metrics_without_seconds, point_mass_experiment, run_experiment
 
 T, dX, dU, N = 12, 4, 2, 6
 
@@ -128,8 +128,7 @@ def test_bad_pilqr_settings_are_refused(make, message):
 def test_pilqr_solves_the_known_linear_system(tmp_path):
     exp = point_mass_experiment(tmp_path, "pilqr", 4)
     run_dir = tmp_path / "run"
-    assert main(["--quiet", "run", str(exp), "--out", str(run_dir)]) == 0
-    history = metrics_without_seconds(run_dir)
+    history = run_experiment(exp, run_dir)
     first, last = history[0], history[-1]
     assert np.mean(last["cost"]) < 0.05 * np.mean(first["cost"])
     assert max(last["final_distance"]) < 0.05

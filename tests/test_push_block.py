@@ -18,7 +18,7 @@ from agents.sensors import NamedJointState, RelativeSitePoints
 from gps.cli import main
 from gps.costs import StateCostConfig
 from gps.samples import SampleBatch
-from tests.run_records import experiment_folder, metrics_without_seconds, run_metrics
+from tests.run_records import experiment_folder, metrics_without_seconds, run_experiment
 from tests.random_controllers import random_controllers
 from tests.test_batch_sampling import assert_identical
 
@@ -205,8 +205,7 @@ def test_batched_samples_are_the_loops_bit_for_bit(threads):
 def test_a_short_push_run_records_its_metrics_and_success(tmp_path):
     exp = experiment_folder(tmp_path, "push_block", "traj_opt", 1, {"task.samples_per_condition": 2, "task.agent.T": 20})
     run_dir = tmp_path / "run"
-    assert main(["--quiet", "run", str(exp), "--out", str(run_dir)]) == 0
-    records = run_metrics(run_dir)
+    records = run_experiment(exp, run_dir)
     assert len(records) == 1
     record = records[0]
     assert len(record["block_distance"]) == len(record["pusher_distance"]) == len(record["success_rate"]) == 4

@@ -12,7 +12,7 @@ from agents.linear_system import PointMassConfig, PointMassTaskConfig
 from gps.cli import main
 from gps.samples import SampleBatch
 from gps.task import PlotsPaths, RendersVideo, TimesRendering, condition_means, task_figures
-from tests.run_records import experiment_folder, run_metrics
+from tests.run_records import experiment_folder, run_experiment
 
 
 def batch_ending_at(task, positions) -> SampleBatch:
@@ -66,8 +66,7 @@ def test_policy_figures_and_eval_come_from_the_task(tmp_path):
     ``gps eval`` summarises the task's metrics and success per condition."""
     exp = experiment_folder(tmp_path, "point_mass", "mdgps", 2, {"algorithm.policy.sstep.iterations": 50})
     run_dir = tmp_path / "run"
-    assert main(["--quiet", "run", str(exp), "--out", str(run_dir)]) == 0
-    records = run_metrics(run_dir)
+    records = run_experiment(exp, run_dir)
     for record in records:
         # One noiseless rollout per condition: it succeeds or not, by the point mass's 5 cm test.
         assert record["policy_success_rate"] == [float(d < 0.05) for d in record["policy_final_distance"]]
