@@ -32,10 +32,11 @@ import numpy as np
 
 from agents.errors import SimulationError
 from agents.rendering import select_gl_backend
-from agents.seeded import SeededAgent, SeededTask, check_seeds, chosen_seeds, repeated_starts, smooth_cost
+from agents.seeded import (SeededAgent, SeededTask, SeededTaskConfig, check_seeds, chosen_seeds, repeated_starts,
+                           smooth_cost)
 from gps.checks import condition_index, distinct, non_negative, not_empty, one_of, positive, require
 from gps.config import Config
-from gps.costs import StateBoundsCostConfig, StateCostConfig
+from gps.costs import StateCostConfig
 from gps.policy import Policy
 from gps.samples import SampleBatch, StateLayout
 from gps.task import Metric
@@ -274,7 +275,7 @@ def _default_state_costs() -> tuple[StateCostConfig, ...]:
 
 
 @dataclass(frozen=True)
-class SuiteTaskConfig(Config):
+class SuiteTaskConfig(SeededTaskConfig):
     """A dm_control suite task for GPS: its conditions, a smooth cost and the suite's success test.
 
     Args:
@@ -292,20 +293,12 @@ class SuiteTaskConfig(Config):
     """
 
     agent: SuiteAgentConfig = field(default_factory=SuiteAgentConfig)
-    test_seeds: tuple[int, ...] = tuple(range(1000, 1016))
-    samples_per_condition: int = 5
-    action_weight: float = 1e-3
     state_costs: tuple[StateCostConfig, ...] = field(default_factory=_default_state_costs)
-    bounds_costs: tuple[StateBoundsCostConfig, ...] = ()
     success_radius: float | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        positive("SuiteTaskConfig.samples_per_condition", self.samples_per_condition)
-        non_negative("SuiteTaskConfig.action_weight", self.action_weight)
-        not_empty("SuiteTaskConfig.state_costs", self.state_costs)
         positive("SuiteTaskConfig.success_radius", self.success_radius)
-        check_seeds("SuiteTaskConfig.test_seeds", self.test_seeds)
         one_of("the suite domain (the success test)", self.agent.domain, SUCCESS_DISTANCES)
 
     def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,

@@ -28,10 +28,10 @@ import mujoco
 import numpy as np
 
 from agents.errors import SimulationError
-from agents.seeded import SeededAgent, SeededTask, check_seeds, chosen_seeds, repeated_starts, smooth_cost
+from agents.seeded import (SeededAgent, SeededTask, SeededTaskConfig, check_seeds, chosen_seeds, repeated_starts,
+                           smooth_cost)
 from gps.checks import condition_index, distinct, non_negative, not_empty, positive, require
 from gps.config import Config
-from gps.costs import StateBoundsCostConfig, StateCostConfig
 from gps.policy import Policy
 from gps.samples import SampleBatch, StateLayout
 from gps.task import Metric
@@ -237,7 +237,7 @@ def reset(env, seed: int, qpos_offset: tuple[float, ...] | None, wrapped=None) -
 
 
 @dataclass(frozen=True)
-class GymTaskConfig(Config):
+class GymTaskConfig(SeededTaskConfig):
     """A gymnasium MuJoCo env for GPS: its conditions, a smooth cost and a success test.
 
     Args:
@@ -253,21 +253,12 @@ class GymTaskConfig(Config):
     """
 
     agent: GymAgentConfig
-    test_seeds: tuple[int, ...] = tuple(range(1000, 1016))
-    samples_per_condition: int = 5
-    action_weight: float = 1e-3
-    state_costs: tuple[StateCostConfig, ...] = ()
-    bounds_costs: tuple[StateBoundsCostConfig, ...] = ()
     success_point: str = "object_to_goal"
     success_radius: float = 0.05
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        positive("GymTaskConfig.samples_per_condition", self.samples_per_condition)
-        non_negative("GymTaskConfig.action_weight", self.action_weight)
-        not_empty("GymTaskConfig.state_costs", self.state_costs)
         positive("GymTaskConfig.success_radius", self.success_radius)
-        check_seeds("GymTaskConfig.test_seeds", self.test_seeds)
         require(self.success_point in [name for name, _, _ in self.agent.points],
                 f"GymTaskConfig.success_point {self.success_point!r} is not one of agent.points")
 

@@ -6,10 +6,13 @@ methods that only pass through to the agent."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from gps.checks import batch_array, condition_index, require
+from gps.checks import batch_array, condition_index, non_negative, not_empty, positive, require
+from gps.config import Config
 from gps.costs import (ActionCost, ActionCostConfig, StateBoundsCost, StateBoundsCostConfig, StateCost,
                        StateCostConfig, WeightedSumCost)
 from gps.policy import Policy
@@ -20,6 +23,36 @@ from gps.task import CONDITION_SETS
 def check_seeds(where: str, seeds: tuple[int, ...]) -> None:
     """Every seed a valid seed of the simulator's initialisation (``numpy.random.RandomState``): 0 ≤ seed < 2**32."""
     require(all(0 <= seed < 2**32 for seed in seeds), f"{where} must be ints in [0, 2**32), got {seeds!r}")
+
+
+@dataclass(frozen=True)
+class SeededTaskConfig(Config):
+    """What the configs of the seeded tasks share: the agent, the held-out seeds, the samples per
+    condition and the terms of the smooth cost (:func:`smooth_cost`); a task's config adds its success test.
+
+    Args:
+        agent: the simulator's task or env, its training seeds and the training horizon (each task's own config).
+        test_seeds: held-out seeds for ``gps eval --conditions test``.
+        samples_per_condition: rollouts per condition per iteration.
+        action_weight: w of the action cost 0.5 w Σ_i (u_i / bound_i)² per step.
+        state_costs: the state terms of the cost (``gps.costs.StateCost``), summed; at least one.
+        bounds_costs: soft bounds on state slices (``gps.costs.StateBoundsCost``).
+    """
+
+    agent: Any
+    test_seeds: tuple[int, ...] = tuple(range(1000, 1016))
+    samples_per_condition: int = 5
+    action_weight: float = 1e-3
+    state_costs: tuple[StateCostConfig, ...] = ()
+    bounds_costs: tuple[StateBoundsCostConfig, ...] = ()
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        name = type(self).__name__
+        positive(f"{name}.samples_per_condition", self.samples_per_condition)
+        non_negative(f"{name}.action_weight", self.action_weight)
+        not_empty(f"{name}.state_costs", self.state_costs)
+        check_seeds(f"{name}.test_seeds", self.test_seeds)
 
 
 def chosen_seeds(train: tuple[int, ...], test: tuple[int, ...], conditions: str, episodes: int,

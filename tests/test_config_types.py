@@ -66,6 +66,8 @@ def _example(cls: type):
         "WeightedSumCost": lambda: gps.costs.WeightedSumCost(
             ((gps.costs.ActionCost(gps.costs.ActionCostConfig((1.0,))), 1.0),)),
         "RolloutConfig": lambda: ReachTaskConfig().agent.rollout(),
+        "SeededTaskConfig": lambda: agents.seeded.SeededTaskConfig(agent=agents.dmc.SuiteAgentConfig(),
+                                                                   state_costs=agents.dmc.SuiteTaskConfig().state_costs),
         "GymTaskConfig": lambda: importlib.import_module("hyperparams.gym_reacher").task,
         "GymAgentConfig": lambda: importlib.import_module("hyperparams.gym_reacher").task.agent,
         "ExperimentConfig": lambda: load_experiment(Path(__file__).parents[1] / "experiments" / "arm_reach")[0],
