@@ -103,6 +103,7 @@ class PegTask(PandaTask):
     """The task protocol (``gps.task.Task``) for peg insertion; it plots the tip's paths and renders videos."""
 
     path_label = "peg tip"
+    plotted_point = ("ee_points", TIP)
 
     def __init__(self, config: PegTaskConfig) -> None:
         super().__init__(config, PandaPegAgent(config.agent))
@@ -159,10 +160,6 @@ class PegTask(PandaTask):
                 q = np.clip(q + rng.normal(0.0, 0.02, 7), lower, upper)
                 scenes.append(PegCondition(tuple(q.tolist()), tuple(hole.tolist())))
         return self.scene_observations(tuple(scenes))
-
-    def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
-        """World positions of the peg tip, (N, T, 3), metres."""
-        return samples.state("ee_points")[..., TIP] + self.plotted_goal(condition)
 
     def plotted_goal(self, condition: int) -> np.ndarray:
         """The hole's bottom, (3,), metres."""

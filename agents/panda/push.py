@@ -124,6 +124,7 @@ class PushTask(PandaTask):
     """The task protocol (``gps.task.Task``) for block pushing; it plots the block's paths and renders videos."""
 
     path_label = "block centre"
+    plotted_point = ("block_points", BLOCK_CENTRE)
 
     def __init__(self, config: PushTaskConfig) -> None:
         super().__init__(config, PandaPushAgent(config.agent))
@@ -147,10 +148,6 @@ class PushTask(PandaTask):
     def success(self, samples: SampleBatch) -> np.ndarray:
         """The block's centre ends within ``success_distance`` of the goal, bool (N,)."""
         return np.linalg.norm(block_offset(samples), axis=1) < self.config.success_distance
-
-    def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
-        """World positions of the block's centre, (N, T, 3), metres."""
-        return samples.state("block_points")[..., BLOCK_CENTRE] + self.plotted_goal(condition)
 
     def plotted_goal(self, condition: int) -> np.ndarray:
         """The goal, (3,), metres."""

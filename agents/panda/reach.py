@@ -91,6 +91,7 @@ class ReachTask(PandaTask):
     """The task protocol (``gps.task.Task``) for the Panda reach; it renders videos and plots paths."""
 
     path_label = "end-effector"
+    plotted_point = ("ee_points", TCP)
 
     def __init__(self, config: ReachTaskConfig) -> None:
         super().__init__(config, PandaReachAgent(config.agent))
@@ -134,10 +135,6 @@ class ReachTask(PandaTask):
     def target(self, condition: int) -> np.ndarray:
         """The condition's target position in the world, (3,), metres."""
         return np.asarray(self.agent.config.conditions[condition].target, dtype=np.float64)
-
-    def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
-        """World positions of the centre end-effector point, (N, T, 3), metres."""
-        return samples.state("ee_points")[..., TCP] + self.target(condition)
 
     def plotted_goal(self, condition: int) -> np.ndarray:
         """The condition's target, (3,), metres."""

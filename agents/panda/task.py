@@ -57,7 +57,13 @@ class PandaTaskConfig(Config):
 
 
 class PandaTask:
-    """The fields of the task protocol (``gps.task.Task``) every Panda task fills the same way."""
+    """The fields of the task protocol (``gps.task.Task``) every Panda task fills the same way.
+
+    A task that plots paths (``gps.task.PlotsPaths``) names the plotted point in ``plotted_point``:
+    a state slice of points relative to the condition's goal (``plotted_goal``), and the point's
+    coordinates in it."""
+
+    plotted_point: ClassVar[tuple[str, slice]]
 
     def __init__(self, config, agent: MujocoAgent) -> None:
         self.config = config
@@ -84,6 +90,11 @@ class PandaTask:
 
     def initial_state(self, condition: int) -> np.ndarray:
         return self.agent.initial_state(condition)
+
+    def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
+        """World positions of the plotted point (``plotted_point``) along each rollout, (N, T, 3), metres."""
+        name, coordinates = self.plotted_point
+        return samples.state(name)[..., coordinates] + self.plotted_goal(condition)
 
     def action_scale(self) -> np.ndarray:
         """Torque limits, N·m, (7,)."""
