@@ -48,23 +48,25 @@ def check_against_fd(cost, build, X, U, atol=1e-6, rtol=1e-5):
     def close(fd, analytic, what):
         np.testing.assert_allclose(analytic, fd, atol=atol, rtol=rtol, err_msg=what)
 
-    # Each (n, t) is independent, so one coordinate is perturbed at every (n, t) at once.
+    def central(argument, k):
+        """Central differences of l, lx and lu in coordinate k of X (argument 0) or of U (argument 1).
+        Each (n, t) is independent, so the coordinate is perturbed at every (n, t) at once."""
+        plus, minus = [X.copy(), U.copy()], [X.copy(), U.copy()]
+        plus[argument][..., k] += H
+        minus[argument][..., k] -= H
+        ep, em = cost.evaluate(build(*plus)), cost.evaluate(build(*minus))
+        return (ep.l - em.l) / (2 * H), (ep.lx - em.lx) / (2 * H), (ep.lu - em.lu) / (2 * H)
+
     for i in range(X.shape[-1]):
-        Xp, Xm = X.copy(), X.copy()
-        Xp[..., i] += H
-        Xm[..., i] -= H
-        ep, em = cost.evaluate(build(Xp, U)), cost.evaluate(build(Xm, U))
-        close((ep.l - em.l) / (2 * H), e.lx[..., i], f"lx[{i}]")
-        close((ep.lx - em.lx) / (2 * H), e.lxx[..., :, i], f"lxx[:, {i}]")
-        close((ep.lu - em.lu) / (2 * H), e.lux[..., :, i], f"lux[:, {i}]")
+        dl, dlx, dlu = central(0, i)
+        close(dl, e.lx[..., i], f"lx[{i}]")
+        close(dlx, e.lxx[..., :, i], f"lxx[:, {i}]")
+        close(dlu, e.lux[..., :, i], f"lux[:, {i}]")
     for j in range(U.shape[-1]):
-        Up, Um = U.copy(), U.copy()
-        Up[..., j] += H
-        Um[..., j] -= H
-        ep, em = cost.evaluate(build(X, Up)), cost.evaluate(build(X, Um))
-        close((ep.l - em.l) / (2 * H), e.lu[..., j], f"lu[{j}]")
-        close((ep.lu - em.lu) / (2 * H), e.luu[..., :, j], f"luu[:, {j}]")
-        close((ep.lx - em.lx) / (2 * H), e.lux[..., j, :], f"lux[{j}, :]")
+        dl, dlx, dlu = central(1, j)
+        close(dl, e.lu[..., j], f"lu[{j}]")
+        close(dlu, e.luu[..., :, j], f"luu[:, {j}]")
+        close(dlx, e.lux[..., j, :], f"lux[{j}, :]")
     np.testing.assert_allclose(e.lxx, np.swapaxes(e.lxx, -1, -2), atol=1e-12)
     np.testing.assert_allclose(e.luu, np.swapaxes(e.luu, -1, -2), atol=1e-12)
     return e
