@@ -41,10 +41,7 @@ import dataclasses
 
 from agents.camera import CameraConfig
 from agents.panda.conditions import planar_reach_conditions
-from gps.algorithms.global_policy import GlobalPolicyConfig
-from gps.policy_opt.networks import NetworkConfig
-from gps.policy_opt.trainer import SStepConfig
-from hyperparams import arm_reach, arm_reach_mdgps
+from hyperparams import arm_reach, arm_reach_mdgps, visuomotor_policy
 
 #: The table plane and the region of it the targets are drawn from, metres (all in the camera's view).
 PLANE_HEIGHT = 0.30
@@ -73,12 +70,6 @@ algorithms = {
     # arm_reach_mdgps's MDGPS settings; only the policy differs.
     "mdgps": dataclasses.replace(
         arm_reach_mdgps.algorithms["mdgps"],
-        policy=GlobalPolicyConfig(
-            network=NetworkConfig(kind="visuomotor", conv_channels=(16, 16, 16), hidden=(128, 128)),
-            observed_state=("joint_pos", "joint_vel", "ee_point_vel", "ee_world_points"),
-            predicted_state=("ee_points",),
-            scenes=2000,
-            sstep=SStepConfig(iterations=1000, num_threads=1, pretrain_iterations=500),
-        ),
+        policy=visuomotor_policy(world_points="ee_world_points", pretrain_iterations=500),
     ),
 }

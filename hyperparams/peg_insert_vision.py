@@ -36,10 +36,7 @@ import dataclasses
 
 from agents.camera import CameraConfig
 from agents.panda.agent import choose_conditions
-from gps.algorithms.global_policy import GlobalPolicyConfig
-from gps.policy_opt.networks import NetworkConfig
-from gps.policy_opt.trainer import SStepConfig
-from hyperparams import peg_insert_mdgps
+from hyperparams import peg_insert_mdgps, visuomotor_policy
 
 #: Each hole is trained from two starts: peg_insert_mdgps's, and one with the joints perturbed by
 #: N(0, 0.02²) rad (seeded), as ``gps eval`` perturbs its second and later episodes.
@@ -63,12 +60,6 @@ algorithms = {
     # peg_insert_mdgps's MDGPS settings; only the policy differs.
     "mdgps": dataclasses.replace(
         peg_insert_mdgps.algorithms["mdgps"],
-        policy=GlobalPolicyConfig(
-            network=NetworkConfig(kind="visuomotor", conv_channels=(16, 16, 16), hidden=(128, 128)),
-            observed_state=("joint_pos", "joint_vel", "ee_point_vel", "peg_points"),
-            predicted_state=("ee_points",),
-            scenes=2000,
-            sstep=SStepConfig(iterations=1000, num_threads=1, pretrain_iterations=2000),
-        ),
+        policy=visuomotor_policy(world_points="peg_points", pretrain_iterations=2000),
     ),
 }
