@@ -13,19 +13,15 @@ Usage: python benchmarks/bench_arm_reach.py [--seeds 0 1 2] [--iterations 12] [-
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gps.experiment import load_experiment  # noqa: E402
-from gps.progress import ProgressDisplay  # noqa: E402
-from gps.runner import start_run  # noqa: E402
+from benchmarks.runs import timed_run  # noqa: E402
 
 SUCCESS = 0.05
 
@@ -43,12 +39,7 @@ def main() -> None:
     passes: list[float] = []
     sampling_steps = None
     for seed in args.seeds:
-        config, applied = load_experiment(experiment, iterations=args.iterations, seed=seed)
-        run_dir = out / f"seed{seed}"
-        started = time.perf_counter()
-        start_run(config, run_dir, applied, experiment, ProgressDisplay(quiet=True))
-        wall = time.perf_counter() - started
-        records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+        config, records, wall = timed_run(experiment, out / f"seed{seed}", seed, args.iterations)
         solved = next((r["iteration"] for r in records if max(r["final_distance"]) < SUCCESS), None)
         final = ", ".join(f"{d:.4f}" for d in records[-1]["final_distance"])
         print(f"seed {seed}: all conditions below {SUCCESS} m from iteration "

@@ -15,19 +15,15 @@ Usage: python benchmarks/bench_dmc.py [--seeds 0 1 2] [--algorithms traj_opt mdg
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gps.evaluation import evaluate_run  # noqa: E402
-from gps.experiment import load_experiment  # noqa: E402
-from gps.progress import ProgressDisplay  # noqa: E402
-from gps.runner import start_run  # noqa: E402
+from benchmarks.runs import timed_run  # noqa: E402
 
 EXPERIMENTS = {"traj_opt": ("dmc_reacher_hard", ("train",)), "mdgps": ("dmc_reacher_hard_mdgps", ("train", "test"))}
 
@@ -52,12 +48,8 @@ def main() -> None:
         experiment, condition_sets = EXPERIMENTS[algorithm]
         exp_dir = ROOT / "experiments" / experiment
         for seed in args.seeds:
-            config, applied = load_experiment(exp_dir, iterations=args.iterations, seed=seed)
             run_dir = out / f"{experiment}-seed{seed}"
-            started = time.perf_counter()
-            start_run(config, run_dir, applied, exp_dir, ProgressDisplay(quiet=True))
-            wall = time.perf_counter() - started
-            records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+            _, records, wall = timed_run(exp_dir, run_dir, seed, args.iterations)
             solved = next((r["iteration"] for r in records if min(r["success_rate"]) == 1.0), None)
             evaluations = [describe(evaluate_run(run_dir, conditions=which, episodes=1, seed=seed))
                            for which in condition_sets]

@@ -11,20 +11,16 @@ Usage: python benchmarks/bench_mdgps.py [--experiment experiments/arm_reach_mdgp
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gps.evaluation import evaluate_run  # noqa: E402
-from gps.experiment import load_experiment  # noqa: E402
-from gps.progress import ProgressDisplay  # noqa: E402
-from gps.runner import start_run  # noqa: E402
+from benchmarks.runs import timed_run  # noqa: E402
 
 
 def main() -> None:
@@ -37,12 +33,8 @@ def main() -> None:
     args = parser.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_gps_"))
     for seed in args.seeds:
-        config, applied = load_experiment(args.experiment, iterations=args.iterations, seed=seed)
         run_dir = out / f"seed{seed}"
-        started = time.perf_counter()
-        start_run(config, run_dir, applied, args.experiment, ProgressDisplay(quiet=True))
-        wall = time.perf_counter() - started
-        records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+        _, records, wall = timed_run(args.experiment, run_dir, seed, args.iterations)
         phases = {name: statistics.median(r["seconds"][name] for r in records if name in r["seconds"])
                   for name in records[-1]["seconds"]}
         train = evaluate_run(run_dir, conditions="train", episodes=args.episodes, seed=seed)["overall"]

@@ -47,9 +47,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gps.cli import main as gps_main  # noqa: E402
-from gps.experiment import load_experiment  # noqa: E402
-from gps.progress import ProgressDisplay  # noqa: E402
-from gps.runner import start_run  # noqa: E402
+from benchmarks.runs import read_metrics, timed_run  # noqa: E402
 
 PHASES = ("sampling", "sampling_background", "rendering", "dynamics", "cost", "policy_fit", "cstep", "sstep",
           "policy_eval", "checkpoint", "total")
@@ -83,15 +81,11 @@ def main() -> None:
     load_before = os.getloadavg()
     wall = None
     if args.run_dir is None:
-        experiment = args.experiment
-        config, applied = load_experiment(experiment, args.overrides, iterations=args.iterations, seed=args.seed)
         run_dir = args.out or Path(tempfile.mkdtemp(prefix="bench_vision_")) / f"seed{args.seed}"
-        started = time.perf_counter()
-        start_run(config, run_dir, applied, experiment, ProgressDisplay(quiet=True))
-        wall = time.perf_counter() - started
+        _, records, wall = timed_run(args.experiment, run_dir, args.seed, args.iterations, args.overrides)
     else:
         run_dir = args.run_dir
-    records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+        records = read_metrics(run_dir)
 
     print(f"run {run_dir}: {len(records)} iterations")
     print(f"{'phase':<12} {'median s':>9} {'sum s':>9} {'share':>6}")
