@@ -32,8 +32,7 @@ import numpy as np
 
 from agents.errors import SimulationError
 from agents.rendering import select_gl_backend
-from agents.seeded import (SeededAgent, SeededTask, SeededTaskConfig, check_seeds, chosen_seeds, repeated_starts,
-                           smooth_cost)
+from agents.seeded import SeededAgent, SeededTask, SeededTaskConfig, check_seeds, chosen_seeds, repeated_starts
 from gps.checks import condition_index, distinct, non_negative, not_empty, one_of, positive, require
 from gps.config import Config
 from gps.costs import StateCostConfig
@@ -326,11 +325,7 @@ class SuiteTask(SeededTask):
     """
 
     def __init__(self, config: SuiteTaskConfig) -> None:
-        self.config = config
-        self.agent = SuiteAgent(config.agent)
-        self.layout = self.agent.layout
-        self.samples_per_condition = config.samples_per_condition
-        self.noise_smoothing = config.agent.noise_smoothing
+        super().__init__(config, SuiteAgent(config.agent))
         self._distance, suite_radius, self._signed = SUCCESS_DISTANCES[config.agent.domain]
         self._target_radius = suite_radius(self.agent.environments[0].physics)
         self.success_radius = self._target_radius if config.success_radius is None else config.success_radius
@@ -340,7 +335,6 @@ class SuiteTask(SeededTask):
         self.episode_metric_specs = (Metric("suite_return", "suite return", "", "return"),
                                      Metric("suite_final_reward", "suite reward at the episode's last step", "",
                                             "last reward"))
-        self.cost = smooth_cost(self.action_scale(), config.action_weight, config.state_costs, config.bounds_costs)
 
     def final_distances(self, samples: SampleBatch) -> np.ndarray:
         """The distance the suite rewards at the last step, metres, (N,): the norm of the domain's

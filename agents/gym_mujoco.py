@@ -28,8 +28,7 @@ import mujoco
 import numpy as np
 
 from agents.errors import SimulationError
-from agents.seeded import (SeededAgent, SeededTask, SeededTaskConfig, check_seeds, chosen_seeds, repeated_starts,
-                           smooth_cost)
+from agents.seeded import SeededAgent, SeededTask, SeededTaskConfig, check_seeds, chosen_seeds, repeated_starts
 from gps.checks import condition_index, distinct, non_negative, not_empty, positive, require
 from gps.config import Config
 from gps.policy import Policy
@@ -282,11 +281,7 @@ class GymTask(SeededTask):
     episodes (``gps.task.ScoresEpisodes``)."""
 
     def __init__(self, config: GymTaskConfig) -> None:
-        self.config = config
-        self.agent = GymAgent(config.agent)
-        self.layout = self.agent.layout
-        self.samples_per_condition = config.samples_per_condition
-        self.noise_smoothing = config.agent.noise_smoothing
+        super().__init__(config, GymAgent(config.agent))
         self.success_parameters = {"success_radius": config.success_radius}
         self._other_points = [name for name, _, _ in config.agent.points if name != config.success_point]
         self.metric_specs = (Metric("final_distance", f"final {config.success_point.replace('_', ' ')} distance", "m",
@@ -296,7 +291,6 @@ class GymTask(SeededTask):
         self.episode_metric_specs = (Metric("env_return", f"{config.agent.env_id} return", "", "return"),
                                      Metric("env_final_reward", "env reward at the episode's last step", "",
                                             "last reward"))
-        self.cost = smooth_cost(self.action_scale(), config.action_weight, config.state_costs, config.bounds_costs)
 
     def final_distances(self, samples: SampleBatch) -> np.ndarray:
         """The norm of ``success_point`` at the last step, metres, (N,)."""

@@ -135,10 +135,19 @@ class SeededAgent:
 
 
 class SeededTask:
-    """The task methods that pass through to an agent with ``initial_state``, ``action_gains`` and the
-    action bounds ``action_low``, ``action_high`` (dU,)."""
+    """The protocol fields a seeded task fills from its config (a :class:`SeededTaskConfig`), its smooth
+    cost, and the task methods that pass through to an agent with ``initial_state``, ``action_gains``,
+    ``layout`` and the action bounds ``action_low``, ``action_high`` (dU,)."""
 
     image_shape = None  # no camera
+
+    def __init__(self, config: SeededTaskConfig, agent) -> None:
+        self.config = config
+        self.agent = agent
+        self.layout = agent.layout
+        self.samples_per_condition = config.samples_per_condition
+        self.noise_smoothing = config.agent.noise_smoothing
+        self.cost = smooth_cost(self.action_scale(), config.action_weight, config.state_costs, config.bounds_costs)
 
     def initial_state(self, condition: int) -> np.ndarray:
         """The state x_0 of a condition, (dX,)."""
