@@ -67,6 +67,19 @@ class ReachCondition(ArmCondition):
     target: tuple[float, float, float]
 
 
+def cached_on_points(build: Callable[..., tuple]) -> Callable[..., tuple]:
+    """``build(*point_sets)``, each argument a sequence of points (x, y[, z]), memoised (``functools.cache``)
+    on its arguments made hashable: tuples of float tuples, which ``build`` receives. The same points give the
+    same tuple of conditions, their inverse kinematics solved once per process."""
+    cached = functools.cache(build)
+
+    @functools.wraps(build)
+    def call(*point_sets) -> tuple:
+        return cached(*(tuple(tuple(float(v) for v in point) for point in points) for points in point_sets))
+
+    return call
+
+
 def _condition_from_configurations(kinematics, initial_qpos: np.ndarray, goal_qpos: np.ndarray) -> ReachCondition:
     target = kinematics.ee_points(goal_qpos)[0]
     return ReachCondition(tuple(initial_qpos.tolist()), tuple(target.tolist()))

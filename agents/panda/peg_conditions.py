@@ -3,12 +3,11 @@ arm configuration at rest with the peg vertical above a hole, and the hole's pla
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from agents.panda.conditions import ArmCondition, vertical_tool_pose
+from agents.panda.conditions import ArmCondition, cached_on_points, vertical_tool_pose
 
 PEG_RADIUS = 0.0075  # metres
 PEG_LENGTH = 0.12
@@ -32,6 +31,7 @@ class PegCondition(ArmCondition):
         return np.array([self.hole[0], self.hole[1], TABLE_TOP])
 
 
+@cached_on_points
 def peg_conditions(holes, starts) -> tuple[PegCondition, ...]:
     """Conditions whose arm starts at rest with the peg vertical, its tip at hole + start (x, y, z), metres.
 
@@ -41,12 +41,6 @@ def peg_conditions(holes, starts) -> tuple[PegCondition, ...]:
     The joint angles come from damped least squares on the peg's two points from Franka's ready
     pose (pinocchio), solved once per process for each set of holes and starts.
     """
-    return _peg_conditions(tuple(tuple(float(v) for v in hole) for hole in holes),
-                           tuple(tuple(float(v) for v in start) for start in starts))
-
-
-@functools.cache
-def _peg_conditions(holes: tuple, starts: tuple) -> tuple[PegCondition, ...]:
     from agents.panda.kinematics import PandaKinematics
 
     kinematics = PandaKinematics(PEG_POINTS)

@@ -4,12 +4,11 @@ start and the goal on the table)."""
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from agents.panda.conditions import ArmCondition, vertical_tool_pose
+from agents.panda.conditions import ArmCondition, cached_on_points, vertical_tool_pose
 
 PUSHER_RADIUS = 0.01  # metres
 PUSHER_START = 0.06  # where the pusher leaves the hand, along the hand's z axis from the flange, metres
@@ -42,6 +41,7 @@ class PushCondition(ArmCondition):
         return np.array([*self.initial_qpos, self.block[0], self.block[1], BLOCK_Z, 1.0, 0.0, 0.0, 0.0])
 
 
+@cached_on_points
 def push_conditions(blocks, goals) -> tuple[PushCondition, ...]:
     """Conditions whose arm starts at rest with the pusher vertical, its tip at the block centre's height,
     ``STANDOFF`` behind the block's face on the line from the goal through the block.
@@ -51,12 +51,6 @@ def push_conditions(blocks, goals) -> tuple[PushCondition, ...]:
     The joint angles come from damped least squares on the pusher's two points from Franka's ready
     pose (pinocchio), solved once per process for each set of blocks and goals.
     """
-    return _push_conditions(tuple(tuple(float(v) for v in b) for b in blocks),
-                            tuple(tuple(float(v) for v in g) for g in goals))
-
-
-@functools.cache
-def _push_conditions(blocks: tuple, goals: tuple) -> tuple[PushCondition, ...]:
     from agents.panda.kinematics import PandaKinematics
 
     if len(blocks) != len(goals):
