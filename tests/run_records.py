@@ -38,6 +38,34 @@ def run_experiment(exp: Path, run_dir: Path) -> list[dict]:
     return run_metrics(run_dir)
 
 
+def straight_and_resumed(tmp_path: Path, exp: Path, iterations: int) -> tuple[Path, Path, list[dict]]:
+    """``exp`` run straight to ``iterations`` into ``tmp_path/straight``, and run for one iteration into
+    ``tmp_path/resumed`` then resumed to ``iterations``; the two must record the same ``iterations``
+    iterations (timings aside). The two run folders and the straight run's records without timings."""
+    from gps.cli import main
+
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    assert main(["--quiet", "run", str(exp), "--out", str(straight), "--iterations", str(iterations)]) == 0
+    assert main(["--quiet", "run", str(exp), "--out", str(resumed), "--iterations", "1"]) == 0
+    assert main(["--quiet", "resume", str(resumed), "--iterations", str(iterations)]) == 0
+    history = metrics_without_seconds(straight)
+    assert len(history) == iterations and metrics_without_seconds(resumed) == history
+    return straight, resumed, history
+
+
+def refused_point_mass_setting(tmp_path: Path, capsys, algorithm: str, override: str) -> str:
+    """``gps run`` of ``algorithm`` on the point mass with ``--set override``, which must be refused: exit 2,
+    one ``gps: error:`` line on stderr and no run folder. That line."""
+    from gps.cli import main
+
+    exp = point_mass_experiment(tmp_path, algorithm, 1)
+    code = main(["--quiet", "run", str(exp), "--out", str(tmp_path / "run"), "--set", override])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.startswith("gps: error: ") and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "run").exists()
+    return err
+
+
 def metrics_without_seconds(run_dir: Path) -> list[dict]:
     """Each iteration's line of ``metrics.jsonl`` without ``seconds`` (timings differ between runs)."""
     return [{k: v for k, v in json.loads(line).items() if k != "seconds"}

@@ -13,7 +13,7 @@ from agents.panda.peg import HOLE_DEPTH, HOLE_HALF_WIDTH, PandaPegConfig, PegTas
 from agents.panda.peg_conditions import INSERTED, PEG_POINTS, PEG_RADIUS, TEST_HOLES, TRAINING_HOLES
 from gps.cli import main
 from gps.samples import SampleBatch
-from tests.run_records import experiment_folder, metrics_without_seconds, run_experiment
+from tests.run_records import experiment_folder, run_experiment, straight_and_resumed
 
 
 class ZeroTorque:
@@ -187,12 +187,7 @@ def test_an_interrupted_peg_run_resumes_bit_identically(tmp_path):
     exp.mkdir()
     (exp / "experiment.toml").write_text('task = "peg_insert"\nalgorithm = "traj_opt"\niterations = 3\n'
                                          '[set]\n"task.samples_per_condition" = 2\n"task.agent.T" = 30\n')
-    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    assert main(["--quiet", "run", str(exp), "--out", str(straight)]) == 0
-    assert main(["--quiet", "run", str(exp), "--out", str(resumed), "--iterations", "1"]) == 0
-    assert main(["--quiet", "resume", str(resumed), "--iterations", "3"]) == 0
-
-    assert metrics_without_seconds(resumed) == metrics_without_seconds(straight)
+    straight, resumed, _ = straight_and_resumed(tmp_path, exp, 3)
     final = "checkpoints/iteration_0002/state.npz"
     with np.load(straight / final) as a, np.load(resumed / final) as b:
         assert sorted(a.files) == sorted(b.files)

@@ -8,10 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gps.cli import main
 from gps.traj_opt.path_integral import (PathIntegralConfig, costs_to_go, open_loop_samples, path_integral_weights,
                                         pi2_update, temperatures, weights_kl)
-from tests.run_records import metrics_without_seconds, point_mass_experiment, run_experiment
+from tests.run_records import point_mass_experiment, refused_point_mass_setting, run_experiment, straight_and_resumed
 
 
 def random_costs(seed: int, N: int = 12, T: int = 30, scale: float = 50.0) -> np.ndarray:
@@ -147,18 +146,8 @@ def test_pi2_lowers_the_point_mass_cost_with_its_gains_fixed(tmp_path):
 
 @pytest.mark.parametrize("algorithm", ["pi2"])
 def test_an_interrupted_pi2_run_resumes_bit_identically(tmp_path, algorithm):
-    exp = point_mass_experiment(tmp_path, algorithm, 3)
-    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    assert main(["--quiet", "run", str(exp), "--out", str(straight)]) == 0
-    assert main(["--quiet", "run", str(exp), "--out", str(resumed), "--iterations", "1"]) == 0
-    assert main(["--quiet", "resume", str(resumed), "--iterations", "3"]) == 0
-    assert len(metrics_without_seconds(straight)) == 3 and metrics_without_seconds(resumed) == metrics_without_seconds(straight)
+    straight_and_resumed(tmp_path, point_mass_experiment(tmp_path, algorithm, 3), 3)
 
 
 def test_a_bad_pi2_setting_is_one_line(tmp_path, capsys):
-    exp = point_mass_experiment(tmp_path, "pi2", 1)
-    code = main(["--quiet", "run", str(exp), "--out", str(tmp_path / "run"), "--set", "algorithm.pi2.kl_bound=-1"])
-    err = capsys.readouterr().err.strip()
-    assert code == 2 and err.startswith("gps: error: ") and len(err.splitlines()) == 1, err
-    assert "kl_bound must be > 0" in err
-    assert not (tmp_path / "run").exists()
+    assert "kl_bound must be > 0" in refused_point_mass_setting(tmp_path, capsys, "pi2", "algorithm.pi2.kl_bound=-1")

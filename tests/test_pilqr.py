@@ -14,7 +14,6 @@ from gps.algorithms import build_algorithm
 from gps.algorithms.pilqr import ResidualStepConfig, residual_correction, residual_step_mult
 from gps.algorithms.pilqr_mdgps import PILQRMDGPSConfig
 from gps.algorithms.traj_opt import ReferenceSamples
-from gps.cli import main
 from gps.controllers.linear_gaussian import LinearGaussianController
 from gps.costs.base import QuadraticCost
 from gps.dynamics.linear_gaussian import LinearGaussianDynamics
@@ -23,7 +22,7 @@ from gps.samples import SampleBatch, StateLayout
 from gps.traj_opt.path_integral import PathIntegralConfig, costs_to_go, weights_kl
 from gps.traj_opt.predicted_costs import predicted_step_costs, residual_share
 from gps.traj_opt.step_size import StepSizeConfig
-from tests.run_records import metrics_without_seconds, point_mass_experiment, run_experiment
+from tests.run_records import point_mass_experiment, refused_point_mass_setting, run_experiment, straight_and_resumed
 
 T, dX, dU, N = 12, 4, 2, 6
 
@@ -236,13 +235,7 @@ def test_a_step_whose_samples_got_worse_goes_back_to_its_reference(reject):
 
 @pytest.mark.parametrize("algorithm", ["pilqr", "pilqr_mdgps"])
 def test_an_interrupted_pilqr_run_resumes_bit_identically(tmp_path, algorithm):
-    exp = point_mass_experiment(tmp_path, algorithm, 3)
-    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    assert main(["--quiet", "run", str(exp), "--out", str(straight)]) == 0
-    assert main(["--quiet", "run", str(exp), "--out", str(resumed), "--iterations", "1"]) == 0
-    assert main(["--quiet", "resume", str(resumed), "--iterations", "3"]) == 0
-    history = metrics_without_seconds(straight)
-    assert len(history) == 3 and metrics_without_seconds(resumed) == history
+    _, _, history = straight_and_resumed(tmp_path, point_mass_experiment(tmp_path, algorithm, 3), 3)
     assert {"residual_share", "kl_total", "pi2_weight_kl"} <= set(history[-1])
 
 
@@ -253,12 +246,7 @@ def test_an_interrupted_pilqr_run_resumes_bit_identically(tmp_path, algorithm):
     ("pilqr_mdgps", "algorithm.sample_on_policy=true", "sample_on_policy must be false"),
 ])
 def test_a_bad_pilqr_setting_is_one_line(tmp_path, capsys, algorithm, override, message):
-    exp = point_mass_experiment(tmp_path, algorithm, 1)
-    code = main(["--quiet", "run", str(exp), "--out", str(tmp_path / "run"), "--set", override])
-    err = capsys.readouterr().err.strip()
-    assert code == 2 and err.startswith("gps: error: ") and len(err.splitlines()) == 1, err
-    assert message in err
-    assert not (tmp_path / "run").exists()
+    assert message in refused_point_mass_setting(tmp_path, capsys, algorithm, override)
 
 
 def test_the_policy_push_task_adds_held_out_free_pushes():

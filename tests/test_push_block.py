@@ -15,10 +15,9 @@ from agents.panda.push import PandaPushConfig, PushTaskConfig
 from agents.panda.push_conditions import (BLOCK_HALF, BLOCK_Z, PUSHER_POINTS, PUSHER_RADIUS, STANDOFF, TEST_PUSHES,
                                           TRAINING_PUSHES)
 from agents.sensors import NamedJointState, RelativeSitePoints
-from gps.cli import main
 from gps.costs import StateCostConfig
 from gps.samples import SampleBatch
-from tests.run_records import experiment_folder, metrics_without_seconds, run_experiment
+from tests.run_records import experiment_folder, run_experiment, straight_and_resumed
 from tests.random_controllers import random_controllers
 from tests.test_batch_sampling import assert_identical
 
@@ -264,10 +263,5 @@ def test_the_gym_environment_visits_the_gps_rollouts_states_and_earns_minus_its_
 def test_an_interrupted_push_run_resumes_bit_identically(tmp_path):
     exp = experiment_folder(tmp_path, "push_block", "traj_opt", 2, {"task.samples_per_condition": 2, "task.agent.T": 20,
                                                                    "task.agent.block_mass": 0.3})
-    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    assert main(["--quiet", "run", str(exp), "--out", str(straight)]) == 0
-    assert main(["--quiet", "run", str(exp), "--out", str(resumed), "--iterations", "1"]) == 0
-    assert main(["--quiet", "resume", str(resumed), "--iterations", "2"]) == 0
-
-    assert len(metrics_without_seconds(straight)) == 2 and metrics_without_seconds(resumed) == metrics_without_seconds(straight)
+    _, resumed, _ = straight_and_resumed(tmp_path, exp, 2)
     assert json.loads((resumed / "config.json").read_text())["task"]["agent"]["block_mass"] == 0.3
