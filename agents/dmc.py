@@ -32,10 +32,10 @@ import numpy as np
 
 from agents.errors import SimulationError
 from agents.rendering import select_gl_backend
-from agents.seeded import SeededAgent, SeededTask, check_seeds, chosen_seeds, repeated_starts, smooth_cost
+from agents.seeded import SeededAgent, SeededTask, SeededTaskConfig, check_seeds, chosen_seeds, repeated_starts
 from gps.checks import condition_index, distinct, non_negative, not_empty, one_of, positive, require
 from gps.config import Config
-from gps.costs import StateBoundsCostConfig, StateCostConfig
+from gps.costs import StateCostConfig
 from gps.policy import Policy
 from gps.samples import SampleBatch, StateLayout
 from gps.task import Metric
@@ -274,7 +274,7 @@ def _default_state_costs() -> tuple[StateCostConfig, ...]:
 
 
 @dataclass(frozen=True)
-class SuiteTaskConfig(Config):
+class SuiteTaskConfig(SeededTaskConfig):
     """A dm_control suite task for GPS: its conditions, a smooth cost and the suite's success test.
 
     Args:
@@ -292,20 +292,12 @@ class SuiteTaskConfig(Config):
     """
 
     agent: SuiteAgentConfig = field(default_factory=SuiteAgentConfig)
-    test_seeds: tuple[int, ...] = tuple(range(1000, 1016))
-    samples_per_condition: int = 5
-    action_weight: float = 1e-3
     state_costs: tuple[StateCostConfig, ...] = field(default_factory=_default_state_costs)
-    bounds_costs: tuple[StateBoundsCostConfig, ...] = ()
     success_radius: float | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        positive("SuiteTaskConfig.samples_per_condition", self.samples_per_condition)
-        non_negative("SuiteTaskConfig.action_weight", self.action_weight)
-        not_empty("SuiteTaskConfig.state_costs", self.state_costs)
         positive("SuiteTaskConfig.success_radius", self.success_radius)
-        check_seeds("SuiteTaskConfig.test_seeds", self.test_seeds)
         one_of("the suite domain (the success test)", self.agent.domain, SUCCESS_DISTANCES)
 
     def build(self, conditions: str = "train", episodes: int = 1, seed: int = 0,
@@ -333,11 +325,7 @@ class SuiteTask(SeededTask):
     """
 
     def __init__(self, config: SuiteTaskConfig) -> None:
-        self.config = config
-        self.agent = SuiteAgent(config.agent)
-        self.layout = self.agent.layout
-        self.samples_per_condition = config.samples_per_condition
-        self.noise_smoothing = config.agent.noise_smoothing
+        super().__init__(config, SuiteAgent(config.agent))
         self._distance, suite_radius, self._signed = SUCCESS_DISTANCES[config.agent.domain]
         self._target_radius = suite_radius(self.agent.environments[0].physics)
         self.success_radius = self._target_radius if config.success_radius is None else config.success_radius
@@ -347,7 +335,6 @@ class SuiteTask(SeededTask):
         self.episode_metric_specs = (Metric("suite_return", "suite return", "", "return"),
                                      Metric("suite_final_reward", "suite reward at the episode's last step", "",
                                             "last reward"))
-        self.cost = smooth_cost(self.action_scale(), config.action_weight, config.state_costs, config.bounds_costs)
 
     def final_distances(self, samples: SampleBatch) -> np.ndarray:
         """The distance the suite rewards at the last step, metres, (N,): the norm of the domain's

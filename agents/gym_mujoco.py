@@ -28,10 +28,9 @@ import mujoco
 import numpy as np
 
 from agents.errors import SimulationError
-from agents.seeded import SeededAgent, SeededTask, check_seeds, chosen_seeds, repeated_starts, smooth_cost
+from agents.seeded import SeededAgent, SeededTask, SeededTaskConfig, check_seeds, chosen_seeds, repeated_starts
 from gps.checks import condition_index, distinct, non_negative, not_empty, positive, require
 from gps.config import Config
-from gps.costs import StateBoundsCostConfig, StateCostConfig
 from gps.policy import Policy
 from gps.samples import SampleBatch, StateLayout
 from gps.task import Metric
@@ -237,7 +236,7 @@ def reset(env, seed: int, qpos_offset: tuple[float, ...] | None, wrapped=None) -
 
 
 @dataclass(frozen=True)
-class GymTaskConfig(Config):
+class GymTaskConfig(SeededTaskConfig):
     """A gymnasium MuJoCo env for GPS: its conditions, a smooth cost and a success test.
 
     Args:
@@ -253,21 +252,12 @@ class GymTaskConfig(Config):
     """
 
     agent: GymAgentConfig
-    test_seeds: tuple[int, ...] = tuple(range(1000, 1016))
-    samples_per_condition: int = 5
-    action_weight: float = 1e-3
-    state_costs: tuple[StateCostConfig, ...] = ()
-    bounds_costs: tuple[StateBoundsCostConfig, ...] = ()
     success_point: str = "object_to_goal"
     success_radius: float = 0.05
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        positive("GymTaskConfig.samples_per_condition", self.samples_per_condition)
-        non_negative("GymTaskConfig.action_weight", self.action_weight)
-        not_empty("GymTaskConfig.state_costs", self.state_costs)
         positive("GymTaskConfig.success_radius", self.success_radius)
-        check_seeds("GymTaskConfig.test_seeds", self.test_seeds)
         require(self.success_point in [name for name, _, _ in self.agent.points],
                 f"GymTaskConfig.success_point {self.success_point!r} is not one of agent.points")
 
@@ -291,11 +281,7 @@ class GymTask(SeededTask):
     episodes (``gps.task.ScoresEpisodes``)."""
 
     def __init__(self, config: GymTaskConfig) -> None:
-        self.config = config
-        self.agent = GymAgent(config.agent)
-        self.layout = self.agent.layout
-        self.samples_per_condition = config.samples_per_condition
-        self.noise_smoothing = config.agent.noise_smoothing
+        super().__init__(config, GymAgent(config.agent))
         self.success_parameters = {"success_radius": config.success_radius}
         self._other_points = [name for name, _, _ in config.agent.points if name != config.success_point]
         self.metric_specs = (Metric("final_distance", f"final {config.success_point.replace('_', ' ')} distance", "m",
@@ -305,7 +291,6 @@ class GymTask(SeededTask):
         self.episode_metric_specs = (Metric("env_return", f"{config.agent.env_id} return", "", "return"),
                                      Metric("env_final_reward", "env reward at the episode's last step", "",
                                             "last reward"))
-        self.cost = smooth_cost(self.action_scale(), config.action_weight, config.state_costs, config.bounds_costs)
 
     def final_distances(self, samples: SampleBatch) -> np.ndarray:
         """The norm of ``success_point`` at the last step, metres, (N,)."""

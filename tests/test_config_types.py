@@ -55,6 +55,7 @@ def _example(cls: type):
     from gps.experiment import load_experiment
 
     holders = {
+        "ArmCondition": lambda: agents.panda.conditions.ArmCondition(agents.panda.conditions.READY_QPOS),
         "ReachCondition": lambda: ReachTaskConfig().agent.conditions[0],
         "PegCondition": lambda: PegTaskConfig().agent.conditions[0],
         "PushCondition": lambda: PushTaskConfig().agent.conditions[0],
@@ -65,6 +66,8 @@ def _example(cls: type):
         "WeightedSumCost": lambda: gps.costs.WeightedSumCost(
             ((gps.costs.ActionCost(gps.costs.ActionCostConfig((1.0,))), 1.0),)),
         "RolloutConfig": lambda: ReachTaskConfig().agent.rollout(),
+        "SeededTaskConfig": lambda: agents.seeded.SeededTaskConfig(agent=agents.dmc.SuiteAgentConfig(),
+                                                                   state_costs=agents.dmc.SuiteTaskConfig().state_costs),
         "GymTaskConfig": lambda: importlib.import_module("hyperparams.gym_reacher").task,
         "GymAgentConfig": lambda: importlib.import_module("hyperparams.gym_reacher").task.agent,
         "ExperimentConfig": lambda: load_experiment(Path(__file__).parents[1] / "experiments" / "arm_reach")[0],
