@@ -1,7 +1,8 @@
 """Deploy a trained arm_reach_mdgps policy on franka-sim and compare it with its own ``gps eval``.
 
-    python benchmarks/bench_deploy.py --run RUN_DIR            # a trained run
-    python benchmarks/bench_deploy.py --seed 0 [--set K=V ...]  # trains experiments/arm_reach_mdgps first
+    python benchmarks/bench_deploy.py --run RUN_DIR             # a trained run
+    python benchmarks/bench_deploy.py --seed 0 [--set K=V ...]   # trains experiments/arm_reach_franka first
+    python benchmarks/bench_deploy.py --experiment experiments/arm_reach_mdgps --seed 0
 
 Starts franka-sim (the Franka protocol server, in its own environment: ``make robot-sim-venv``)
 on loopback with the project's Panda, deploys the run's policy through pylibfranka on each
@@ -28,12 +29,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def train(seed: int, overrides: list[str], out: Path) -> Path:
+def train(experiment: Path, seed: int, overrides: list[str], out: Path) -> Path:
     from gps.cli import main
 
     sets = [item for override in overrides for item in ("--set", override)]
-    status = main(["--quiet", "run", str(ROOT / "experiments" / "arm_reach_mdgps"), "--seed", str(seed),
-                   "--out", str(out), *sets])
+    status = main(["--quiet", "run", str(experiment), "--seed", str(seed), "--out", str(out), *sets])
     if status != 0:
         raise SystemExit(f"training failed with status {status}")
     return out
@@ -79,6 +79,9 @@ def gravity_gaps(robot, samples: int = 200, seed: int = 0) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--run", type=Path, help="a trained arm_reach_mdgps run (default: train one)")
+    parser.add_argument("--experiment", type=Path, default=ROOT / "experiments" / "arm_reach_franka",
+                        help="the experiment to train (default: arm_reach_franka, arm_reach_mdgps within the "
+                             "robot's joint speed limits)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the run to train")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--out", type=Path, help="where a trained run goes (default: a temporary folder)")
@@ -96,7 +99,7 @@ def main() -> int:
 
         run_dir = args.out or Path(tempfile.mkdtemp(prefix="bench_deploy_")) / "run"
         started = time.perf_counter()
-        train(args.seed, args.overrides, run_dir)
+        train(args.experiment, args.seed, args.overrides, run_dir)
         print(f"trained {run_dir} in {time.perf_counter() - started:.0f} s")
     run = load_run(run_dir)
     agent = run.config.task.agent
