@@ -10,6 +10,9 @@ through ``gps deploy``.
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -152,6 +155,38 @@ def test_bad_input_gets_one_line_exit_2_and_nothing_is_sent(server, runs, tmp_pa
             "condition out of range": "16"}[case] in error
     assert client_sessions(server) == before
     assert not (run / "deploy.json").exists()
+
+
+def test_an_unreachable_robot_gets_one_line_and_exit_2(server, runs, capsys):
+    server.stop()
+    try:
+        assert main(["deploy", str(runs["mdgps"]), "--robot", server.host]) == 2
+    finally:
+        server.start()
+    error = capsys.readouterr().err.strip()
+    assert error.startswith(f"gps: error: cannot connect to the robot at {server.host}") and "\n" not in error
+    assert not (runs["mdgps"] / "deploy.json").exists()
+
+
+def test_sigint_during_a_deployment_stops_the_robot_and_writes_the_report(server, runs, tmp_path):
+    report = tmp_path / "interrupted.json"
+    process = subprocess.Popen([sys.executable, "-m", "gps.cli", "deploy", str(runs["mdgps"]), "--robot", server.host,
+                                "--report", str(report)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = process.stdout.readline()  # condition 0 is done; condition 1 is moving
+    assert first.startswith("condition 0:"), first + process.stderr.read()
+    time.sleep(0.5)
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    assert err.strip().splitlines()[-1] == (f"gps: interrupted (SIGINT); the robot was stopped at zero torque; "
+                                            f"the report so far is in {report}")
+    record = json.loads(report.read_text())
+    assert len(record["conditions"]) in (1, 2) and all(r["errors"] == [] for r in record["conditions"])
+    last = record["conditions"][-1]
+    if len(record["conditions"]) == 2:  # the signal came during condition 1's motion (else just after it)
+        assert last["stopped_by"] == "interrupted (SIGINT)"
+    streams = np.load(report.with_suffix(".npz"))
+    np.testing.assert_allclose(streams[f"c{last['condition']}/torque"][-1], 0.0, atol=1e-6)
 
 
 def test_gps_deploy_drives_a_trained_run_and_writes_its_report(server, runs, capsys):

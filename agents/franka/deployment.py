@@ -26,7 +26,7 @@ from agents.franka.safety import JointGuard
 from agents.franka.start_motion import StartMotion
 from agents.panda.kinematics import PandaKinematics
 from agents.panda.model import urdf_joint_limits, urdf_torque_limits, urdf_velocity_limits
-from gps.errors import RunInterrupted, UserError
+from gps.errors import RunInterrupted, UserError, interrupt_signal
 from gps.io import atomic_save_npz, atomic_write_json, check_can_create
 
 REPORT_FILE = "deploy.json"
@@ -266,16 +266,19 @@ def deploy_run(run_dir: Path, host: str, iteration: int | None = None, condition
         policy = PolicyProcess(build)
     except PolicyFailed as failure:
         raise UserError(str(failure)) from None
-    with policy:
-        for index in target.conditions:
-            outcome = run_episode(robot, target.episode(index, kinematics), policy, config, guard, limits)
-            reports.append(episode_report(index, outcome, success_distance, target.task.target(index)))
-            streams.update({f"c{index}/{name}": values for name, values in outcome.log.arrays().items()})
-            if on_condition is not None:
-                on_condition(reports[-1])
-            if outcome.errors or outcome.interrupted or outcome.policy_failed:
-                interrupted = outcome.interrupted
-                break
+    try:
+        with policy:
+            for index in target.conditions:
+                outcome = run_episode(robot, target.episode(index, kinematics), policy, config, guard, limits)
+                reports.append(episode_report(index, outcome, success_distance, target.task.target(index)))
+                streams.update({f"c{index}/{name}": values for name, values in outcome.log.arrays().items()})
+                if on_condition is not None:
+                    on_condition(reports[-1])
+                if outcome.errors or outcome.interrupted or outcome.policy_failed:
+                    interrupted = outcome.interrupted
+                    break
+    except KeyboardInterrupt as interrupt:  # between two conditions' motions: no torque is being commanded
+        interrupted = interrupt_signal(interrupt)
     record = {"run_dir": str(run_dir), "iteration": target.iteration, "host": host, "report": str(report_path),
               "log": str(log_path), "config": dataclasses.asdict(config),
               "summary": summary(reports, success_distance), "conditions": reports}
