@@ -56,7 +56,7 @@ def gravity_gaps(robot, samples: int = 200, seed: int = 0) -> dict:
     from agents.panda.kinematics import PandaKinematics
     from agents.panda.model import urdf_joint_limits
 
-    model = mujoco.MjModel.from_xml_string(franka_sim_mjcf(0.5, 0.1))
+    model = mujoco.MjModel.from_xml_string(franka_sim_mjcf())
     data = mujoco.MjData(model)
     kinematics, fr3 = PandaKinematics(), robot.load_model()
     state = robot.read_once()
@@ -108,8 +108,7 @@ def main() -> int:
           f"control period {agent.control_period} s")
     simulated = simulated_distances(run_dir)
     ensure_robot_sim_venv(DEFAULT_VENV)
-    config = RobotSimConfig(joint_damping=agent.joint_damping, joint_armature=agent.joint_armature,
-                            integrator=agent.integrator)
+    config = RobotSimConfig(arm=agent.scene())
     with FrankaSimServer(config, DEFAULT_VENV) as server:
         print(f"franka-sim on {server.host}, motion limits enforced; deploying {len(simulated)} conditions")
         record = deploy_run(run_dir, server.host, report_path=args.report,

@@ -48,7 +48,7 @@ def test_a_state_the_joints_cannot_measure_is_refused():
 
 
 def test_the_franka_sim_model_has_the_names_it_needs_and_no_actuators():
-    model = mujoco.MjModel.from_xml_string(franka_sim_mjcf(0.5, 0.1))
+    model = mujoco.MjModel.from_xml_string(franka_sim_mjcf())
     assert model.nu == 0 and model.nq == 7
     assert [model.joint(i).name for i in range(7)] == list(ARM_JOINTS)
     assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "panda_link7") >= 0
@@ -62,7 +62,7 @@ def test_the_franka_sim_model_has_the_names_it_needs_and_no_actuators():
 def test_the_robot_sides_gravity_compensation_is_the_pinocchio_models_gravity():
     """franka-sim compensates gravity with MuJoCo's gravcomp on the written model; the policies were
     trained on exact compensation, which pinocchio's g(q) of the same URDF is."""
-    model = mujoco.MjModel.from_xml_string(franka_sim_mjcf(0.5, 0.1))
+    model = mujoco.MjModel.from_xml_string(franka_sim_mjcf())
     data = mujoco.MjData(model)
     kinematics = PandaKinematics()
     lower, upper = urdf_joint_limits()

@@ -21,11 +21,12 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from agents.franka.sim_model import write_sim_robot_model
-from gps.checks import non_negative, positive
+from agents.panda.model import PandaSceneConfig
+from gps.checks import positive
 from gps.config import Config
 from gps.errors import UserError
 
@@ -87,26 +88,22 @@ class RobotSimConfig(Config):
     """How the simulated robot is started.
 
     Args:
-        joint_damping, joint_armature: the arm's joint damping (N·m·s/rad) and armature (kg·m²); a
-            deployment test uses the trained task's, so only the step and the interface differ.
-        integrator: MuJoCo integrator of the simulated arm.
+        arm: the simulated arm's joint damping, armature and integrator (its timestep is
+            franka-sim's 1 ms); a deployment test uses the trained task's
+            (``task.agent.scene()``), so only the step and the interface differ.
         enforce_motion_limits: abort a motion that breaks a limit (torque rate, joint limits …) with
             the robot's reflex, as the real robot does; off, franka-sim only logs the violation.
         enforce_comm_constraints: abort a motion after 20 lost command cycles in a row.
         start_timeout: seconds to wait for the server to accept clients.
     """
 
-    joint_damping: float = 0.5
-    joint_armature: float = 0.1
-    integrator: str = "implicitfast"
+    arm: PandaSceneConfig = field(default_factory=PandaSceneConfig)
     enforce_motion_limits: bool = True
     enforce_comm_constraints: bool = False
     start_timeout: float = 60.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        non_negative("RobotSimConfig.joint_damping", self.joint_damping)
-        non_negative("RobotSimConfig.joint_armature", self.joint_armature)
         positive("RobotSimConfig.start_timeout", self.start_timeout)
 
 
@@ -153,8 +150,7 @@ class FrankaSimServer:
             raise RobotSimUnavailable(f"no robot simulator at {program}; create it with 'make robot-sim-venv'")
         if port_in_use(COMMAND_PORT, self.host):
             raise RobotSimUnavailable(f"port {COMMAND_PORT} on {self.host} is taken: another robot server runs")
-        model = write_sim_robot_model(self.workdir, self.config.joint_damping, self.config.joint_armature,
-                                      self.config.integrator)
+        model = write_sim_robot_model(self.workdir, self.config.arm)
         env = dict(os.environ, FR3_MJCF=str(model.mjcf), PYTHONUNBUFFERED="1")
         env.pop("PYTHONPATH", None)  # the robot side's own packages only
         with open(self.log_path, "wb") as log:

@@ -14,6 +14,7 @@ the same URDF, inertias, joint damping and armature, at franka-sim's 1 ms step.
 
 from __future__ import annotations
 
+import dataclasses
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,12 +44,11 @@ class SimRobotModel:
     mjcf: Path
 
 
-def franka_sim_mjcf(joint_damping: float, joint_armature: float, integrator: str = "implicitfast") -> str:
-    """The MJCF text of the arm for franka-sim, with the training scene's joint damping (N·m·s/rad),
-    armature (kg·m²) and integrator, collision geoms named ``panda_linkN_collision`` and no
+def franka_sim_mjcf(scene: PandaSceneConfig = PandaSceneConfig()) -> str:
+    """The MJCF text of the arm for franka-sim: the training scene's joint damping, armature and
+    integrator at franka-sim's 1 ms step, collision geoms named ``panda_linkN_collision``, and no
     actuators, floor or camera."""
-    scene = PandaSceneConfig(physics_timestep=SIM_TIMESTEP, joint_damping=joint_damping,
-                             joint_armature=joint_armature, integrator=integrator)
+    scene = dataclasses.replace(scene, physics_timestep=SIM_TIMESTEP)
     spec = build_arm_spec(scene, gripper=True, name="panda_franka_sim")
     for index in range(8):
         body = spec.body(f"panda_link{index}")
@@ -67,11 +67,10 @@ def franka_sim_mjcf(joint_damping: float, joint_armature: float, integrator: str
     return ET.tostring(root, encoding="unicode")
 
 
-def write_sim_robot_model(folder: Path, joint_damping: float, joint_armature: float,
-                          integrator: str = "implicitfast") -> SimRobotModel:
-    """Write the arm's MJCF into ``folder`` (created if missing)."""
+def write_sim_robot_model(folder: Path, scene: PandaSceneConfig = PandaSceneConfig()) -> SimRobotModel:
+    """Write the arm's MJCF (:func:`franka_sim_mjcf`) into ``folder`` (created if missing)."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     mjcf = folder / MJCF_NAME
-    atomic_write_bytes(mjcf, franka_sim_mjcf(joint_damping, joint_armature, integrator).encode())
+    atomic_write_bytes(mjcf, franka_sim_mjcf(scene).encode())
     return SimRobotModel(mjcf=mjcf)
