@@ -50,9 +50,10 @@ def robot_sim_program(venv: Path = DEFAULT_VENV) -> Path:
     return Path(venv) / "bin" / SERVER_PROGRAM
 
 
-def ensure_robot_sim_venv(venv: Path = DEFAULT_VENV, python: str = "python3", timeout: float = 900.0) -> Path:
+def ensure_robot_sim_venv(venv: Path = DEFAULT_VENV, python: str | None = None, timeout: float = 900.0) -> Path:
     """The franka-sim environment at ``venv``, created (``python -m venv``, then pip) if it lacks
-    the server program; returns the program's path.
+    the server program; returns the program's path. ``python`` defaults to the interpreter running
+    this (a venv made from a venv's interpreter is based on the same installation).
 
     Raises:
         RobotSimUnavailable: the environment could not be created (pip's last line says why).
@@ -60,7 +61,7 @@ def ensure_robot_sim_venv(venv: Path = DEFAULT_VENV, python: str = "python3", ti
     program = robot_sim_program(venv)
     if program.is_file():
         return program
-    steps = ([python, "-m", "venv", str(venv)],
+    steps = ([python or sys.executable, "-m", "venv", str(venv)],
              [str(Path(venv) / "bin" / "python"), "-m", "pip", "install", "--quiet", ROBOT_SIM_REQUIREMENT])
     for step in steps:
         try:
