@@ -6,9 +6,9 @@
 
 Starts franka-sim (the Franka protocol server, in its own environment: ``make robot-sim-venv``)
 on loopback with the project's Panda, deploys the run's policy through pylibfranka on each
-training condition in turn (``gps deploy``'s code path), and prints, per condition and over all:
+training (or held-out) condition in turn (``gps deploy``'s code path), and prints, per condition and over all:
 the final distance in franka-sim's own state against the same policy's simulated rollout
-(``gps eval --conditions train``), success within the task's radius, the loop period p50/p99/max,
+(``gps eval --conditions train``, or ``test`` with ``--conditions test``), success within the task's radius, the loop period p50/p99/max,
 missed cycles, the largest commanded torque rate and any robot error. It also prints how far the
 robot side's gravity compensation is from the project's pinocchio model: franka-sim's (MuJoCo's
 gravcomp of the written model) and libfranka's own FR3 model (what a real FR3 compensates).
@@ -39,11 +39,11 @@ def train(experiment: Path, seed: int, overrides: list[str], out: Path) -> Path:
     return out
 
 
-def simulated_distances(run_dir: Path) -> list[float]:
-    """Each training condition's final distance under the same policy in the training simulator."""
+def simulated_distances(run_dir: Path, conditions: str) -> list[float]:
+    """Each condition's final distance under the same policy in the training simulator."""
     from gps.api import load_run
 
-    record = load_run(run_dir).evaluate(conditions="train", out=run_dir / "eval_train.json")
+    record = load_run(run_dir).evaluate(conditions=conditions, out=run_dir / f"eval_{conditions}.json")
     return [float(condition["mean_final_distance"]) for condition in record["per_condition"]]
 
 
@@ -86,6 +86,8 @@ def main() -> int:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--out", type=Path, help="where a trained run goes (default: a temporary folder)")
     parser.add_argument("--report", type=Path, help="the deployment report (default: RUN_DIR/deploy.json)")
+    parser.add_argument("--conditions", choices=("train", "test"), default="train",
+                        help="the run's training conditions (default) or its held-out targets")
     args = parser.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -106,19 +108,19 @@ def main() -> int:
     print(f"run {run_dir} (iteration {run.iteration}, {run.config.algorithm_name}); simulated arm: damping "
           f"{agent.joint_damping} N·m·s/rad, armature {agent.joint_armature} kg·m², step {agent.physics_timestep} s, "
           f"control period {agent.control_period} s")
-    simulated = simulated_distances(run_dir)
+    simulated = simulated_distances(run_dir, args.conditions)
     ensure_robot_sim_venv(DEFAULT_VENV)
     config = RobotSimConfig(arm=agent.scene())
     with FrankaSimServer(config, DEFAULT_VENV) as server:
         print(f"franka-sim on {server.host}, motion limits enforced; deploying {len(simulated)} conditions")
-        record = deploy_run(run_dir, server.host, report_path=args.report,
+        record = deploy_run(run_dir, server.host, report_path=args.report, conditions=args.conditions,
                             on_condition=lambda report: print("  " + progress_line(report), flush=True))
         from agents.franka.deployment import connect
 
         gaps = gravity_gaps(connect(server.host))
     radius = record["summary"]["success_distance"]
     print("\ncondition  franka-sim final (cm)  simulated final (cm)  reached")
-    for report in record["conditions"]:
+    for report in record["per_condition"]:
         final = report["final_distance"]
         shown = "   -  " if final is None else f"{final * 100:6.2f}"
         print(f"{report['condition']:9d}  {shown:>21}  {simulated[report['condition']] * 100:20.2f}  "
@@ -128,7 +130,7 @@ def main() -> int:
     print(f"\nreached within {radius * 100:g} cm: franka-sim {round(s['success_rate'] * s['conditions'])} of "
           f"{s['conditions']}, simulated {sim_reached} of {len(simulated)}")
     print(f"loop period: p50 {s['loop_period_ms_p50']:.3f} ms (median over conditions), p99 {s['loop_period_ms_p99']:.3f} "
-          f"ms (worst condition), max {max(r['loop_period_ms']['max'] for r in record['conditions']):.3f} ms; "
+          f"ms (worst condition), max {max(r['loop_period_ms']['max'] for r in record['per_condition']):.3f} ms; "
           f"missed cycles {s['missed_cycles']}; largest torque rate {s['max_torque_rate']:.0f} N·m/s")
     reflexes = [e for e in s["errors"] if "controller_torque_discontinuity" in e]
     print(f"robot errors: {len(s['errors'])} ({len(reflexes)} controller_torque_discontinuity); stops: {s['stopped'] or 'none'}")

@@ -138,8 +138,10 @@ def build_parser() -> argparse.ArgumentParser:
     deploy.add_argument("--robot", required=True, metavar="HOST",
                         help="the robot's address (127.0.0.1 for the simulator of 'make robot-sim')")
     deploy.add_argument("--iteration", type=_non_negative_int, help="checkpoint to deploy (default: the latest)")
+    deploy.add_argument("--conditions", choices=("train", "test"), default="train",
+                        help="the run's training conditions (default) or its task's held-out targets")
     deploy.add_argument("--condition", type=_non_negative_int,
-                        help="one training condition (default: each in turn)")
+                        help="one of those conditions (default: each in turn)")
     deploy.add_argument("--duration", type=_positive_float,
                         help="seconds of policy control per condition (default: the task's episode)")
     deploy.add_argument("--dry-run", action="store_true",
@@ -220,11 +222,12 @@ def _command_deploy(args) -> None:
 
     config = DeployConfig(duration=args.duration)
     if args.dry_run:
-        print("\n".join(dry_run(args.run_dir, args.robot, args.iteration, args.condition, config)))
+        print("\n".join(dry_run(args.run_dir, args.robot, args.iteration, args.condition, config,
+                                 args.conditions)))
         return
     show = None if args.quiet else (lambda report: print(progress_line(report), flush=True))
     record = deploy_run(args.run_dir, args.robot, args.iteration, args.condition, config, args.report,
-                        on_condition=show)
+                        on_condition=show, conditions=args.conditions)
     if not args.quiet:
         print(summary_line(record))
     if record["summary"]["errors"]:

@@ -181,15 +181,15 @@ def test_sigint_during_a_deployment_stops_the_robot_and_writes_the_report(server
     assert err.strip().splitlines()[-1] == (f"gps: interrupted (SIGINT); the robot was stopped at zero torque; "
                                             f"the report so far is in {report}")
     record = json.loads(report.read_text())
-    assert len(record["conditions"]) in (1, 2) and all(r["errors"] == [] for r in record["conditions"])
-    last = record["conditions"][-1]
-    if len(record["conditions"]) == 2:  # the signal came during condition 1's motion (else just after it)
+    assert len(record["per_condition"]) in (1, 2) and all(r["errors"] == [] for r in record["per_condition"])
+    last = record["per_condition"][-1]
+    if len(record["per_condition"]) == 2:  # the signal came during condition 1's motion (else just after it)
         assert last["stopped_by"] == "interrupted (SIGINT)"
     streams = np.load(report.with_suffix(".npz"))
     np.testing.assert_allclose(streams[f"c{last['condition']}/torque"][-1], 0.0, atol=1e-6)
 
 
-def test_gps_deploy_drives_a_trained_run_and_writes_its_report(server, runs, capsys):
+def test_gps_deploy_drives_a_trained_run_and_writes_its_report(server, runs, tmp_path, capsys):
     run = runs["mdgps"]
     assert main(["deploy", str(run), "--robot", server.host, "--dry-run", "--condition", "3"]) == 0
     out = capsys.readouterr().out
@@ -199,7 +199,7 @@ def test_gps_deploy_drives_a_trained_run_and_writes_its_report(server, runs, cap
     out = capsys.readouterr().out
     assert status == 0, out
     record = json.loads((run / "deploy.json").read_text())
-    (report,) = record["conditions"]
+    (report,) = record["per_condition"]
     assert report["condition"] == 3 and report["errors"] == []
     assert report["cycles"] > 300 and report["loop_period_ms"]["p50"] is not None
     assert report["max_torque_rate"] <= 800.0 + 1e-3
@@ -207,3 +207,10 @@ def test_gps_deploy_drives_a_trained_run_and_writes_its_report(server, runs, cap
     streams = np.load(run / "deploy.npz")
     assert streams["c3/q"].shape == (report["cycles"], 7)
     assert "condition 3:" in out and "of 1 conditions within 5 cm" in out
+    held_out = tmp_path / "held_out.json"
+    assert main(["--quiet", "deploy", str(run), "--robot", server.host, "--conditions", "test", "--condition", "7",
+                 "--duration", "0.1", "--report", str(held_out)]) == 0
+    record = json.loads(held_out.read_text())
+    assert record["conditions"] == "test" and record["per_condition"][0]["condition"] == 7
+    assert main(["deploy", str(run), "--robot", server.host, "--conditions", "test", "--condition", "8"]) == 2
+    assert "the run has 8 held-out conditions (0-7)" in capsys.readouterr().err

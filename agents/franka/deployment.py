@@ -73,15 +73,24 @@ class DeployTarget:
                        control_period=agent_config.control_period, horizon=agent_config.T, inertia=inertia)
 
 
-def prepare(run_dir: Path, iteration: int | None = None, condition: int | None = None) -> DeployTarget:
-    """Load and check what a deployment needs, before any connection (``UserError`` on bad input)."""
+def prepare(run_dir: Path, iteration: int | None = None, condition: int | None = None,
+            conditions: str = "train") -> DeployTarget:
+    """Load and check what a deployment needs, before any connection (``UserError`` on bad input).
+
+    ``conditions`` is ``train`` (the run's training conditions) or ``test`` (its task's held-out
+    targets, which the policy never saw)."""
     from agents.panda.reach import ReachTask
     from gps.api import load_run
     from gps.evaluation import policy_config, trained_policy
 
     run = load_run(run_dir, iteration)
     policy_config(run.config, action="deploy")
-    task = run._task()
+    if conditions not in ("train", "test"):
+        raise UserError(f"conditions must be 'train' or 'test', got {conditions!r}")
+    try:
+        task = run.config.task.build(conditions=conditions)
+    except (ValueError, TypeError) as error:
+        raise UserError(f"cannot build the task's {conditions} conditions: {error}") from None
     if not isinstance(task, ReachTask):
         raise UserError(f"gps deploy drives reach tasks, whose state the robot's joints measure; run {run_dir} "
                         f"is a {type(task).__name__} ({run.config.task_name})")
@@ -89,7 +98,8 @@ def prepare(run_dir: Path, iteration: int | None = None, condition: int | None =
         raise UserError("gps deploy runs state policies; this run's policy needs camera images")
     n = task.agent.n_conditions
     if condition is not None and not 0 <= condition < n:
-        raise UserError(f"--condition {condition} is out of range: the run has {n} training conditions (0-{n - 1})")
+        which = "training" if conditions == "train" else "held-out"
+        raise UserError(f"--condition {condition} is out of range: the run has {n} {which} conditions (0-{n - 1})")
     conditions = tuple(range(n)) if condition is None else (condition,)
     return DeployTarget(run_dir=Path(run_dir), iteration=run.iteration, task=task,
                         policy=RunPolicy(Path(run_dir), run.iteration), conditions=conditions)
@@ -193,13 +203,13 @@ def _median(values: list) -> float | None:
 
 
 def dry_run(run_dir: Path, host: str, iteration: int | None = None, condition: int | None = None,
-            config: DeployConfig = DeployConfig()) -> list[str]:
+            config: DeployConfig = DeployConfig(), conditions: str = "train") -> list[str]:
     """What :func:`deploy_run` would do, checked as far as it can be without commanding the robot:
     the run and its policy, the connection, and the robot's state (one read); one line per
     condition. Nothing is sent to the robot and nothing is written."""
     from gps.evaluation import trained_policy
 
-    target = prepare(run_dir, iteration, condition)
+    target = prepare(run_dir, iteration, condition, conditions)
     robot = connect(host)
     try:
         state = robot.read_once()
@@ -235,13 +245,15 @@ def load_config(run_dir: Path):
 
 def deploy_run(run_dir: Path, host: str, iteration: int | None = None, condition: int | None = None,
                config: DeployConfig = DeployConfig(), report_path: Path | None = None,
-               stall_at_step: int | None = None, on_condition: Callable[[dict], None] | None = None) -> dict:
+               stall_at_step: int | None = None, on_condition: Callable[[dict], None] | None = None,
+               conditions: str = "train") -> dict:
     """Deploy the run's policy on the robot at ``host`` and write the report and the stream log.
 
     Args:
         run_dir, iteration: the run and its checkpoint (default: the latest).
         host: the robot's address (``127.0.0.1`` for franka-sim on loopback).
-        condition: one training condition; None: all of them, in order.
+        condition: one condition; None: all of them, in order.
+        conditions: ``train`` (the run's training conditions) or ``test`` (held-out targets).
         config: the deployment's limits and timing.
         report_path: the report (default ``RUN_DIR/deploy.json``); the stream goes beside it
             (``.npz``, one set of arrays per condition, keys ``c<i>/<name>``).
@@ -249,9 +261,10 @@ def deploy_run(run_dir: Path, host: str, iteration: int | None = None, condition
         on_condition: called with each condition's report as it completes (progress output).
 
     Returns:
-        ``{"run_dir", "iteration", "host", "config", "summary", "conditions": [...]}``, as written.
+        ``{"run_dir", "iteration", "host", "conditions", "report", "log", "config", "summary",
+        "per_condition": [...]}``, as written.
     """
-    target = prepare(run_dir, iteration, condition)
+    target = prepare(run_dir, iteration, condition, conditions)
     report_path = Path(report_path) if report_path is not None else Path(run_dir) / REPORT_FILE
     log_path = report_path.with_suffix(".npz")
     check_can_create(report_path, "deployment report")
@@ -279,9 +292,10 @@ def deploy_run(run_dir: Path, host: str, iteration: int | None = None, condition
                     break
     except KeyboardInterrupt as interrupt:  # between two conditions' motions: no torque is being commanded
         interrupted = interrupt_signal(interrupt)
-    record = {"run_dir": str(run_dir), "iteration": target.iteration, "host": host, "report": str(report_path),
+    record = {"run_dir": str(run_dir), "iteration": target.iteration, "host": host, "conditions": conditions,
+              "report": str(report_path),
               "log": str(log_path), "config": dataclasses.asdict(config),
-              "summary": summary(reports, success_distance), "conditions": reports}
+              "summary": summary(reports, success_distance), "per_condition": reports}
     atomic_write_json(report_path, record)
     atomic_save_npz(log_path, streams)
     if interrupted:
