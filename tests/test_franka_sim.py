@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -214,3 +215,44 @@ def test_gps_deploy_drives_a_trained_run_and_writes_its_report(server, runs, tmp
     assert record["conditions"] == "test" and record["per_condition"][0]["condition"] == 7
     assert main(["deploy", str(run), "--robot", server.host, "--conditions", "test", "--condition", "8"]) == 2
     assert "the run has 8 held-out conditions (0-7)" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def vision_run(tmp_path_factory):
+    """One short iteration of arm_reach_vision on 2 conditions: an image policy."""
+    import hyperparams.arm_reach_vision as vision
+    from tests.test_vision_smoke import _conditions_literal
+
+    run_dir = tmp_path_factory.mktemp("deploy_vision") / "run"
+    sets = [f"task.agent.conditions={_conditions_literal(vision.task.agent.conditions[:2])}",
+            f"task.test_conditions={_conditions_literal(vision.task.test_conditions[:2])}",
+            "task.agent.T=10", "task.samples_per_condition=2", "algorithm.policy.sstep.iterations=10",
+            "algorithm.policy.scenes=16", "algorithm.policy.sstep.pretrain_iterations=5"]
+    experiment = Path(__file__).resolve().parents[1] / "experiments" / "arm_reach_vision"
+    assert main(["--quiet", "run", str(experiment), "--iterations", "1", "--out", str(run_dir),
+                 *[item for value in sets for item in ("--set", value)]]) == 0
+    return run_dir
+
+
+def test_a_vision_policy_sees_the_image_its_rollouts_saw(vision_run):
+    """The policy process renders the task's camera at the measured joints: its action at a
+    condition's start is the simulated rollout's first action."""
+    from agents.franka.policy_process import RunPolicy
+    from gps.api import load_run
+    from gps.evaluation import trained_policy
+
+    run = load_run(vision_run)
+    task = run._task()
+    act = RunPolicy(vision_run, run.iteration)()
+    policy = trained_policy(run.folder, run.config, run.iteration, task)
+    for condition in (0, 1):
+        batch = task.agent.sample(policy, condition, np.zeros((1, task.config.agent.T, 7)))
+        np.testing.assert_allclose(act(0, batch.X[0, 0], condition), batch.U[0, 0], rtol=0, atol=1e-6)
+
+
+def test_gps_deploy_drives_a_vision_policy_with_simulated_camera_frames(server, vision_run):
+    assert main(["--quiet", "deploy", str(vision_run), "--robot", server.host, "--condition", "1",
+                 "--duration", "0.2"]) == 0
+    (report,) = json.loads((vision_run / "deploy.json").read_text())["per_condition"]
+    assert report["errors"] == [] and report["stopped_by"] is None
+    assert len(report["distance_per_step"]) == 4 and report["policy_ms"]["p50"] is not None

@@ -102,6 +102,7 @@ class Episode:
         horizon: the policy's last time step + 1 (its time-varying parts end there).
         inertia: each joint's effective inertia at the start, kg·m², (7,): the move's and the
             brake's gains follow from it.
+        condition: the condition's index in its task (a vision policy's images show its scene).
     """
 
     start: np.ndarray
@@ -111,6 +112,7 @@ class Episode:
     control_period: float
     horizon: int
     inertia: np.ndarray
+    condition: int = 0
 
 
 @dataclass
@@ -232,7 +234,7 @@ class _Phases:
             return self.target
         if step > self.requested and self.pending_since is None:
             try:
-                worker.request(min(step, episode.horizon - 1), episode.observe(q, dq))
+                worker.request(min(step, episode.horizon - 1), episode.observe(q, dq), episode.condition)
             except PolicyFailed as failure:
                 outcome.policy_failed = True
                 self.stop(outcome, str(failure))

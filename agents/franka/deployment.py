@@ -70,7 +70,8 @@ class DeployTarget:
         start = np.asarray(agent_config.conditions[condition].initial_qpos, dtype=np.float64)
         inertia = np.diag(kinematics.mass_matrix(start)) + agent_config.joint_armature
         return Episode(start=start, observe=observation, distance=observation.tcp_distance, steps=agent_config.T,
-                       control_period=agent_config.control_period, horizon=agent_config.T, inertia=inertia)
+                       control_period=agent_config.control_period, horizon=agent_config.T, inertia=inertia,
+                       condition=condition)
 
 
 def prepare(run_dir: Path, iteration: int | None = None, condition: int | None = None,
@@ -95,14 +96,25 @@ def prepare(run_dir: Path, iteration: int | None = None, condition: int | None =
         raise UserError(f"gps deploy drives reach tasks, whose state the robot's joints measure; run {run_dir} "
                         f"is a {type(task).__name__} ({run.config.task_name})")
     if trained_policy(run.folder, run.config, run.iteration, task).policy.uses_images:
-        raise UserError("gps deploy runs state policies; this run's policy needs camera images")
+        # Its images come from a simulated camera of the task's scene at the measured joint angles.
+        check_camera(task)
     n = task.agent.n_conditions
     if condition is not None and not 0 <= condition < n:
         which = "training" if conditions == "train" else "held-out"
         raise UserError(f"--condition {condition} is out of range: the run has {n} {which} conditions (0-{n - 1})")
-    conditions = tuple(range(n)) if condition is None else (condition,)
+    chosen = tuple(range(n)) if condition is None else (condition,)
     return DeployTarget(run_dir=Path(run_dir), iteration=run.iteration, task=task,
-                        policy=RunPolicy(Path(run_dir), run.iteration), conditions=conditions)
+                        policy=RunPolicy(Path(run_dir), run.iteration, conditions), conditions=chosen)
+
+
+def check_camera(task) -> None:
+    """A vision policy's simulated camera renders here, or ``UserError`` naming what is missing."""
+    camera = task.config.agent.camera
+    try:
+        task.agent.render(0, np.asarray(task.config.agent.conditions[0].initial_qpos), camera.height, camera.width,
+                          camera.camera)
+    except Exception as error:  # no OpenGL backend, an unknown camera
+        raise UserError(f"this run's policy needs camera images, which cannot be rendered here: {error}") from None
 
 
 def connect(host: str):
@@ -207,8 +219,6 @@ def dry_run(run_dir: Path, host: str, iteration: int | None = None, condition: i
     """What :func:`deploy_run` would do, checked as far as it can be without commanding the robot:
     the run and its policy, the connection, and the robot's state (one read); one line per
     condition. Nothing is sent to the robot and nothing is written."""
-    from gps.evaluation import trained_policy
-
     target = prepare(run_dir, iteration, condition, conditions)
     robot = connect(host)
     try:
@@ -220,13 +230,12 @@ def dry_run(run_dir: Path, host: str, iteration: int | None = None, condition: i
     lines = [f"robot at {host}: mode {state.robot_mode.name}, joints {np.round(q, 3).tolist()} rad"
              + (f"; outside the margins: {breach}" if breach else "")]
     kinematics = PandaKinematics()
-    policy = trained_policy(target.run_dir, load_config(target.run_dir), target.iteration, target.task)
-    noise = np.zeros(target.task.agent.dU)
+    act = target.policy()  # in this process: the one the deployment's policy process builds
     for index in target.conditions:
         episode = target.episode(index, kinematics)
         move = StartMotion(q, episode.start, episode.inertia, config.start_speed)
         joint = int(np.argmax(np.abs(episode.start - q)))
-        torque = policy.act(0, episode.observe(episode.start, np.zeros(7)), noise)
+        torque = act(0, episode.observe(episode.start, np.zeros(7)), index)
         duration = config.duration if config.duration is not None else episode.steps * episode.control_period
         lines.append(f"condition {index}: move {abs(episode.start[joint] - q[joint]):.3f} rad at most (joint "
                      f"{joint + 1}) in {move.duration:.1f} s to its start, then {duration:g} s of policy control "
@@ -234,13 +243,6 @@ def dry_run(run_dir: Path, host: str, iteration: int | None = None, condition: i
                      f"{np.round(torque, 2).tolist()} N·m")
     lines.append("dry run: nothing was sent to the robot")
     return lines
-
-
-def load_config(run_dir: Path):
-    """The resolved configuration of a run folder."""
-    from gps.evaluation import load_run as load_latest
-
-    return load_latest(Path(run_dir))[0]
 
 
 def deploy_run(run_dir: Path, host: str, iteration: int | None = None, condition: int | None = None,

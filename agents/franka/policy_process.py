@@ -20,11 +20,18 @@ import numpy as np
 
 @dataclass(frozen=True)
 class RunPolicy:
-    """Builds a run's global policy, noiseless, as ``act(t, x) -> u`` (N·m), in the policy process.
+    """Builds a run's global policy, noiseless, as ``act(t, x, condition) -> u`` (N·m), in the policy
+    process.
+
+    A vision policy sees the camera image a simulated camera takes of the task's scene with the arm
+    at the measured joint angles (x's ``joint_pos``) and the condition's target: the image the
+    policy was trained on, rendered as the rollouts render it.
 
     Args:
         run_dir: the run folder.
         iteration: its checkpoint.
+        conditions: the task's conditions the deployment uses (``train`` or ``test``), whose scenes a
+            vision policy's images show.
         stall_at_step: a test hook: from this time step on, every action takes ``stall_seconds``
             longer (a policy that hangs); None: off.
         stall_seconds: the hook's delay, s.
@@ -32,30 +39,36 @@ class RunPolicy:
 
     run_dir: Path
     iteration: int
+    conditions: str = "train"
     stall_at_step: int | None = None
     stall_seconds: float = 0.0
 
-    def __call__(self) -> Callable[[int, np.ndarray], np.ndarray]:
+    def __call__(self) -> Callable[[int, np.ndarray, int], np.ndarray]:
         from gps.api import load_run
         from gps.evaluation import trained_policy
 
         run = load_run(self.run_dir, self.iteration)
-        task = run._task()
+        task = run.config.task.build(conditions=self.conditions)
         policy = trained_policy(run.folder, run.config, run.iteration, task)
         noise = np.zeros(task.agent.dU)
         stall_at, stall = self.stall_at_step, self.stall_seconds
+        camera = task.config.agent.camera if policy.policy.uses_images else None
+        joints = task.layout["joint_pos"]
 
-        def act(t: int, x: np.ndarray) -> np.ndarray:
+        def act(t: int, x: np.ndarray, condition: int) -> np.ndarray:
             if stall_at is not None and t >= stall_at:
                 time.sleep(stall)
-            return policy.act(t, x, noise)
+            if camera is None:
+                return policy.act(t, x, noise)
+            image = task.agent.render(condition, x[joints], camera.height, camera.width, camera.camera)
+            return policy.act(t, x, noise, observation={"image": np.ascontiguousarray(image.transpose(2, 0, 1))})
 
-        act(0, task.agent.initial_state(0))  # the first call pays for lazy initialisation
+        act(0, task.agent.initial_state(0), 0)  # the first call pays for lazy initialisation
         return act
 
 
 def _serve(connection, build_act: Callable) -> None:
-    """The policy process: build the policy, say so, then answer (t, x) with (t, u, seconds)."""
+    """The policy process: build the policy, say so, then answer (t, x, condition) with (t, u, seconds)."""
     import torch
 
     torch.set_num_threads(1)  # one small network; the robot's loop needs the other core
@@ -72,10 +85,10 @@ def _serve(connection, build_act: Callable) -> None:
             return
         if request is None:
             return
-        t, x = request
+        t, x, condition = request
         start = time.perf_counter()
         try:
-            action = np.asarray(act(t, x), dtype=np.float64)
+            action = np.asarray(act(t, x, condition), dtype=np.float64)
         except Exception as error:  # handed to the loop, which stops the robot and reports it
             connection.send((t, f"{type(error).__name__}: {error}", 0.0))
             continue
@@ -87,11 +100,11 @@ class PolicyFailed(Exception):
 
 
 class PolicyProcess:
-    """A policy served by a child process: :meth:`request` posts (t, x), :meth:`poll` returns the
-    action once it has arrived.
+    """A policy served by a child process: :meth:`request` posts (t, x, condition), :meth:`poll`
+    returns the action once it has arrived.
 
     Args:
-        build_act: a picklable callable, run in the child, that returns ``act(t, x) -> u``.
+        build_act: a picklable callable, run in the child, that returns ``act(t, x, condition) -> u``.
         start_timeout: seconds to wait for the child to build the policy.
 
     Raises:
@@ -119,9 +132,9 @@ class PolicyProcess:
         except (EOFError, OSError):
             raise PolicyFailed("the policy process died") from None
 
-    def request(self, t: int, x: np.ndarray) -> None:
+    def request(self, t: int, x: np.ndarray, condition: int = 0) -> None:
         try:
-            self._connection.send((t, np.asarray(x, dtype=np.float64)))
+            self._connection.send((t, np.asarray(x, dtype=np.float64), int(condition)))
         except (BrokenPipeError, OSError):
             raise PolicyFailed("the policy process died") from None
 
