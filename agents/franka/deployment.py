@@ -1,8 +1,9 @@
 """``gps deploy``: a trained run's global policy on a Franka, condition by condition, with a report.
 
 Everything that can be wrong with the input is checked before the robot is commanded: the run,
-its policy (a global state policy), the task (a reach, whose state the robot's joints measure),
-the conditions and the connection. Then each chosen training condition is deployed
+its policy (a global policy; a vision policy's camera must render here), the task (a reach, whose
+state the robot's joints measure), the conditions and the connection. Then each chosen condition
+(training or held-out) is deployed
 (:func:`agents.franka.deploy.run_episode`); the first libfranka error ends the deployment. The
 report (JSON) and the state and command stream (``.npz``) are written at the end, also after an
 interrupt.
