@@ -17,6 +17,7 @@ from gps.costs.action import ActionCost, ActionCostConfig
 from gps.costs.state import StateCost, StateCostConfig
 from gps.costs.sum import WeightedSumCost
 from gps.samples import SampleBatch, StateLayout
+from gps.plots import DEFAULT_PATH_VIEWS
 from gps.task import Metric
 
 
@@ -152,6 +153,7 @@ class PointMassTask:
     """The point-mass agent with its cost (the task protocol of ``gps.task``; it plots its paths)."""
 
     path_label = "point-mass"
+    path_views = DEFAULT_PATH_VIEWS
     image_shape = None  # no camera
 
     def __init__(self, config: PointMassTaskConfig) -> None:

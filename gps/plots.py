@@ -85,40 +85,85 @@ def plot_curves(records: Sequence[dict], plots_dir: Path, metrics: Sequence[Metr
         plt.close(fig)
 
 
+#: The axes a ``paths.png`` panel may have: a world coordinate, the time since the rollout's
+#: start, or the distance from the plotted point to its goal.
+PATH_AXES = {"x": "x [m]", "y": "y [m]", "z": "z [m]", "time": "time [s]", "distance": "distance to goal [m]"}
+
+#: Top (x–y) and side (x–z) views: what a point moving in 3D shows best.
+DEFAULT_PATH_VIEWS = (("x", "y"), ("x", "z"))
+
+
+def check_path_views(views: Sequence[tuple[str, str]]) -> None:
+    """ValueError unless ``views`` is a non-empty sequence of (horizontal, vertical) pairs of ``PATH_AXES``."""
+    if not views:
+        raise ValueError("a paths plot needs at least one view")
+    for view in views:
+        if len(view) != 2 or any(axis not in PATH_AXES for axis in view):
+            raise ValueError(f"a paths view is two of {sorted(PATH_AXES)}, got {view!r}")
+
+
+def _path_axis(paths: np.ndarray, goal: np.ndarray, axis: str, dt: float) -> np.ndarray:
+    """One axis of a condition's paths (N, T, 3): (N, T) world coordinates, seconds or metres to the goal."""
+    if axis == "time":
+        return np.broadcast_to(np.arange(paths.shape[1]) * dt, paths.shape[:2])
+    if axis == "distance":
+        return np.linalg.norm(paths - goal, axis=-1)
+    return paths[..., "xyz".index(axis)]
+
+
 def plot_task_paths(paths: Sequence[np.ndarray], goals: Sequence[np.ndarray], plots_dir: Path,
-                    iteration: int, label: str) -> None:
-    """Write ``paths.png``: top (x–y) and side (x–z) views of each condition's samples.
+                    iteration: int, label: str, policy_paths: Sequence[np.ndarray] | None = None,
+                    views: Sequence[tuple[str, str]] = DEFAULT_PATH_VIEWS, dt: float = 1.0) -> None:
+    """Write ``paths.png``: one panel per view of each condition's samples and, when given, of the
+    global policy's noiseless rollouts (black, dashed).
 
     Args:
         paths: per condition, world positions of the task's plotted point, (N, T, 3), metres.
         goals: per condition, where the point should end, (3,), metres.
         label: what the point is, for the title (e.g. ``"end-effector"``).
+        policy_paths: per condition, the same point along the global policy's rollouts, (N', T, 3),
+            metres; None for a run without a global policy.
+        views: each panel's (horizontal, vertical) axes, from ``PATH_AXES``.
+        dt: seconds per step, for a ``"time"`` axis.
     """
+    check_path_views(views)
     plt = _pyplot()
     from matplotlib.collections import LineCollection
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+    fig, axes = plt.subplots(1, len(views), figsize=(5 * len(views), 4.5), squeeze=False)
+    axes = axes[0]
     colours = condition_colours(len(paths))
     labelled = len(paths) <= MAX_LEGEND_CONDITIONS
-    for view, (i, j) in zip(axes, ((0, 1), (0, 2))):
+    for view, (i, j) in zip(axes, views):
+        def segments(batches):  # one (T, 2) line per rollout
+            return [np.stack([_path_axis(p, goal, i, dt)[n], _path_axis(p, goal, j, dt)[n]], axis=-1)
+                    for p, goal in zip(batches, goals) for n in range(p.shape[0])]
+
         # One collection per view: a 100-condition task draws 500 paths without 500 artists.
-        segments = [path[n][:, [i, j]] for path in paths for n in range(path.shape[0])]
         segment_colours = [colours[m % len(colours)] for m, path in enumerate(paths) for _ in range(path.shape[0])]
-        view.add_collection(LineCollection(segments, colors=segment_colours, alpha=0.6, linewidths=1))
-        starts = np.concatenate([path[:, 0] for path in paths])
-        view.scatter(starts[:, i], starts[:, j], c=[c for c in segment_colours], s=16, zorder=2)
-        for m, goal in enumerate(goals):
-            view.plot(goal[i], goal[j], "*", color=colours[m % len(colours)], markersize=14 if labelled else 8,
-                      markeredgecolor="k", label=f"condition {m}" if labelled else None)
+        lines = segments(paths)
+        view.add_collection(LineCollection(lines, colors=segment_colours, alpha=0.6, linewidths=1))
+        starts = np.stack([line[0] for line in lines])
+        view.scatter(starts[:, 0], starts[:, 1], c=segment_colours, s=16, zorder=2)
+        if policy_paths is not None:
+            view.add_collection(LineCollection(segments(policy_paths), colors="k", linestyles="--", linewidths=1.5,
+                                               zorder=3, label="global policy (noiseless)"))
+        if i in "xyz" and j in "xyz":
+            for m, goal in enumerate(goals):
+                view.plot(goal["xyz".index(i)], goal["xyz".index(j)], "*", color=colours[m % len(colours)],
+                          markersize=14 if labelled else 8, markeredgecolor="k",
+                          label=f"condition {m}" if labelled else None)
+            view.set_aspect("equal", adjustable="datalim")
         view.autoscale_view()
-    for view, (xlabel, ylabel) in zip(axes, (("x [m]", "y [m]"), ("x [m]", "z [m]"))):
-        view.set_xlabel(xlabel)
-        view.set_ylabel(ylabel)
-        view.set_aspect("equal", adjustable="datalim")
+        if j == "distance":
+            view.set_ylim(bottom=0.0)
+        view.set_xlabel(PATH_AXES[i])
+        view.set_ylabel(PATH_AXES[j])
         view.grid(True, alpha=0.3)
-    if labelled:
+    if labelled or policy_paths is not None:
         axes[0].legend(fontsize=8)
     fig.suptitle(f"{label} paths, iteration {iteration} (o start, * goal"
+                 + ("" if policy_paths is None else "; dashed: the global policy")
                  + ("" if labelled else f"; {len(paths)} conditions") + ")")
     fig.tight_layout()
     _save(fig, plots_dir / "paths.png")

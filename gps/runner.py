@@ -41,10 +41,13 @@ def iteration_rng(seed: int, iteration: int, stream: int, condition: int) -> np.
 @dataclass(frozen=True)
 class Completed:
     """One completed iteration, as the per-iteration extras receive it: its metrics record (as
-    written to ``metrics.jsonl``) and its samples, one batch per condition."""
+    written to ``metrics.jsonl``), its samples, one batch per condition, and the global policy's
+    noiseless rollouts its ``policy_*`` figures came from, one batch per condition (None for an
+    algorithm without a global policy)."""
 
     record: dict
     samples: list[SampleBatch]
+    policy_samples: list[SampleBatch] | None = None
 
 
 #: A per-iteration extra: called with each completed iteration, after its record and checkpoint are saved.
@@ -89,10 +92,10 @@ class Run:
         with contextlib.ExitStack() as extras_held, contextlib.closing(sampler):
             extras = self.extras(extras_held)
             for iteration in range(start, stop):
-                state, record, samples = self._iteration(state, iteration, stop, episodes_total, steps_total)
-                episodes_total, steps_total = record["episodes_total"], record["env_steps_total"]
+                state, done = self._iteration(state, iteration, stop, episodes_total, steps_total)
+                episodes_total, steps_total = done.record["episodes_total"], done.record["env_steps_total"]
                 for extra in extras:
-                    extra(Completed(record, samples))
+                    extra(done)
         self.rollouts = None
 
     def extras(self, held: contextlib.ExitStack) -> list[Extra]:
@@ -107,8 +110,8 @@ class Run:
         return extras
 
     def _iteration(self, state: Any, iteration: int, stop: int, episodes_total: int,
-                   steps_total: int) -> tuple[Any, dict, list[SampleBatch]]:
-        """One iteration of :meth:`train`: the new state, the iteration's record (saved) and its samples."""
+                   steps_total: int) -> tuple[Any, Completed]:
+        """One iteration of :meth:`train`: the new state and the completed iteration (its record saved)."""
         started = time.perf_counter()
         with self.display.phase(f"iteration {iteration}: sampling"), single_threaded():
             samples, sampler_seconds = self.sample(state, iteration)
@@ -121,6 +124,7 @@ class Run:
         with self.display.phase(f"iteration {iteration}: {self.algorithm.phases}"), single_threaded():
             state, report = self.algorithm.iterate(state, samples, iteration, self.config.seed, **kwargs)
         seconds.update(report.seconds)
+        policy_metrics, policy_samples = self._policy_metrics(state, iteration, seconds)
         record = {
             "iteration": iteration,
             "episodes_total": episodes_total + sum(batch.N for batch in samples),
@@ -128,7 +132,7 @@ class Run:
             "cost": [float(c) for c in report.sample_cost],
             **condition_means(self.task, samples),  # the task's metrics and success_rate per condition
             **report.metrics,
-            **self._policy_metrics(state, iteration, seconds),
+            **policy_metrics,
         }
         bad = non_finite_key(record)
         if bad is not None:
@@ -140,39 +144,48 @@ class Run:
         seconds["total"] = time.perf_counter() - started
         record["seconds"] = {k: round(float(v), 4) for k, v in seconds.items()}
         self.folder.append_metrics(record)
-        return state, record, samples
+        return state, Completed(record, samples, policy_samples)
 
-    def _policy_metrics(self, state: Any, iteration: int, seconds: dict[str, float]) -> dict:
-        """The global policy's noiseless figures (:meth:`evaluate_policy`), {} for an algorithm without
-        one; adds their ``policy_eval`` seconds to ``seconds``."""
+    def _policy_metrics(self, state: Any, iteration: int,
+                        seconds: dict[str, float]) -> tuple[dict, list[SampleBatch] | None]:
+        """The global policy's noiseless figures and rollouts (:meth:`evaluate_policy`), ({}, None) for
+        an algorithm without one; adds their ``policy_eval`` seconds to ``seconds``."""
         policy = self.algorithm.global_policy(state)
         if policy is None:
-            return {}
+            return {}, None
         clock = time.perf_counter()
         with self.display.phase(f"iteration {iteration}: evaluating the global policy"), single_threaded():
-            metrics = self.evaluate_policy(policy)
+            metrics, batches = self.evaluate_policy(policy)
         seconds["policy_eval"] = time.perf_counter() - clock
-        return metrics
+        return metrics, batches
 
-    def evaluate_policy(self, policy) -> dict:
-        """Noiseless rollouts of the global policy, one per training condition: per condition
-        ``policy_<metric>`` for each of the task's metrics, ``policy_cost`` and ``policy_success_rate``."""
+    def evaluate_policy(self, policy) -> tuple[dict, list[SampleBatch]]:
+        """Noiseless rollouts of the global policy, one per training condition, and their figures: per
+        condition ``policy_<metric>`` for each of the task's metrics, ``policy_cost`` and
+        ``policy_success_rate``."""
         agent = self.task.agent
         batches = self.rollouts.noiseless([policy] * agent.n_conditions)
         figures = condition_means(self.task, batches, prefix="policy_")
         success_rate = figures.pop("policy_success_rate")
         costs = [float(self.task.cost.evaluate(batch).l.sum()) for batch in batches]
-        return {**figures, "policy_cost": costs, "policy_success_rate": success_rate}
+        return {**figures, "policy_cost": costs, "policy_success_rate": success_rate}, batches
 
     def write_plots(self, done: Completed) -> None:
-        """The learning curves and, for a task that plots them, this iteration's paths."""
+        """The learning curves and, for a task that plots them, this iteration's paths: its samples'
+        and, for a run with a global policy, the policy's noiseless rollouts behind its ``policy_*``
+        figures (no extra rollouts)."""
         with deferred_interrupts():  # the first call imports matplotlib's extension modules
             plot_curves(self.folder.records(), self.folder.plots_dir, self.task.metric_specs)
             if isinstance(self.task, PlotsPaths):
-                samples = done.samples
-                paths = [self.task.plotted_paths(batch, m) for m, batch in enumerate(samples)]
-                goals = [self.task.plotted_goal(m) for m in range(len(samples))]
-                plot_task_paths(paths, goals, self.folder.plots_dir, done.record["iteration"], self.task.path_label)
+                task = self.task
+
+                def paths(batches):
+                    return None if batches is None else [task.plotted_paths(b, m) for m, b in enumerate(batches)]
+
+                goals = [task.plotted_goal(m) for m in range(len(done.samples))]
+                plot_task_paths(paths(done.samples), goals, self.folder.plots_dir, done.record["iteration"],
+                                task.path_label, policy_paths=paths(done.policy_samples), views=task.path_views,
+                                dt=task.agent.dt)
 
 
 def build_run(run_dir: Path, config: ExperimentConfig, display: ProgressDisplay) -> Run:

@@ -155,9 +155,13 @@ class PlotsPaths(Protocol):
 
     Attributes:
         path_label: what the point is, for the plot's title, e.g. ``"end-effector"``.
+        path_views: the plot's panels, each (horizontal, vertical) axes from ``gps.plots.PATH_AXES``:
+            the views in which the point moves (``gps.plots.DEFAULT_PATH_VIEWS``, top and side, for a
+            point moving in 3D; a point on a table is better seen from above and against time).
     """
 
     path_label: str
+    path_views: tuple[tuple[str, str], ...]
 
     def plotted_paths(self, samples: SampleBatch, condition: int) -> np.ndarray:
         """World positions of the point along each rollout, (N, T, 3), metres."""

@@ -233,3 +233,29 @@ def test_eval_out_writes_its_own_file_and_leaves_eval_json(finished_run, tmp_pat
     record = json.loads(out.read_text())
     assert record["conditions"] == "train" and record["run"] == str(finished_run)
     assert (eval_json.read_bytes() if eval_json.exists() else None) == before
+
+
+def test_paths_plot_gets_the_policy_rollouts_behind_its_metrics(experiment, monkeypatch):
+    import gps.runner
+    from gps.plots import DEFAULT_PATH_VIEWS, plot_task_paths
+
+    root, exp = experiment
+    calls = []
+
+    def keep(*args, **kwargs):
+        calls.append((args, kwargs))
+        plot_task_paths(*args, **kwargs)
+
+    monkeypatch.setattr(gps.runner, "plot_task_paths", keep)
+    run_dir = root / "paths"
+    assert main(["--quiet", "run", str(exp), "--out", str(run_dir), "--seed", SEED, "--iterations", "1"]) == 0
+    (args, kwargs), = calls
+    record, = read_metrics(run_dir)
+    policy_paths = kwargs["policy_paths"]
+    assert [p.shape for p in policy_paths] == [(1, 30, 3)] * 3  # one noiseless rollout per condition
+    # The very rollouts of the policy's recorded figures, not the local controllers' samples.
+    np.testing.assert_allclose([np.linalg.norm(p[0, -1]) for p in policy_paths], record["policy_final_distance"])
+    assert not np.allclose([np.linalg.norm(p[:, -1], axis=-1).mean() for p in args[0]],
+                           record["policy_final_distance"])
+    assert kwargs["views"] == DEFAULT_PATH_VIEWS and kwargs["dt"] > 0
+    assert (run_dir / "plots" / "paths.png").stat().st_size > 1000

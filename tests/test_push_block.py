@@ -201,7 +201,17 @@ def test_batched_samples_are_the_loops_bit_for_bit(threads):
     assert all(np.ptp(b.X[:, :, :7], axis=1).max() > 0.1 for b in batched)
 
 
-def test_a_short_push_run_records_its_metrics_and_success(tmp_path):
+def test_a_short_push_run_records_its_metrics_and_success(tmp_path, monkeypatch):
+    import matplotlib.pyplot as plt
+
+    panels = []
+    close = plt.close
+
+    def keep_panels(fig):
+        panels.append([(axes.get_xlabel(), axes.get_ylabel(), axes) for axes in fig.axes])
+        close(fig)
+
+    monkeypatch.setattr(plt, "close", keep_panels)
     exp = experiment_folder(tmp_path, "push_block", "traj_opt", 1, {"task.samples_per_condition": 2, "task.agent.T": 20})
     run_dir = tmp_path / "run"
     records = run_experiment(exp, run_dir)
@@ -212,6 +222,14 @@ def test_a_short_push_run_records_its_metrics_and_success(tmp_path):
     assert all(0.05 < d < 0.15 for d in record["block_distance"])
     for name in ("block_distance.png", "pusher_distance.png", "success_rate.png", "paths.png"):
         assert (run_dir / "plots" / name).stat().st_size > 1000
+    # paths.png: the block seen from above and its distance to the goal over time, not a flat x–z line.
+    (top, against_time), = [p for p in panels if len(p) == 2]
+    assert top[:2] == ("x [m]", "y [m]") and against_time[:2] == ("time [s]", "distance to goal [m]")
+    lines = [line for collection in against_time[2].collections if hasattr(collection, "get_segments")
+             for line in collection.get_segments()]
+    assert len(lines) == 4 * 2 and all(line[0, 0] == 0.0 and np.isclose(line[-1, 0], 19 * 0.05) for line in lines)
+    final = np.array([line[-1, 1] for line in lines]).reshape(4, 2)  # condition by condition
+    np.testing.assert_allclose(final.mean(axis=1), record["block_distance"])
 
 
 def test_push_conditions_are_solved_once_per_process():

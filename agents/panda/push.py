@@ -125,6 +125,8 @@ class PushTask(PandaTask):
 
     path_label = "block centre"
     plotted_point = ("block_points", BLOCK_CENTRE)
+    # The block slides on the table (its z is constant): seen from above, and its distance to the goal over time.
+    path_views = (("x", "y"), ("time", "distance"))
 
     def __init__(self, config: PushTaskConfig) -> None:
         super().__init__(config, PandaPushAgent(config.agent))

@@ -21,6 +21,7 @@ from agents.rollout import MujocoAgent
 from gps.checks import non_negative, positive
 from gps.config import Config
 from gps.costs import ActionCost, ActionCostConfig, EndEffectorCost
+from gps.plots import DEFAULT_PATH_VIEWS
 from gps.samples import SampleBatch
 
 
@@ -61,9 +62,10 @@ class PandaTask:
 
     A task that plots paths (``gps.task.PlotsPaths``) names the plotted point in ``plotted_point``:
     a state slice of points relative to the condition's goal (``plotted_goal``), and the point's
-    coordinates in it."""
+    coordinates in it, and its plot's panels in ``path_views`` (top and side by default)."""
 
     plotted_point: ClassVar[tuple[str, slice]]
+    path_views: ClassVar[tuple[tuple[str, str], ...]] = DEFAULT_PATH_VIEWS
 
     def __init__(self, config, agent: MujocoAgent) -> None:
         self.config = config
