@@ -228,3 +228,38 @@ def test_video_decorations_draw_on_the_frames_only(agent):
     agent.start_episode(0)
     assert agent.physics.model.ptr.ngeom == ngeom
     np.testing.assert_array_equal(agent.camera_renderer.render(agent.physics.data.ptr), image)
+
+
+@pytest.mark.parametrize("kind", ["peg", "push"])
+def test_table_tasks_videos_stand_the_table_on_the_floor_in_the_frames_only(kind):
+    """Peg and push frames draw legs under the table (and push its goal's success radius) into the
+    render scene only: the model and the policy's camera image stay as they are."""
+    from agents.panda.peg import PandaPegConfig, PegTaskConfig
+    from agents.panda.push import PandaPushConfig, PushTaskConfig
+    from agents.video_scene import Table, decoration
+
+    camera = CameraConfig(height=48, width=64)
+    task = (PegTaskConfig(agent=PandaPegConfig(T=5, camera=camera)) if kind == "peg"
+            else PushTaskConfig(agent=PandaPushConfig(T=5, camera=camera))).build()
+    agent = task.agent
+    model = agent.physics.model.ptr
+    table = Table.from_geom(model, "table")
+    assert table.centre[2] - table.half_size[2] > 0.1  # a top well above the floor: it needs legs
+    x = task.initial_state(0)[None]
+    grid_only = agent.render_frames(x, 0, height=120, width=160, decorate=decoration())
+    goals_only = agent.render_frames(x, 0, height=120, width=160, decorate=decoration(task.video_goals(0)))
+    agent.start_episode(0)
+    ngeom, image = model.ngeom, agent.camera_renderer.render(agent.physics.data.ptr).copy()
+    decorated = agent.render_frames(x, 0, height=120, width=160, decorate=task.video_decoration(0))
+    grounded = np.any(decorated != goals_only, axis=-1)
+    assert grounded.mean() > 0.002  # the legs and the shadow show below the table's near edges
+    # ... where the lit floor and its white grid were: they are darker there.
+    assert decorated[grounded].astype(float).sum(axis=-1).mean() < \
+        0.8 * goals_only[grounded].astype(float).sum(axis=-1).mean()
+    goal_marked = np.any(goals_only != grid_only, axis=-1).mean()
+    assert (goal_marked > 0.0005) if kind == "push" else goal_marked == 0.0  # the peg's goal is inside the hole
+    agent.start_episode(0)
+    assert model.ngeom == ngeom
+    np.testing.assert_array_equal(agent.camera_renderer.render(agent.physics.data.ptr), image)
+    with pytest.raises(ValueError, match="box geom of the world body"):
+        Table.from_geom(model, "block" if kind == "push" else "peg")

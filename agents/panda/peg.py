@@ -104,6 +104,7 @@ class PegTask(PandaTask):
 
     path_label = "peg tip"
     plotted_point = ("ee_points", TIP)
+    video_tables = ("table",)
 
     def __init__(self, config: PegTaskConfig) -> None:
         super().__init__(config, PandaPegAgent(config.agent))

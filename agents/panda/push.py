@@ -125,6 +125,7 @@ class PushTask(PandaTask):
 
     path_label = "block centre"
     plotted_point = ("block_points", BLOCK_CENTRE)
+    video_tables = ("table",)
     # The block slides on the table (its z is constant): seen from above, and its distance to the goal over time.
     path_views = (("x", "y"), ("time", "distance"))
 
@@ -154,6 +155,10 @@ class PushTask(PandaTask):
     def plotted_goal(self, condition: int) -> np.ndarray:
         """The goal, (3,), metres."""
         return self.agent.config.conditions[condition].goal_position
+
+    def video_goals(self, condition: int) -> list[tuple[tuple[float, ...], float]]:
+        """The sphere of ``success_distance`` around where the block's centre should end."""
+        return [(tuple(self.plotted_goal(condition)), self.config.success_distance)]
 
 
 @dataclass(frozen=True)

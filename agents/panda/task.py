@@ -66,6 +66,8 @@ class PandaTask:
 
     plotted_point: ClassVar[tuple[str, slice]]
     path_views: ClassVar[tuple[tuple[str, str], ...]] = DEFAULT_PATH_VIEWS
+    #: Box geoms of the scene that are table tops standing on the floor: a video draws their legs.
+    video_tables: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, config, agent: MujocoAgent) -> None:
         self.config = config
@@ -134,12 +136,17 @@ class PandaTask:
         (:func:`agents.panda.video.write_rollout_video`: captions, layout, posters)."""
         from agents.panda.video import write_rollout_video
         from agents.video import Caption
-        from agents.video_scene import decoration
-
         captions = None if captions is None else [Caption(*c) for c in captions]
         return write_rollout_video(self.agent, batches, conditions, path, CAMERA if camera is None else camera,
-                                   height, width, captions=captions, layout=layout,
-                                   decorations=lambda condition: decoration(self.video_goals(condition)))
+                                   height, width, captions=captions, layout=layout, decorations=self.video_decoration)
+
+    def video_decoration(self, condition: int):
+        """The drawing-only additions of ``condition``'s video frames (:func:`agents.video_scene.decoration`):
+        the floor grid, legs under the scene's table (``video_tables``) and the marked goals (``video_goals``)."""
+        from agents.video_scene import Table, decoration
+
+        model = self.agent.physics.model.ptr
+        return decoration(self.video_goals(condition), [Table.from_geom(model, name) for name in self.video_tables])
 
     def video_goals(self, condition: int) -> list[tuple[tuple[float, ...], float]]:
         """The goals a video marks in ``condition``'s frames, ``(position (3,), radius)`` in metres; none here."""
