@@ -22,7 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gps.evaluation import evaluate_run  # noqa: E402
+import gps  # noqa: E402
 from benchmarks.runs import timed_run  # noqa: E402
 
 EXPERIMENTS = {"traj_opt": ("dmc_reacher_hard", ("train",)), "mdgps": ("dmc_reacher_hard_mdgps", ("train", "test"))}
@@ -51,7 +51,7 @@ def main() -> None:
             run_dir = out / f"{experiment}-seed{seed}"
             _, records, wall = timed_run(exp_dir, run_dir, seed, args.iterations)
             solved = next((r["iteration"] for r in records if min(r["success_rate"]) == 1.0), None)
-            evaluations = [describe(evaluate_run(run_dir, conditions=which, episodes=1, seed=seed))
+            evaluations = [describe(gps.load_run(run_dir).evaluate(conditions=which, episodes=1, seed=seed))
                            for which in condition_sets]
             print(f"{algorithm} seed {seed}: {len(records)} iterations in {wall:.0f} s, every training condition's "
                   f"samples in the target from iteration {solved}; " + "; ".join(evaluations), flush=True)

@@ -19,7 +19,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gps.evaluation import evaluate_run  # noqa: E402
+import gps  # noqa: E402
 from benchmarks.runs import timed_run  # noqa: E402
 
 
@@ -37,8 +37,8 @@ def main() -> None:
         _, records, wall = timed_run(args.experiment, run_dir, seed, args.iterations)
         phases = {name: statistics.median(r["seconds"][name] for r in records if name in r["seconds"])
                   for name in records[-1]["seconds"]}
-        train = evaluate_run(run_dir, conditions="train", episodes=args.episodes, seed=seed)["overall"]
-        test = evaluate_run(run_dir, conditions="test", episodes=args.episodes, seed=seed)["overall"]
+        train = gps.load_run(run_dir).evaluate(conditions="train", episodes=args.episodes, seed=seed)["overall"]
+        test = gps.load_run(run_dir).evaluate(conditions="test", episodes=args.episodes, seed=seed)["overall"]
         print(f"seed {seed}: {len(records)} iterations in {wall:.0f} s; global policy success "
               f"train {100 * train['success_rate']:.0f} % ({train['episodes']} episodes, mean "
               f"{train['mean_final_distance']:.4f} m, max {train['max_final_distance']:.4f} m), "

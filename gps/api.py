@@ -7,7 +7,8 @@
     torques = policy.torques(obs)        # the same in N·m
 
 ``run.metrics`` are the records of ``metrics.jsonl``, ``run.config`` the resolved configuration,
-``run.evaluate(...)`` is ``gps eval`` and ``run.env()`` the run's task as a gymnasium environment
+``run.evaluate(...)`` is ``gps eval``, ``run.export(...)`` is ``gps export`` (both commands go through
+this door) and ``run.env()`` the run's task as a gymnasium environment
 (:class:`agents.gym_env.GPSTaskEnv`), whose observations ``predict`` takes.
 """
 
@@ -51,13 +52,26 @@ class TrainedRun:
         return LocalControllerPolicy(local_controllers(self.folder, self.config, self.iteration), limits)
 
     def evaluate(self, conditions: str | None = None, episodes: int = 1, seed: int = 0,
-                 initial_joint_noise: float = 0.02, out: Path | None = None) -> dict:
+                 initial_joint_noise: float = 0.02, out: Path | None = None, video: Path | None = None,
+                 camera: str | None = None, video_size: tuple[int, int] = (320, 240),
+                 video_layout: str = "sequence") -> dict:
         """``gps eval`` at this iteration: noiseless rollouts, the record it writes (to ``out``, default
-        ``RUN_DIR/eval.json``); see :func:`gps.evaluation.evaluate_run`."""
-        from gps.evaluation import evaluate_run
+        ``RUN_DIR/eval.json``), and with ``video`` their clip; the arguments are
+        :func:`gps.evaluation.evaluate_checkpoint`'s."""
+        from gps.evaluation import evaluate_checkpoint
 
-        return evaluate_run(self.folder, conditions=conditions, episodes=episodes, seed=seed,
-                            initial_joint_noise=initial_joint_noise, out=out, iteration=self.iteration)
+        return evaluate_checkpoint(self.folder, self.config, self.iteration, conditions=conditions,
+                                   episodes=episodes, seed=seed, initial_joint_noise=initial_joint_noise, out=out,
+                                   video=None if video is None else Path(video), camera=camera,
+                                   video_size=video_size, video_layout=video_layout)
+
+    def export(self, out: Path | None = None, format: str = "torchscript") -> Path:
+        """``gps export`` at this iteration: the global policy as a TorchScript, ONNX or torch.export
+        file (default ``RUN_DIR/policy_torchscript.pt`` …) that needs no gps package; its path
+        (:func:`gps.evaluation.export_checkpoint`)."""
+        from gps.evaluation import export_checkpoint
+
+        return export_checkpoint(self.folder, self.config, self.iteration, out=out, format=format)
 
     def env(self, **kwargs: Any):
         """The run's task as a gymnasium environment whose observations :meth:`GymPolicy.predict` takes

@@ -186,16 +186,18 @@ def _command_resume(args) -> None:
 
 def _command_eval(args) -> None:
     with deferred_interrupts():
-        from gps.evaluation import EVAL_FILE, evaluate_run
+        from gps import load_run
+        from gps.evaluation import EVAL_FILE
         from gps.progress import ProgressDisplay
 
     if not 0 <= args.initial_joint_noise < math.inf:
         raise UserError(f"--initial-joint-noise must be finite and non-negative, got {args.initial_joint_noise}")
     display = ProgressDisplay(quiet=args.quiet)
     with display.phase("evaluating"):
-        record = evaluate_run(args.run_dir, conditions=args.conditions, episodes=args.episodes, seed=args.seed,
-                              initial_joint_noise=args.initial_joint_noise, video=args.video, camera=args.camera,
-                              out=args.out, video_size=args.video_size, video_layout=args.video_layout)
+        record = load_run(args.run_dir).evaluate(
+            conditions=args.conditions, episodes=args.episodes, seed=args.seed,
+            initial_joint_noise=args.initial_joint_noise, video=args.video, camera=args.camera, out=args.out,
+            video_size=args.video_size, video_layout=args.video_layout)
     display.evaluation(record)
     written = args.out if args.out is not None else args.run_dir / EVAL_FILE
     display.message(f"wrote {written}" + (f" and {args.video}" if args.video else ""))
@@ -203,9 +205,9 @@ def _command_eval(args) -> None:
 
 def _command_export(args) -> None:
     with deferred_interrupts():
-        from gps.evaluation import export_run
+        from gps import load_run
 
-    path = export_run(args.run_dir, args.out, args.format)
+    path = load_run(args.run_dir).export(args.out, args.format)
     if not args.quiet:
         how = {"torchscript": "TorchScript; load with torch.jit.load",
                "onnx": "ONNX, checked in onnxruntime; run with onnxruntime.InferenceSession",

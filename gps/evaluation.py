@@ -1,6 +1,10 @@
 """Evaluating and exporting a run: noiseless rollouts of its global policy (or, for an algorithm
 without one, of its local controllers on their own training conditions), success rates, and exporting
-its global policy (TorchScript, ONNX, torch.export)."""
+its global policy (TorchScript, ONNX, torch.export).
+
+What is here works on a run already loaded (its folder, config and checkpointed iteration); the door
+into a run, for users and for ``gps eval`` and ``gps export`` alike, is :func:`gps.load_run` and its
+:class:`gps.api.TrainedRun` (``run.evaluate``, ``run.export``)."""
 
 from __future__ import annotations
 
@@ -111,12 +115,13 @@ def _summary(specs: tuple[Metric, ...], metrics: dict[str, np.ndarray], success:
     return summary
 
 
-def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1, seed: int = 0,
-                 initial_joint_noise: float = 0.02, video: Path | None = None,
-                 camera: str | None = None, out: Path | None = None, iteration: int | None = None,
-                 video_size: tuple[int, int] = (320, 240), video_layout: str = "sequence") -> dict:
-    """Roll out the run's global policy without exploration noise and write ``out`` (default
-    ``RUN_DIR/eval.json``).
+def evaluate_checkpoint(run_dir: Path, config: ExperimentConfig, iteration: int, conditions: str | None = None,
+                        episodes: int = 1, seed: int = 0, initial_joint_noise: float = 0.02,
+                        video: Path | None = None, camera: str | None = None, out: Path | None = None,
+                        video_size: tuple[int, int] = (320, 240), video_layout: str = "sequence") -> dict:
+    """Roll out the global policy of the run in ``run_dir`` (resolved configuration ``config``) saved
+    at ``iteration`` without exploration noise and write ``out`` (default ``RUN_DIR/eval.json``):
+    :meth:`gps.api.TrainedRun.evaluate`, ``gps eval``.
 
     A run of an algorithm without a global policy (``traj_opt``) is evaluated through its local
     controllers' means, each on its own training condition (``conditions="train"`` only).
@@ -134,7 +139,6 @@ def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1
             training or held-out, step, and its outcome at the end), and its last frame also written
             as ``<video stem>_episodeNN.png``.
         out: the JSON file to write; default ``RUN_DIR/eval.json``, which each evaluation replaces.
-        iteration: the checkpointed iteration to evaluate; default the latest completed one.
     Returns:
         The evaluation record: what was rolled out (``evaluated``: ``global_policy`` or
         ``local_controllers``), per condition and overall the task's success rate, the mean and max
@@ -144,8 +148,6 @@ def evaluate_run(run_dir: Path, conditions: str | None = None, episodes: int = 1
         those figures as metrics, from one such episode per rolled-out condition.
     """
     run_dir = Path(run_dir)
-    config, latest = load_run(run_dir)
-    iteration = latest if iteration is None else iteration
     if conditions is None:
         conditions = "test" if trains_global_policy(config) else "train"
     if not trains_global_policy(config) and conditions != "train":
@@ -303,8 +305,11 @@ def _captions(config: ExperimentConfig, conditions: str, episodes: int, task: An
     return captions
 
 
-def export_run(run_dir: Path, out: Path | None = None, format: str = "torchscript") -> Path:
-    """Write the run's global policy (normalisation included) as a file that needs no gps package.
+def export_checkpoint(run_dir: Path, config: ExperimentConfig, iteration: int, out: Path | None = None,
+                      format: str = "torchscript") -> Path:
+    """Write the global policy of the run in ``run_dir`` (resolved configuration ``config``) saved at
+    ``iteration``, normalisation included, as a file that needs no gps package:
+    :meth:`gps.api.TrainedRun.export`, ``gps export``.
 
     Args:
         format: one of ``gps.policy_opt.export.EXPORT_FORMATS``: TorchScript (torch alone), ONNX
@@ -318,7 +323,6 @@ def export_run(run_dir: Path, out: Path | None = None, format: str = "torchscrip
     if format not in EXPORT_FORMATS:
         raise UserError(f"export format must be one of {', '.join(EXPORT_FORMATS)}; got {format!r}")
     run_dir = Path(run_dir)
-    config, iteration = load_run(run_dir)
     policy_config(config, action="export")
     path = Path(out) if out is not None else run_dir / DEFAULT_FILES[format]
     check_can_create(path, "export file")

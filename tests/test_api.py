@@ -89,3 +89,40 @@ def test_a_traj_opt_runs_local_controllers_drive_the_env_as_gps_eval_measured(tm
     for condition, evaluated in enumerate(record["per_condition"]):
         info = drive(env, lambda obs, t: controllers.predict(obs, t, condition), condition)
         assert info["final_distance"] == pytest.approx(evaluated["mean_final_distance"], rel=1e-5, abs=1e-6)
+
+
+def test_gps_eval_and_export_go_through_the_trained_run(mdgps_run, tmp_path, monkeypatch):
+    """One door: the commands call ``gps.load_run(RUN).evaluate`` / ``.export``, and a user calling them
+    gets what the commands wrote."""
+    import warnings
+
+    import torch
+
+    from gps.api import TrainedRun
+
+    calls = []
+    for name in ("evaluate", "export"):
+        def spy(self, *args, _method=getattr(TrainedRun, name), _name=name, **kwargs):
+            calls.append((_name, self.iteration, args, kwargs))
+            return _method(self, *args, **kwargs)
+
+        monkeypatch.setattr(TrainedRun, name, spy)
+    cli_eval, clip = tmp_path / "cli.json", tmp_path / "clip.gif"
+    assert main(["--quiet", "eval", str(mdgps_run), "--conditions", "train", "--out", str(cli_eval),
+                 "--video", str(clip), "--video-size", "64x48"]) == 0
+    assert main(["--quiet", "export", str(mdgps_run), "--out", str(tmp_path / "cli.pt")]) == 0
+    assert [(name, iteration) for name, iteration, _, _ in calls] == [("evaluate", 1), ("export", 1)]
+    assert calls[0][3]["video"] == clip and calls[0][3]["video_size"] == (64, 48)
+    run = gps.load_run(mdgps_run)
+    record = run.evaluate(conditions="train", out=tmp_path / "api.json", video=tmp_path / "api.gif",
+                          video_size=(64, 48))
+    assert {**record, "video": None} == {**json.loads(cli_eval.read_text()), "video": None}
+    assert (tmp_path / "api.gif").stat().st_size > 1000
+    path = run.export(tmp_path / "api.pt")
+    assert path == tmp_path / "api.pt"
+    obs = torch.zeros((1, run.policy().global_policy.obs_dim))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # torch.jit is deprecated in favour of torch.export
+        exported = [torch.jit.load(str(p))(obs) for p in (tmp_path / "cli.pt", path)]
+    torch.testing.assert_close(exported[0], exported[1])
+    np.testing.assert_allclose(exported[1].detach().numpy()[0], run.policy().torques(obs.numpy()[0]), rtol=1e-5, atol=1e-6)
