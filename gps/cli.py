@@ -93,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, help="run folder (default: a new folder under EXPERIMENT/runs/)")
     run.add_argument("--tensorboard", action="store_true",
                      help="also write TensorBoard event files under RUN_DIR/tensorboard/ (the tensorboard extra)")
+    run.add_argument("--wandb", action="store_true",
+                     help="also log to Weights & Biases under RUN_DIR/wandb/, offline unless WANDB_MODE says otherwise "
+                          "(the wandb extra)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a hyperparameter, e.g. --set algorithm.local.step_size.base_kl_step=0.5")
 
@@ -160,7 +163,8 @@ def _command_run(args) -> None:
         from gps.runner import start_run
 
     experiment = resolve_experiment_dir(args.experiment)
-    overrides = args.overrides + (["tensorboard=true"] if args.tensorboard else [])
+    overrides = (args.overrides + (["tensorboard=true"] if args.tensorboard else [])
+                 + (["wandb=true"] if args.wandb else []))
     config, applied = load_experiment(experiment, overrides, args.iterations, args.seed)
     run_dir = args.out if args.out is not None else default_run_dir(experiment, config.seed)
     start_run(config, run_dir, applied, experiment, ProgressDisplay(quiet=args.quiet))

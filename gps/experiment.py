@@ -36,10 +36,10 @@ from gps.sampling import SamplingConfig
 
 EXPERIMENT_FILE = "experiment.toml"
 _EXPERIMENT_KEYS = frozenset({"task", "algorithm", "iterations", "seed", "set", "description", "sampling",
-                              "tensorboard"})
+                              "tensorboard", "wandb"})
 # What config.json holds besides the config itself: the overrides applied and the experiment folder.
 _RUN_CONFIG_KEYS = ("task_name", "algorithm_name", "iterations", "seed", "task", "algorithm", "overrides",
-                    "experiment", "sampling", "tensorboard")
+                    "experiment", "sampling", "tensorboard", "wandb")
 # They pick the hyperparameter file and its algorithm entry: an override cannot change them.
 _FIXED_KEYS = MappingProxyType({"task_name": "task", "algorithm_name": "algorithm"})
 
@@ -58,6 +58,8 @@ class ExperimentConfig(Config):
         sampling: how the rollouts run (batched or one by one, threads); changes no number.
         tensorboard: also write TensorBoard event files under ``RUN_DIR/tensorboard/``
             (:mod:`gps.tensorboard_log`; the ``tensorboard`` extra).
+        wandb: also log to Weights & Biases, offline unless ``WANDB_MODE`` says otherwise, under
+            ``RUN_DIR/wandb/`` (:mod:`gps.wandb_log`; the ``wandb`` extra).
     """
 
     task_name: str
@@ -68,6 +70,7 @@ class ExperimentConfig(Config):
     seed: int = 0
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
     tensorboard: bool = False
+    wandb: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -79,7 +82,7 @@ class ExperimentConfig(Config):
         return {"task_name": self.task_name, "algorithm_name": self.algorithm_name,
                 "iterations": self.iterations, "seed": self.seed,
                 "task": to_mapping(self.task), "algorithm": to_mapping(self.algorithm),
-                "sampling": to_mapping(self.sampling), "tensorboard": self.tensorboard}
+                "sampling": to_mapping(self.sampling), "tensorboard": self.tensorboard, "wandb": self.wandb}
 
 
 def _import_hyperparams(task_name: str):
@@ -197,7 +200,8 @@ def load_experiment(exp_dir: Path, set_args: Sequence[str] = (), iterations: int
                                   algorithm=algorithm)
     except ValueError as error:
         raise UserError(f"{exp_dir}/{EXPERIMENT_FILE}: {error}") from None
-    file_overrides = [(key, data[key]) for key in ("iterations", "seed", "sampling", "tensorboard") if key in data]
+    file_overrides = [(key, data[key]) for key in ("iterations", "seed", "sampling", "tensorboard", "wandb")
+                      if key in data]
     file_overrides += list(data.get("set", {}).items())
     config = apply_overrides(config, file_overrides, f"{exp_dir}/{EXPERIMENT_FILE}")
     cli_overrides = [parse_assignment(text) for text in set_args]
@@ -239,6 +243,7 @@ def config_from_json(data: Mapping[str, Any], where: str = "config.json") -> Exp
                                 seed=check_value(data["seed"], int, f"{where} seed"), sampling=sampling,
                                 # Runs recorded before the option have none: off.
                                 tensorboard=check_value(data.get("tensorboard", False), bool,
-                                                        f"{where} tensorboard"))
+                                                        f"{where} tensorboard"),
+                                wandb=check_value(data.get("wandb", False), bool, f"{where} wandb"))
     except ValueError as error:
         raise UserError(f"{where}: {error}") from None

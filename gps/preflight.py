@@ -13,6 +13,7 @@ from gps.experiment import ExperimentConfig
 from gps.sampling import check_ray_address, require_ray
 from gps.task import Task
 from gps.tensorboard_log import require_tensorboard
+from gps.wandb_log import require_wandb
 
 MIN_STEPS = 2  # the dynamics are fitted on (x_t, u_t, x_{t+1}): an episode needs two steps at least
 
@@ -30,6 +31,8 @@ def build_task_and_algorithm(config: ExperimentConfig) -> tuple[Task, Algorithm]
         check_devices(config.algorithm, "algorithm")
         if config.tensorboard:
             require_tensorboard()
+        if config.wandb:
+            require_wandb()
         if config.sampling.backend == "ray":
             require_ray()
             check_ray_address(config.sampling.address)

@@ -30,6 +30,7 @@ from gps.samples import SampleBatch
 from gps.sampling import IterationRollouts, make_sampler
 from gps.task import PlotsPaths, Task, condition_means
 from gps.tensorboard_log import TENSORBOARD_DIR, TensorBoardLog
+from gps.wandb_log import WandbLog
 from gps.threads import single_threaded
 
 
@@ -104,6 +105,10 @@ class Run:
         if self.config.tensorboard:
             tensorboard = held.enter_context(contextlib.closing(TensorBoardLog(self.folder.path / TENSORBOARD_DIR)))
             extras.append(lambda done: tensorboard(done.record))
+        if self.config.wandb:
+            wandb = held.enter_context(contextlib.closing(WandbLog(self.folder.path, self.folder.path.name,
+                                                                   self.config.to_json())))
+            extras.append(lambda done: wandb(done.record))
         extras.append(lambda done: self.folder.prune_checkpoints(done.record["iteration"]))
         extras.append(lambda done: self.display.iteration(done.record, self.task.metric_specs))
         extras.append(self.write_plots)

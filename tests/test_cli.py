@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 import textwrap
 from pathlib import Path
 
@@ -587,6 +588,54 @@ def test_tensorboard_without_its_package_is_refused_before_anything_is_written(t
     monkeypatch.setattr(builtins, "__import__", without_tensorboard)
     run_dir, code, err = start(tmp_path, capsys, "--iterations", "1", "--tensorboard")
     assert code == 2 and "needs the tensorboard package" in err and len(err.splitlines()) == 1
+    assert not run_dir.exists()
+
+
+def test_wandb_logs_every_progress_column_offline(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("wandb", reason="the wandb extra is not installed")
+    monkeypatch.delenv("WANDB_MODE", raising=False)  # the default: offline, no network, no account
+    run_dir, code, err = start(tmp_path, capsys, "--iterations", "2", "--wandb")
+    assert code == 0, err
+    assert json.loads((run_dir / "config.json").read_text())["wandb"] is True
+    (offline,) = (run_dir / "wandb").glob("offline-run-*/run-*.wandb")
+    history = wandb_history(offline)
+    records = read_metrics(run_dir)
+    assert [row["_step"] for row in history] == [0, 1]
+    for row, record in zip(history, records):
+        assert row["cost/mean"] == pytest.approx(np.mean(record["cost"]), rel=1e-12)
+        assert row["final_distance/max"] == pytest.approx(np.max(record["final_distance"]), rel=1e-12)
+        assert "seconds/total" in row
+
+
+def wandb_history(path: Path) -> list[dict]:
+    """The logged rows of an offline W&B run file: its records (protobuf ``Record``s in the LevelDB log
+    format: 32 KiB blocks, each record a 7-byte header of CRC, length and kind) that are history."""
+    from wandb.proto import wandb_internal_pb2
+
+    data, block, position, pending, rows = path.read_bytes(), 32768, 7, b"", []
+    assert data[:4] == b":W&B"
+    while position + 7 <= len(data):
+        left = block - position % block
+        length, kind = int.from_bytes(data[position + 4:position + 6], "little"), data[position + 6]
+        if left < 7 or (length == 0 and kind == 0):  # the rest of the block is padding
+            position += left
+            continue
+        pending += data[position + 7:position + 7 + length]
+        position += 7 + length
+        if kind in (1, 4):  # a full record, or the last piece of one
+            record = wandb_internal_pb2.Record()
+            record.ParseFromString(pending)
+            pending = b""
+            if record.WhichOneof("record_type") == "history":
+                rows.append({item.key or "/".join(item.nested_key): json.loads(item.value_json)
+                             for item in record.history.item})
+    return rows
+
+
+def test_wandb_without_its_package_is_refused_before_anything_is_written(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "wandb", None)  # import wandb raises ImportError
+    run_dir, code, err = start(tmp_path, capsys, "--iterations", "1", "--wandb")
+    assert code == 2 and "needs the wandb package" in err and len(err.splitlines()) == 1
     assert not run_dir.exists()
 
 
