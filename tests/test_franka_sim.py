@@ -59,7 +59,7 @@ class ConstantTorque:
         self.stall_at_step, self.seconds = stall_at_step, seconds
 
     def __call__(self):
-        def act(t, x):
+        def act(t, x, condition):
             if self.stall_at_step is not None and t >= self.stall_at_step:
                 time.sleep(self.seconds)
             return self.torque
