@@ -265,6 +265,7 @@ def run_episode(robot, episode: Episode, policy: PolicyProcess, config: DeployCo
     outcome = EpisodeOutcome(log=CycleLog())
     shaper = TorqueShaper(torque_limits, config.rate_margin * ROBOT_MAX_TORQUE_RATE, CYCLE, config.rate_limit)
     answered = len(policy.seconds)
+    phases = None
     try:
         control = robot.start_torque_control()
         state, _ = control.readOnce()
@@ -294,6 +295,10 @@ def run_episode(robot, episode: Episode, policy: PolicyProcess, config: DeployCo
         outcome.errors.append(one_line(error))
         recover(robot, outcome)
     finally:
+        if phases is not None and phases.pending_since is not None and not outcome.policy_failed:
+            if not policy.drain(config.policy_timeout):
+                outcome.policy_failed = True
+                outcome.stopped_by = outcome.stopped_by or "the policy's last action never came"
         outcome.policy_seconds = list(policy.seconds[answered:])
     return outcome
 

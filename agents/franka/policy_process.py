@@ -156,6 +156,20 @@ class PolicyProcess:
         self.seconds.append(seconds)
         return t, action
 
+    def drain(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for the answer to an outstanding request and drop it (a condition
+        that ended while its action was being computed must not hand it to the next); whether it came."""
+        try:
+            if not self._connection.poll(timeout):
+                return False
+        except (EOFError, OSError):
+            return False
+        try:
+            self._receive()
+        except PolicyFailed:
+            return False
+        return True
+
     def close(self, timeout: float = 2.0) -> None:
         """Ask the child to end, and end it if it does not (a stalled policy) within ``timeout`` s."""
         try:
