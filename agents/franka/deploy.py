@@ -20,6 +20,7 @@ reported in one line and the robot is recovered with ``automatic_error_recovery`
 
 from __future__ import annotations
 
+import gc
 import math
 import signal
 import time
@@ -115,34 +116,39 @@ class Episode:
     condition: int = 0
 
 
-@dataclass
 class CycleLog:
-    """The state and command stream of one condition, one row per cycle."""
+    """The state and command stream of one condition, one row per cycle, in preallocated arrays that
+    double when full: a row costs no new Python objects, so the loop does not feed the garbage
+    collector (its pauses grew with the stream and cost cycles).
 
-    robot_time: list = field(default_factory=list)  # s since the motion started (the robot's clock)
-    wall_time: list = field(default_factory=list)  # s, this machine's clock
-    q: list = field(default_factory=list)  # rad (7,)
-    dq: list = field(default_factory=list)  # rad/s (7,)
-    torque: list = field(default_factory=list)  # sent, N·m (7,)
-    target: list = field(default_factory=list)  # before shaping, N·m (7,)
-    phase: list = field(default_factory=list)
+    Args:
+        capacity: rows to allocate first.
+    """
+
+    def __init__(self, capacity: int = 16384) -> None:
+        self.rows = 0
+        self._times = np.empty((capacity, 2))  # the robot's clock (s since the motion began), this machine's (s)
+        self._joints = np.empty((capacity, 4, 7), dtype=np.float32)  # q (rad), q̇ (rad/s), sent and target τ (N·m)
+        self._phase = np.empty(capacity, dtype=np.int8)
 
     def add(self, robot_time: float, wall_time: float, q, dq, torque, target, phase: int) -> None:
-        self.robot_time.append(robot_time)
-        self.wall_time.append(wall_time)
-        self.q.append(q)
-        self.dq.append(dq)
-        self.torque.append(torque)
-        self.target.append(target)
-        self.phase.append(phase)
+        if self.rows == len(self._phase):
+            self._times, self._joints, self._phase = (np.concatenate([a, np.empty_like(a)])
+                                                      for a in (self._times, self._joints, self._phase))
+        row = self.rows
+        self._times[row] = robot_time, wall_time
+        joints = self._joints[row]
+        joints[0], joints[1], joints[2], joints[3] = q, dq, torque, target
+        self._phase[row] = phase
+        self.rows = row + 1
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The stream as arrays: times (n,) float64, joint and torque rows (n, 7) float32, phase (n,) int8."""
-        rows = lambda values: np.asarray(values, dtype=np.float32).reshape(-1, 7)  # noqa: E731
-        return {"robot_time": np.asarray(self.robot_time, dtype=np.float64),
-                "wall_time": np.asarray(self.wall_time, dtype=np.float64),
-                "q": rows(self.q), "dq": rows(self.dq), "torque": rows(self.torque), "target": rows(self.target),
-                "phase": np.asarray(self.phase, dtype=np.int8)}
+        """The stream: ``robot_time`` and ``wall_time`` (n,) float64 s; ``q``, ``dq``, ``torque``,
+        ``target`` (n, 7) float32; ``phase`` (n,) int8 (``PHASE_NAMES``)."""
+        n, joints = self.rows, self._joints[:self.rows]
+        return {"robot_time": self._times[:n, 0].copy(), "wall_time": self._times[:n, 1].copy(),
+                "q": joints[:, 0].copy(), "dq": joints[:, 1].copy(), "torque": joints[:, 2].copy(),
+                "target": joints[:, 3].copy(), "phase": self._phase[:n].copy()}
 
 
 @dataclass
@@ -266,6 +272,10 @@ def run_episode(robot, episode: Episode, policy: PolicyProcess, config: DeployCo
     shaper = TorqueShaper(torque_limits, config.rate_margin * ROBOT_MAX_TORQUE_RATE, CYCLE, config.rate_limit)
     answered = len(policy.seconds)
     phases = None
+    # No garbage collection inside the 1 kHz loop: a pause is a missed cycle. What the loop leaves
+    # behind is collected before the next motion.
+    gc.collect()
+    gc.disable()
     try:
         control = robot.start_torque_control()
         state, _ = control.readOnce()
@@ -276,7 +286,7 @@ def run_episode(robot, episode: Episode, policy: PolicyProcess, config: DeployCo
                 state, _ = control.readOnce()
                 q, dq = np.array(state.q), np.array(state.dq)
                 now = state.time.to_sec() - origin
-                if len(outcome.log.robot_time) >= SUCCESS_RATE_WINDOW:  # the robot's rate is over the last 100
+                if outcome.log.rows >= SUCCESS_RATE_WINDOW:  # the robot's rate is over the last 100 cycles
                     outcome.command_success_rate = min(outcome.command_success_rate,
                                                        state.control_command_success_rate)
                 target = phases.target_torque(now, q, dq, policy, outcome)
@@ -295,6 +305,7 @@ def run_episode(robot, episode: Episode, policy: PolicyProcess, config: DeployCo
         outcome.errors.append(one_line(error))
         recover(robot, outcome)
     finally:
+        gc.enable()
         if phases is not None and phases.pending_since is not None and not outcome.policy_failed:
             if not policy.drain(config.policy_timeout):
                 outcome.policy_failed = True
