@@ -248,7 +248,7 @@ def dry_run(run_dir: Path, host: str, iteration: int | None = None, condition: i
 
 def deploy_run(run_dir: Path, host: str, iteration: int | None = None, condition: int | None = None,
                config: DeployConfig = DeployConfig(), report_path: Path | None = None,
-               stall_at_step: int | None = None, on_condition: Callable[[dict], None] | None = None,
+               on_condition: Callable[[dict], None] | None = None,
                conditions: str = "train") -> dict:
     """Deploy the run's policy on the robot at ``host`` and write the report and the stream log.
 
@@ -260,7 +260,6 @@ def deploy_run(run_dir: Path, host: str, iteration: int | None = None, condition
         config: the deployment's limits and timing.
         report_path: the report (default ``RUN_DIR/deploy.json``); the stream goes beside it
             (``.npz``, one set of arrays per condition, keys ``c<i>/<name>``).
-        stall_at_step: a test hook: the policy hangs from this time step on (see :class:`RunPolicy`).
         on_condition: called with each condition's report as it completes (progress output).
 
     Returns:
@@ -276,10 +275,8 @@ def deploy_run(run_dir: Path, host: str, iteration: int | None = None, condition
     guard, limits = joint_guard(config), urdf_torque_limits()
     success_distance = target.task.config.success_distance
     reports, streams, interrupted = [], {}, False
-    build = target.policy if stall_at_step is None else dataclasses.replace(
-        target.policy, stall_at_step=stall_at_step, stall_seconds=10 * config.policy_timeout)
     try:
-        policy = PolicyProcess(build)
+        policy = PolicyProcess(target.policy)
     except PolicyFailed as failure:
         raise UserError(str(failure)) from None
     try:

@@ -32,16 +32,11 @@ class RunPolicy:
         iteration: its checkpoint.
         conditions: the task's conditions the deployment uses (``train`` or ``test``), whose scenes a
             vision policy's images show.
-        stall_at_step: a test hook: from this time step on, every action takes ``stall_seconds``
-            longer (a policy that hangs); None: off.
-        stall_seconds: the hook's delay, s.
     """
 
     run_dir: Path
     iteration: int
     conditions: str = "train"
-    stall_at_step: int | None = None
-    stall_seconds: float = 0.0
 
     def __call__(self) -> Callable[[int, np.ndarray, int], np.ndarray]:
         from gps.api import load_run
@@ -51,13 +46,10 @@ class RunPolicy:
         task = run.config.task.build(conditions=self.conditions)
         policy = trained_policy(run.folder, run.config, run.iteration, task)
         noise = np.zeros(task.agent.dU)
-        stall_at, stall = self.stall_at_step, self.stall_seconds
         camera = task.config.agent.camera if policy.policy.uses_images else None
         joints = task.layout["joint_pos"]
 
         def act(t: int, x: np.ndarray, condition: int) -> np.ndarray:
-            if stall_at is not None and t >= stall_at:
-                time.sleep(stall)
             if camera is None:
                 return policy.act(t, x, noise)
             image = task.agent.render(condition, x[joints], camera.height, camera.width, camera.camera)
