@@ -72,7 +72,7 @@ def episode(duration_steps: int = 6, condition: int = 0) -> Episode:
     observation = ReachObservation(task.layout, task.target(condition), kinematics)
     start = np.asarray(task.config.agent.conditions[condition].initial_qpos)
     return Episode(start=start, observe=observation, distance=observation.tcp_distance, steps=duration_steps,
-                   control_period=0.05, horizon=duration_steps,
+                   control_period=0.05,
                    inertia=np.diag(kinematics.mass_matrix(start)) + task.config.agent.joint_armature)
 
 

@@ -98,9 +98,8 @@ class Episode:
         start: its initial joint angles, rad, (7,).
         observe: x (dX,) from measured q (rad) and q̇ (rad/s).
         distance: distance to the goal at q, metres.
-        steps: time steps of policy control.
+        steps: the task's time steps (T); the policy's time-varying parts end at its last.
         control_period: seconds per time step.
-        horizon: the policy's last time step + 1 (its time-varying parts end there).
         inertia: each joint's effective inertia at the start, kg·m², (7,): the move's and the
             brake's gains follow from it.
         condition: the condition's index in its task (a vision policy's images show its scene).
@@ -111,7 +110,6 @@ class Episode:
     distance: Callable[[np.ndarray], float]
     steps: int
     control_period: float
-    horizon: int
     inertia: np.ndarray
     condition: int = 0
 
@@ -240,7 +238,7 @@ class _Phases:
             return self.target
         if step > self.requested and self.pending_since is None:
             try:
-                worker.request(min(step, episode.horizon - 1), episode.observe(q, dq), episode.condition)
+                worker.request(min(step, episode.steps - 1), episode.observe(q, dq), episode.condition)
             except PolicyFailed as failure:
                 outcome.policy_failed = True
                 self.stop(outcome, str(failure))

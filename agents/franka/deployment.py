@@ -71,7 +71,7 @@ class DeployTarget:
         start = np.asarray(agent_config.conditions[condition].initial_qpos, dtype=np.float64)
         inertia = np.diag(kinematics.mass_matrix(start)) + agent_config.joint_armature
         return Episode(start=start, observe=observation, distance=observation.tcp_distance, steps=agent_config.T,
-                       control_period=agent_config.control_period, horizon=agent_config.T, inertia=inertia,
+                       control_period=agent_config.control_period, inertia=inertia,
                        condition=condition)
 
 
