@@ -8,7 +8,10 @@ float's shortest repr, which reads back as the same double, so equal files mean 
 
 Floating point is bit-reproducible only on the same instruction set and the same builds of the
 numerical libraries, so the references carry the platform they were recorded on
-(``platform.json``); elsewhere the test says so and skips instead of failing on rounding.
+(``platform.json``); elsewhere the test says so and skips instead of failing on rounding. A CPU
+with more than the recorded instruction set (AVX-512 where the references were recorded at AVX2)
+runs the cases with torch, oneDNN and numpy told to dispatch no further than the recorded level
+(:func:`pinned_environment`), which reproduces the recorded bits.
 
 Record them again (only when a change of behaviour is intended, and say so in the commit)::
 
@@ -77,6 +80,37 @@ def platform_key() -> dict[str, str]:
             "scipy": scipy.__version__, "mujoco": mujoco.__version__}
 
 
+def pinned_environment(recorded: dict[str, str]) -> dict[str, str]:
+    """Environment variables under which this CPU dispatches as the recorded platform did, where it
+    can: on an AVX-512 CPU, with references recorded at AVX2, torch's kernels (``ATEN_CPU_CAPABILITY``),
+    oneDNN's convolutions (``ONEDNN_MAX_CPU_ISA``) and numpy's SIMD loops (``NPY_DISABLE_CPU_FEATURES``:
+    its dispatch targets above X86_V3) are held at AVX2. Empty where no such pin applies."""
+    import torch
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    if recorded.get("torch_cpu_capability") != "AVX2" or torch.backends.cpu.get_cpu_capability() != "AVX512":
+        return {}
+    above_avx2 = [name for name in __cpu_dispatch__ if __cpu_features__.get(name)
+                  and (name == "X86_V4" or name.startswith("AVX512"))]
+    return {"ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2", "NPY_DISABLE_CPU_FEATURES": " ".join(above_avx2)}
+
+
+def pinned_platform_key(pins: dict[str, str]) -> dict[str, str]:
+    """:func:`platform_key` as a fresh interpreter sees it under the environment variables ``pins``."""
+    if not pins:
+        return platform_key()
+    command = [sys.executable, "-c", "import json; from tests.reference_runs import platform_key; "
+                                     "print(json.dumps(platform_key()))"]
+    result = subprocess.run(command, cwd=REPO, env={**os.environ, **pins, "PYTHONPATH": _python_path()},
+                            capture_output=True, text=True, timeout=300, check=True)
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def _python_path() -> str:
+    """This checkout's code first, whichever one the interpreter has installed."""
+    return os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH")) if p)
+
+
 def _cpu_model() -> str:
     """The CPU's model name (``/proc/cpuinfo``), or the machine type where there is none."""
     try:
@@ -90,8 +124,9 @@ def _cpu_model() -> str:
     return platform.machine()
 
 
-def run_case(case: ReferenceCase, folder: Path) -> list[dict]:
-    """Run ``case`` into ``folder``/run and return its metrics records without ``seconds``.
+def run_case(case: ReferenceCase, folder: Path, pins: dict[str, str] | None = None) -> list[dict]:
+    """Run ``case`` into ``folder``/run and return its metrics records without ``seconds``; ``pins``:
+    environment variables for the run (:func:`pinned_environment`).
 
     Raises:
         RuntimeError: the run exited non-zero (its stderr's tail in the message).
@@ -101,10 +136,8 @@ def run_case(case: ReferenceCase, folder: Path) -> list[dict]:
                "--seed", "0", "--quiet", "--out", str(run_dir)]
     for override in case.overrides:
         command += ["--set", override]
-    # This checkout's code, whichever one the interpreter has installed.
-    python_path = os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH")) if p)
     environment = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "RAY_USAGE_STATS_ENABLED": "0",
-                   "PYTHONPATH": python_path}
+                   "PYTHONPATH": _python_path(), **(pins or {})}
     result = subprocess.run(command, cwd=folder, env=environment, capture_output=True, text=True, timeout=1800)
     if result.returncode != 0:
         raise RuntimeError(f"{' '.join(command)} exited {result.returncode}: {result.stderr[-2000:]}")
@@ -134,7 +167,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: unknown case(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}", file=sys.stderr)
         return 2
     REFERENCE_DIR.mkdir(exist_ok=True)
-    platform = platform_key()
+    # Recorded again at the committed platform's instruction set where this CPU can be held to it.
+    pins = pinned_environment(json.loads(PLATFORM_FILE.read_text())) if PLATFORM_FILE.exists() else {}
+    platform = pinned_platform_key(pins)
     if PLATFORM_FILE.exists() and json.loads(PLATFORM_FILE.read_text()) != platform and args.cases:
         print(f"error: {PLATFORM_FILE} was recorded on {PLATFORM_FILE.read_text().strip()}, this is {platform}: "
               f"record every case again (no names) so that all references share one platform", file=sys.stderr)
@@ -143,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.cases and case.name not in args.cases:
             continue
         with tempfile.TemporaryDirectory() as folder:
-            records = run_case(case, Path(folder))
+            records = run_case(case, Path(folder), pins)
         write_reference(case, records)
         print(f"{case.name}: {len(records)} records -> {case.reference_file.relative_to(REPO)}")
     PLATFORM_FILE.write_text(json.dumps(platform, sort_keys=True) + "\n")
