@@ -110,7 +110,16 @@ def build_parser() -> argparse.ArgumentParser:
     resume.add_argument("run_dir", type=Path)
     resume.add_argument("--iterations", type=_positive_int, help="total iterations to reach")
 
-    evaluate = command("eval", help="evaluate a run's global policy without exploration noise")
+    _eval_arguments(command("eval", help="evaluate a run's global policy without exploration noise"))
+
+    _export_arguments(command("export", help="write the run's global policy as TorchScript, ONNX or a torch.export program"))
+
+    _deploy_arguments(command("deploy", help="run the run's global policy on a Franka through libfranka (the deploy extra)"))
+    return parser
+
+
+def _eval_arguments(evaluate: argparse.ArgumentParser) -> None:
+    """``gps eval``'s arguments."""
     evaluate.add_argument("run_dir", type=Path)
     evaluate.add_argument("--conditions", choices=("train", "test", "all"),
                           help="training conditions, held-out test conditions or both (default: test, or train "
@@ -128,7 +137,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--video-layout", choices=("sequence", "grid"), default="sequence",
                           help="the episodes one after another (default) or side by side")
 
-    export = command("export", help="write the run's global policy as TorchScript, ONNX or a torch.export program")
+
+def _export_arguments(export: argparse.ArgumentParser) -> None:
+    """``gps export``'s arguments."""
     export.add_argument("run_dir", type=Path)
     # gps.policy_opt.export.EXPORT_FORMATS, spelt out: importing it here would load torch for every command.
     export.add_argument("--format", choices=("torchscript", "onnx", "torch-export"), default="torchscript",
@@ -136,7 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--out", type=Path, help="output file (default: RUN_DIR/policy_torchscript.pt, "
                                                  "policy.onnx or policy.pt2)")
 
-    deploy = command("deploy", help="run the run's global policy on a Franka through libfranka (the deploy extra)")
+
+def _deploy_arguments(deploy: argparse.ArgumentParser) -> None:
+    """``gps deploy``'s arguments."""
     deploy.add_argument("run_dir", type=Path)
     deploy.add_argument("--robot", required=True, metavar="HOST",
                         help="the robot's address (127.0.0.1 for the simulator of 'make robot-sim')")
@@ -152,7 +165,6 @@ def build_parser() -> argparse.ArgumentParser:
     deploy.add_argument("--report", type=Path,
                         help="the report (default: RUN_DIR/deploy.json); the state and command log goes beside it "
                              "as .npz")
-    return parser
 
 
 def _command_run(args) -> None:

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from types import MappingProxyType
 from typing import Sequence
 
 import numpy as np
 
-from gps.task import Metric
+from gps.errors import deferred_interrupts
+from gps.task import Metric, PlotsPaths
 
 #: Up to this many conditions, each is drawn in its own colour with its own legend entry; beyond it
 #: (a 100-condition task) they are thin grey lines under one entry, with their mean on top.
@@ -87,7 +89,8 @@ def plot_curves(records: Sequence[dict], plots_dir: Path, metrics: Sequence[Metr
 
 #: The axes a ``paths.png`` panel may have: a world coordinate, the time since the rollout's
 #: start, or the distance from the plotted point to its goal.
-PATH_AXES = {"x": "x [m]", "y": "y [m]", "z": "z [m]", "time": "time [s]", "distance": "distance to goal [m]"}
+PATH_AXES = MappingProxyType({"x": "x [m]", "y": "y [m]", "z": "z [m]", "time": "time [s]",
+                              "distance": "distance to goal [m]"})
 
 #: Top (x–y) and side (x–z) views: what a point moving in 3D shows best.
 DEFAULT_PATH_VIEWS = (("x", "y"), ("x", "z"))
@@ -168,3 +171,21 @@ def plot_task_paths(paths: Sequence[np.ndarray], goals: Sequence[np.ndarray], pl
     fig.tight_layout()
     _save(fig, plots_dir / "paths.png")
     plt.close(fig)
+
+
+def plot_iteration(task, records: Sequence[dict], plots_dir: Path, iteration: int, samples: Sequence,
+                   policy_samples: Sequence | None) -> None:
+    """A run's plots after an iteration: the learning curves of ``records`` and, for a task that plots
+    them (``gps.task.PlotsPaths``), the iteration's paths: its samples' (one batch per condition) and,
+    for a run with a global policy, its noiseless rollouts behind the ``policy_*`` figures
+    (``policy_samples``; no extra rollouts)."""
+    with deferred_interrupts():  # the first call imports matplotlib's extension modules
+        plot_curves(records, plots_dir, task.metric_specs)
+        if isinstance(task, PlotsPaths):
+
+            def paths(batches):
+                return None if batches is None else [task.plotted_paths(b, m) for m, b in enumerate(batches)]
+
+            goals = [task.plotted_goal(m) for m in range(len(samples))]
+            plot_task_paths(paths(samples), goals, plots_dir, iteration, task.path_label,
+                            policy_paths=paths(policy_samples), views=task.path_views, dt=task.agent.dt)

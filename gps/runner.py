@@ -17,18 +17,18 @@ from typing import Any, Callable
 import numpy as np
 
 from gps.algorithms.base import Algorithm
-from gps.errors import RunError, UserError, deferred_interrupts
+from gps.errors import RunError, UserError
 from gps.experiment import ExperimentConfig
 from gps.io import non_finite_key
 from gps.noise import make_noise
-from gps.plots import plot_curves, plot_task_paths
+from gps.plots import plot_iteration
 from gps.preflight import build_task_and_algorithm
 from gps.progress import ProgressDisplay
 from gps.progress_table import write_progress_csv
 from gps.run_folder import RunFolder, read_run
 from gps.samples import SampleBatch
-from gps.sampling import IterationRollouts, make_sampler
-from gps.task import PlotsPaths, Task, condition_means
+from gps.sampling import IterationRollouts, LocalSampler, make_sampler
+from gps.task import Task, condition_means
 from gps.tensorboard_log import TENSORBOARD_DIR, TensorBoardLog
 from gps.wandb_log import WandbLog
 from gps.threads import single_threaded
@@ -89,7 +89,9 @@ class Run:
         announces = self.algorithm.announces_sampling
         sampler = make_sampler(self.config.sampling, self.task.agent, self.config.task, submits_early=announces)
         ahead = announces and self.config.sampling.overlap and sampler.runs_elsewhere
-        self.rollouts = IterationRollouts(sampler, self.noises, (self.task.agent.T, self.task.agent.dU), ahead)
+        here = LocalSampler(self.task.agent, self.config.sampling) if ahead else None
+        self.rollouts = IterationRollouts(sampler, self.noises, (self.task.agent.T, self.task.agent.dU), ahead,
+                                          here=here)
         with contextlib.ExitStack() as extras_held, contextlib.closing(sampler):
             extras = self.extras(extras_held)
             for iteration in range(start, stop):
@@ -111,7 +113,8 @@ class Run:
             extras.append(lambda done: wandb(done.record))
         extras.append(lambda done: self.folder.prune_checkpoints(done.record["iteration"]))
         extras.append(lambda done: self.display.iteration(done.record, self.task.metric_specs))
-        extras.append(self.write_plots)
+        extras.append(lambda done: plot_iteration(self.task, self.folder.records(), self.folder.plots_dir,
+                                                  done.record["iteration"], done.samples, done.policy_samples))
         return extras
 
     def _iteration(self, state: Any, iteration: int, stop: int, episodes_total: int,
@@ -174,23 +177,6 @@ class Run:
         success_rate = figures.pop("policy_success_rate")
         costs = [float(self.task.cost.evaluate(batch).l.sum()) for batch in batches]
         return {**figures, "policy_cost": costs, "policy_success_rate": success_rate}, batches
-
-    def write_plots(self, done: Completed) -> None:
-        """The learning curves and, for a task that plots them, this iteration's paths: its samples'
-        and, for a run with a global policy, the policy's noiseless rollouts behind its ``policy_*``
-        figures (no extra rollouts)."""
-        with deferred_interrupts():  # the first call imports matplotlib's extension modules
-            plot_curves(self.folder.records(), self.folder.plots_dir, self.task.metric_specs)
-            if isinstance(self.task, PlotsPaths):
-                task = self.task
-
-                def paths(batches):
-                    return None if batches is None else [task.plotted_paths(b, m) for m, b in enumerate(batches)]
-
-                goals = [task.plotted_goal(m) for m in range(len(done.samples))]
-                plot_task_paths(paths(done.samples), goals, self.folder.plots_dir, done.record["iteration"],
-                                task.path_label, policy_paths=paths(done.policy_samples), views=task.path_views,
-                                dt=task.agent.dt)
 
 
 def build_run(run_dir: Path, config: ExperimentConfig, display: ProgressDisplay) -> Run:

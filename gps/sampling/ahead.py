@@ -9,6 +9,10 @@ S-step). An iteration's seconds are then: ``sampling``, what iteration i + 1 sti
 samples (0 if they were ready); ``sampling_background``, the worker's wall time for them (hidden in
 iteration i's phases, mostly ``sstep``, which it slows where cores are short); ``rendering``, the
 worker's part of that for camera images. The iterations' ``total`` still add up to the run's time.
+
+The global policy's noiseless rollouts (``policy_eval``) then run in this process (``here``), beside
+the rollouts submitted ahead rather than queued behind them on the worker: the same rollouts, on
+the same code, as the worker's.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ class IterationRollouts:
     noises: Callable[[int, int], list[np.ndarray]]  # (iteration, conditions) -> (N, T, dU) each
     shape: tuple[int, int]  # (T, dU): episode steps, action size
     ahead: bool
+    here: Sampler | None = None  # a sampler in this process for the noiseless rollouts (with ``ahead``)
     announced: list | None = None  # the policies the rollouts submitted ahead follow
     collected: tuple | Exception | None = None  # their result, once collected
 
@@ -52,11 +57,14 @@ class IterationRollouts:
         self.announced, self.collected = list(policies), None
 
     def noiseless(self, policies: list) -> list[SampleBatch]:
-        """One noiseless rollout of ``policies[m]`` from condition m each (after collecting the
-        rollouts submitted ahead: the sampler takes one request at a time)."""
-        self._collect()
+        """One noiseless rollout of ``policies[m]`` from condition m each: on ``here`` while the rollouts
+        submitted ahead run, else on the run's sampler after collecting them (a sampler takes one
+        request at a time)."""
         noise = np.zeros((1, *self.shape))
-        return self.sampler.sample(policies, list(range(len(policies))), [noise] * len(policies))
+        if self.here is None:
+            self._collect()
+        sampler = self.sampler if self.here is None else self.here
+        return sampler.sample(policies, list(range(len(policies))), [noise] * len(policies))
 
     def _collect(self) -> None:
         """Wait for the rollouts submitted ahead, keeping them for their iteration (a failure is kept
