@@ -30,7 +30,10 @@ images of random scenes with which Levine et al. (2016) pretrain their visual la
 find the target wherever it is, and MDGPS's step rule then shrinks the controllers' steps to its
 floor while the policy lags them (benchmarks/bench_vision_diagnosis.py shows both for a run).
 
-The S-step takes 1000 gradient steps (batch 64 rows and 32 scenes) per iteration on 1 torch thread:
+The S-step takes at most 1000 gradient steps (batch 64 rows and 32 scenes) per iteration, and stops
+once its loss on a tenth of its rows, held out of its minibatches, has not fallen by 1 % in two checks
+50 steps apart (``SStepConvergence``): the warm-started policy of a later iteration needs far fewer
+steps than the first, and the S-step is most of a run's time. It runs on 1 torch thread:
 on a small machine shared with the software renderer, 2 threads are several times slower, and so
 are the per-step policy rollouts (``policy_eval``, ``gps eval``), which the runner and ``gps eval``
 run single-threaded (``gps.threads.single_threaded``). 5 samples per condition come from the local
@@ -41,6 +44,7 @@ import dataclasses
 
 from agents.camera import CameraConfig
 from agents.panda.conditions import planar_reach_conditions
+from gps.policy_opt import SStepConvergence
 from hyperparams import arm_reach, arm_reach_mdgps, visuomotor_policy
 
 #: The table plane and the region of it the targets are drawn from, metres (all in the camera's view).
@@ -70,6 +74,7 @@ algorithms = {
     # arm_reach_mdgps's MDGPS settings; only the policy differs.
     "mdgps": dataclasses.replace(
         arm_reach_mdgps.algorithms["mdgps"],
-        policy=visuomotor_policy(world_points="ee_world_points", pretrain_iterations=500),
+        policy=visuomotor_policy(world_points="ee_world_points", pretrain_iterations=500,
+                                 convergence=SStepConvergence()),
     ),
 }

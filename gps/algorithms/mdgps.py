@@ -145,6 +145,8 @@ class MDGPS(GlobalPolicyAlgorithm):
                    "policy_loss": float(sstep.final_loss), "kl_policy": kl_policy.tolist(), **own_metrics}
         if sstep.prediction_error is not None:  # RMS of the image policy's state estimate, normalised units
             metrics["policy_prediction_rms"] = sstep.prediction_error
+        if self.config.policy.sstep.convergence is not None:  # the gradient steps the stopping rule let it take
+            metrics["policy_sstep_steps"] = int(sstep.loss_history.shape[0])
         return new_state, IterationReport(sample_cost=sample_cost, metrics=metrics, seconds=seconds)
 
     def cstep(self, local: LocalControllerState, models: LocalModels, linearizations, samples: list[SampleBatch]

@@ -11,7 +11,7 @@ from gps.policy_opt.networks import (
 from gps.policy_opt.normalization import Normalize, ObservationNormalization
 from gps.policy_opt.policy import GlobalPolicy, PolicyInputs, covariance_from_precisions
 from gps.policy_opt.spatial_softmax import SpatialSoftmax
-from gps.policy_opt.trainer import PolicyTrainer, SStepConfig, SStepResult, resolve_device
+from gps.policy_opt.trainer import PolicyTrainer, SStepConfig, SStepConvergence, SStepResult, resolve_device
 
 __all__ = [
     "ConvBackbone",
@@ -24,6 +24,7 @@ __all__ = [
     "PolicyInputs",
     "PolicyTrainer",
     "SStepConfig",
+    "SStepConvergence",
     "SStepResult",
     "SpatialSoftmax",
     "VisuomotorNetwork",

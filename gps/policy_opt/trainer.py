@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,13 +46,48 @@ from gps.policy_opt.policy import GlobalPolicy, PolicyInputs, covariance_from_pr
 
 
 @dataclass(frozen=True)
+class SStepConvergence(Config):
+    """When an S-step stops before its ``iterations``: its loss on held-out rows no longer falls.
+
+    A seeded fraction of the S-step's rows is kept out of its minibatches. Every ``check_every``
+    gradient steps the loss on those rows (the action term, plus the estimate's term at the rows
+    for a network with a predictor) is evaluated; the S-step stops once it has not fallen below
+    ``(1 - min_improvement)`` times its best for ``patience`` checks in a row, and never before
+    ``min_iterations``. The warm-started policy of a later iteration then takes the few steps it
+    needs, and an S-step whose fit still improves runs on to ``iterations``.
+
+    Args:
+        holdout_fraction: the fraction of rows held out (at least one row; some always train).
+        check_every: gradient steps between two checks.
+        patience: checks in a row without improvement before it stops.
+        min_improvement: the relative fall of the held-out loss that counts as improvement.
+        min_iterations: gradient steps before the first stop is allowed.
+    """
+
+    holdout_fraction: float = 0.1
+    check_every: int = 50
+    patience: int = 2
+    min_improvement: float = 0.01
+    min_iterations: int = 100
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        require(0.0 < self.holdout_fraction < 1.0,
+                f"SStepConvergence.holdout_fraction must lie in (0, 1), got {self.holdout_fraction}")
+        for name in ("check_every", "patience"):
+            positive(f"SStepConvergence.{name}", getattr(self, name))
+        for name in ("min_improvement", "min_iterations"):
+            non_negative(f"SStepConvergence.{name}", getattr(self, name))
+
+
+@dataclass(frozen=True)
 class SStepConfig(Config):
     """Optimisation settings of one S-step.
 
     Args:
         learning_rate: Adam step size.
         batch_size: rows per gradient step (all rows if fewer).
-        iterations: gradient steps per S-step.
+        iterations: gradient steps per S-step (the most it takes, with ``convergence``).
         weight_decay: L2 penalty on the weights (Adam's ``weight_decay``).
         seed: seeds the minibatch order.
         device: "cpu", or "cuda"/"cuda:N" — only when asked, and an error if
@@ -70,6 +106,8 @@ class SStepConfig(Config):
             that barely varies cannot give the untrained network (and so the policy's
             linearisation) gains of order 1/std. The default only catches constant dimensions; a
             larger floor also drops whatever signal the small variations carry.
+        convergence: stop an S-step once its loss on held-out rows stops falling
+            (:class:`SStepConvergence`); None takes ``iterations`` steps every time.
     """
 
     learning_rate: float = 1e-3
@@ -84,6 +122,7 @@ class SStepConfig(Config):
     scene_batch_size: int = 32
     pretrain_iterations: int = 0
     normalization_min_std: float = CONSTANT_STD
+    convergence: SStepConvergence | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -241,13 +280,15 @@ class PolicyTrainer:
             optimizer = torch.optim.Adam(
                 model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
             )
-            batches = _Minibatches(rows, min(config.batch_size, rows), generator)
-            loss_history = self._descend(policy, optimizer, batches, predictor, first, tensors)
-            final_loss, mean_actions = self._full_loss(policy, tensors.obs, tensors.images, tensors.mean,
-                                                       tensors.precision, tensors.weight)
+            stopping = None if config.convergence is None else _ConvergenceTest.split(
+                rows, config.convergence, stream_seed=[config.seed, int(iteration), 2])
+            training_rows = None if stopping is None else stopping.training_rows
+            batch_rows = rows if training_rows is None else len(training_rows)
+            batches = _Minibatches(batch_rows, min(config.batch_size, batch_rows), generator, training_rows)
+            loss_history = self._descend(policy, optimizer, batches, predictor, first, tensors, stopping)
+            final_loss, mean_actions, prediction_error = self._full_loss(policy, tensors, predictor)
             if rows != num or device.type != "cpu":
                 mean_actions = None
-            prediction_error = None if predictor is None else predictor.rms_error()
         finally:
             model.to("cpu").eval()
             torch.set_num_threads(previous_threads)
@@ -326,9 +367,11 @@ class PolicyTrainer:
                                self.device, scene_seed)
 
     def _descend(self, policy: GlobalPolicy, optimizer: torch.optim.Optimizer, batches: _Minibatches,
-                 predictor: _PredictionLoss | None, first: bool, tensors: _DeviceRows) -> np.ndarray:
+                 predictor: _PredictionLoss | None, first: bool, tensors: _DeviceRows,
+                 stopping: _ConvergenceTest | None = None) -> np.ndarray:
         """Adam's steps: at the first S-step of a network with a predictor ``pretrain_iterations`` on ŝ
-        alone, then ``iterations`` on the whole loss. Returns the action loss of each step, (iterations,)."""
+        alone, then ``iterations`` on the whole loss, or fewer where ``stopping`` finds the held-out
+        loss no longer falling. Returns the action loss of each step taken, (steps,)."""
         config, device = self.config, self.device
         obs_t, images_t, mean_t, precision_t, weight_t = (tensors.obs, tensors.images, tensors.mean,
                                                           tensors.precision, tensors.weight)
@@ -354,47 +397,118 @@ class PolicyTrainer:
             (loss + extra).backward()
             optimizer.step()
             losses[step] = loss.detach()
+            if stopping is not None and stopping.converged(step + 1, lambda: self._held_out_loss(
+                    policy, predictor, tensors, stopping.check_rows.to(device))):
+                return losses[: step + 1].cpu().numpy().astype(np.float64)
         return losses.cpu().numpy().astype(np.float64)
 
     @staticmethod
-    def _full_loss(
-        policy: GlobalPolicy,
-        obs: torch.Tensor,
-        images: torch.Tensor | None,
-        mean: torch.Tensor,
-        precision: torch.Tensor,
-        weight: torch.Tensor,
-        batch_size: int = 1024,
-    ) -> tuple[float, np.ndarray]:
-        """L(θ) over all rows (weights already scaled to mean 1), evaluated in batches (those of
-        ``GlobalPolicy.mean_actions``), and μ_θ at the rows, (num, dU) float64."""
+    def _held_out_loss(policy: GlobalPolicy, predictor: _PredictionLoss | None, tensors: _DeviceRows,
+                       rows: torch.Tensor) -> float:
+        """The S-step's loss at ``rows`` (the action term, and the estimate's term at those rows), no
+        gradient."""
+        with torch.no_grad():
+            if predictor is None:
+                predicted = policy.forward_tensors(tensors.obs[rows],
+                                                   None if tensors.images is None else tensors.images[rows])
+                extra = 0.0
+            else:
+                predicted, estimate = predictor.forward(rows)
+                extra = float(predictor.row_loss(rows, estimate))
+            quadratic = _weighted_quadratic(predicted - tensors.mean[rows], tensors.precision[rows])
+            return float((tensors.weight[rows] * quadratic).mean()) + extra
+
+    @staticmethod
+    def _full_loss(policy: GlobalPolicy, tensors: _DeviceRows, predictor: _PredictionLoss | None,
+                   batch_size: int = 1024) -> tuple[float, np.ndarray, float | None]:
+        """After training, in one pass over all rows (in the batches of ``GlobalPolicy.mean_actions``):
+        L(θ) (weights already scaled to mean 1), μ_θ at the rows, (num, dU) float64, and with a
+        predictor the RMS of ŝ − s over the rows and dimensions in normalised units (None without)."""
         policy.model.eval()
-        total = 0.0
-        means = np.empty((obs.shape[0], mean.shape[1]), dtype=np.float64)
+        total, squared_error = 0.0, 0.0
+        num = tensors.obs.shape[0]
+        means = np.empty((num, tensors.mean.shape[1]), dtype=np.float64)
         with torch.inference_mode():
-            for start in range(0, obs.shape[0], batch_size):  # batches bound memory for images
+            for start in range(0, num, batch_size):  # batches bound memory for images
                 rows = slice(start, start + batch_size)
-                predicted = policy.forward_tensors(obs[rows], None if images is None else images[rows])
-                total += float((weight[rows] * _weighted_quadratic(predicted - mean[rows], precision[rows])).sum())
+                if predictor is None:
+                    predicted = policy.forward_tensors(tensors.obs[rows],
+                                                       None if tensors.images is None else tensors.images[rows])
+                else:
+                    predicted, estimate = predictor.forward(rows)
+                    squared_error += float(((estimate - predictor.target[rows]) ** 2).sum())
+                quadratic = _weighted_quadratic(predicted - tensors.mean[rows], tensors.precision[rows])
+                total += float((tensors.weight[rows] * quadratic).sum())
                 means[rows] = predicted.cpu().numpy()
-        return total / obs.shape[0], means
+        rms = None if predictor is None else math.sqrt(squared_error / predictor.target.numel())
+        return total / num, means, rms
 
 
 class _Minibatches:
-    """Row indices for successive gradient steps: epochs of a seeded permutation, short tails skipped."""
+    """Row indices for successive gradient steps: epochs of a seeded permutation, short tails skipped.
 
-    def __init__(self, rows: int, batch_size: int, generator: torch.Generator) -> None:
-        self.rows, self.batch_size, self.generator = rows, batch_size, generator
-        self.order = torch.randperm(rows, generator=generator)
+    ``indices`` (rows,) maps the permuted positions to the row indices drawn (the training rows of
+    a held-out split); None draws 0..rows-1 themselves."""
+
+    def __init__(self, rows: int, batch_size: int, generator: torch.Generator,
+                 indices: torch.Tensor | None = None) -> None:
+        self.rows, self.batch_size, self.generator, self.indices = rows, batch_size, generator, indices
+        self.order = self._permutation()
         self.position = 0
+
+    def _permutation(self) -> torch.Tensor:
+        order = torch.randperm(self.rows, generator=self.generator)
+        return order if self.indices is None else self.indices[order]
 
     def next(self, device: torch.device) -> torch.Tensor:
         if self.position + self.batch_size > self.rows:  # new epoch; the short tail of the last one is skipped
-            self.order = torch.randperm(self.rows, generator=self.generator)
+            self.order = self._permutation()
             self.position = 0
         batch = self.order[self.position : self.position + self.batch_size].to(device)
         self.position += self.batch_size
         return batch
+
+
+class _ConvergenceTest:
+    """The held-out split of an S-step's rows and its stopping rule (:class:`SStepConvergence`).
+
+    Args:
+        training_rows: the rows the minibatches draw, (num_train,) int64.
+        check_rows: the held-out rows evaluated at each check, (num_check,) int64.
+        config: the rule.
+    """
+
+    def __init__(self, training_rows: torch.Tensor, check_rows: torch.Tensor, config: SStepConvergence) -> None:
+        self.training_rows, self.check_rows, self.config = training_rows, check_rows, config
+        self.best = math.inf
+        self.stale_checks = 0
+        self.history: list[tuple[int, float]] = []
+
+    @classmethod
+    def split(cls, rows: int, config: SStepConvergence, stream_seed: list[int]) -> _ConvergenceTest:
+        """Hold out ``holdout_fraction`` of ``rows`` (at least one; at least one left to train), drawn by
+        a generator seeded with ``stream_seed``."""
+        if rows < 2:
+            raise ValueError(f"an S-step with a convergence test needs at least 2 rows, got {rows}")
+        seed = int(np.random.SeedSequence(stream_seed).generate_state(1)[0])
+        order = torch.randperm(rows, generator=torch.Generator(device="cpu").manual_seed(seed))
+        held_out = min(max(1, round(config.holdout_fraction * rows)), rows - 1)
+        return cls(torch.sort(order[held_out:]).values, torch.sort(order[:held_out]).values, config)
+
+    def converged(self, steps: int, held_out_loss: Callable[[], float]) -> bool:
+        """After ``steps`` gradient steps: True when the S-step should stop. ``held_out_loss`` is called
+        only at a check."""
+        config = self.config
+        if steps % config.check_every:
+            return False
+        loss = held_out_loss()
+        self.history.append((steps, loss))
+        if loss < (1.0 - config.min_improvement) * self.best:
+            self.best, self.stale_checks = loss, 0
+        else:
+            self.best = min(self.best, loss)
+            self.stale_checks += 1
+        return steps >= config.min_iterations and self.stale_checks >= config.patience
 
 
 class _PredictionLoss:
@@ -438,13 +552,6 @@ class _PredictionLoss:
             total = total + ((scene_estimate - self.scene_target[scenes]) ** 2).sum(dim=1).mean()
         return self.weight * total
 
-    def rms_error(self, batch_size: int = 1024) -> float:
-        """RMS of ŝ − s over all rows and dimensions, normalised units."""
-        self.model.eval()
-        total = 0.0
-        with torch.inference_mode():
-            for start in range(0, self.obs.shape[0], batch_size):
-                rows = slice(start, start + batch_size)
-                estimate = self.network.predict(self.images[rows], self.model.normalize(self.obs[rows]))
-                total += float(((estimate - self.target[rows]) ** 2).sum())
-        return math.sqrt(total / self.target.numel())
+    def row_loss(self, batch: torch.Tensor, estimate: torch.Tensor) -> torch.Tensor:
+        """The weighted ŝ regression at rows ``batch`` alone (no scenes), ``estimate`` ŝ there."""
+        return self.weight * ((estimate - self.target[batch]) ** 2).sum(dim=1).mean()
