@@ -236,7 +236,7 @@ def test_eval_out_writes_its_own_file_and_leaves_eval_json(finished_run, tmp_pat
 
 
 def test_paths_plot_gets_the_policy_rollouts_behind_its_metrics(experiment, monkeypatch):
-    import gps.runner
+    import gps.plots
     from gps.plots import DEFAULT_PATH_VIEWS, plot_task_paths
 
     root, exp = experiment
@@ -246,7 +246,7 @@ def test_paths_plot_gets_the_policy_rollouts_behind_its_metrics(experiment, monk
         calls.append((args, kwargs))
         plot_task_paths(*args, **kwargs)
 
-    monkeypatch.setattr(gps.runner, "plot_task_paths", keep)
+    monkeypatch.setattr(gps.plots, "plot_task_paths", keep)
     run_dir = root / "paths"
     assert main(["--quiet", "run", str(exp), "--out", str(run_dir), "--seed", SEED, "--iterations", "1"]) == 0
     (args, kwargs), = calls
