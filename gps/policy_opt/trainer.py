@@ -6,7 +6,8 @@ weight w_n ≥ 0, minimise
 
     L(θ) = Σ_n w_n (μ_θ(o_n) − μ_n)ᵀ P_n (μ_θ(o_n) − μ_n) / Σ_n w_n
 
-by Adam on minibatches, and set the policy's covariance at each step t to the
+by Adam on minibatches (for ``iterations`` steps, or until the loss on held-out rows stops
+falling: :class:`SStepConvergence`), and set the policy's covariance at each step t to the
 closed form Σ_t = (mean of P_n over the rows with t_n = t)⁻¹ — the minimiser
 over Σ_t of the mean KL(π_t ‖ p_n) at that step. Rows with w_n = 0 are dropped
 before training (they may even hold NaN targets).
@@ -170,7 +171,8 @@ class SStepResult:
     """What one S-step did.
 
     Args:
-        loss_history: the minibatch loss at each gradient step, (iterations,).
+        loss_history: the minibatch loss at each gradient step taken, (steps,): ``iterations`` steps,
+            or fewer where the convergence test stopped the S-step.
         final_loss: L(θ) over all rows with w > 0 after training (the action term).
         prediction_error: with a predictor, the RMS of ŝ − s over the rows after training, in
             normalised units (per dimension); None without one.
