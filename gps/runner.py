@@ -81,10 +81,11 @@ class Run:
     def train(self, state: Any, start: int, stop: int, episodes_total: int, steps_total: int) -> None:
         """Run iterations ``start .. stop-1``, appending one metrics line per completed iteration.
 
-        One sampler (:func:`gps.sampling.make_sampler`) runs every rollout of the run; with
+        One sampler (:func:`gps.sampling.make_sampler`) runs the iterations' rollouts; with
         ``sampling.overlap`` the next iteration's are submitted ahead (:mod:`gps.sampling.ahead`,
-        which also says what the ``sampling*`` seconds then mean). Every other phase, and
-        ``total``, is wall time in this process.
+        which also says what the ``sampling*`` seconds then mean), and the global policy's noiseless
+        rollouts run in this process beside them. Every other phase, and ``total``, is wall time in
+        this process.
         """
         announces = self.algorithm.announces_sampling
         sampler = make_sampler(self.config.sampling, self.task.agent, self.config.task, submits_early=announces)
