@@ -375,8 +375,7 @@ class PolicyTrainer:
         alone, then ``iterations`` on the whole loss, or fewer where ``stopping`` finds the held-out
         loss no longer falling. Returns the action loss of each step taken, (steps,)."""
         config, device = self.config, self.device
-        obs_t, images_t, mean_t, precision_t, weight_t = (tensors.obs, tensors.images, tensors.mean,
-                                                          tensors.precision, tensors.weight)
+        mean_t, precision_t, weight_t = tensors.mean, tensors.precision, tensors.weight
         # Kept on the device and read once at the end: a per-step .item() would sync a GPU.
         losses = torch.empty(config.iterations, dtype=torch.float32, device=device)
         if predictor is not None and first:
@@ -387,12 +386,8 @@ class PolicyTrainer:
                 optimizer.step()
         for step in range(config.iterations):
             batch = batches.next(device)
-            if predictor is None:
-                predicted = policy.forward_tensors(obs_t[batch], None if images_t is None else images_t[batch])
-                extra = 0.0
-            else:
-                predicted, estimate = predictor.forward(batch)
-                extra = predictor.loss(batch, estimate)
+            predicted, estimate = _rows_forward(policy, predictor, tensors, batch)
+            extra = 0.0 if predictor is None else predictor.loss(batch, estimate)
             quadratic = _weighted_quadratic(predicted - mean_t[batch], precision_t[batch])
             loss = (weight_t[batch] * quadratic).mean()
             optimizer.zero_grad(set_to_none=True)
@@ -410,13 +405,8 @@ class PolicyTrainer:
         """The S-step's loss at ``rows`` (the action term, and the estimate's term at those rows), no
         gradient."""
         with torch.no_grad():
-            if predictor is None:
-                predicted = policy.forward_tensors(tensors.obs[rows],
-                                                   None if tensors.images is None else tensors.images[rows])
-                extra = 0.0
-            else:
-                predicted, estimate = predictor.forward(rows)
-                extra = float(predictor.row_loss(rows, estimate))
+            predicted, estimate = _rows_forward(policy, predictor, tensors, rows)
+            extra = 0.0 if predictor is None else float(predictor.row_loss(rows, estimate))
             quadratic = _weighted_quadratic(predicted - tensors.mean[rows], tensors.precision[rows])
             return float((tensors.weight[rows] * quadratic).mean()) + extra
 
@@ -433,17 +423,22 @@ class PolicyTrainer:
         with torch.inference_mode():
             for start in range(0, num, batch_size):  # batches bound memory for images
                 rows = slice(start, start + batch_size)
-                if predictor is None:
-                    predicted = policy.forward_tensors(tensors.obs[rows],
-                                                       None if tensors.images is None else tensors.images[rows])
-                else:
-                    predicted, estimate = predictor.forward(rows)
+                predicted, estimate = _rows_forward(policy, predictor, tensors, rows)
+                if predictor is not None:
                     squared_error += float(((estimate - predictor.target[rows]) ** 2).sum())
                 quadratic = _weighted_quadratic(predicted - tensors.mean[rows], tensors.precision[rows])
                 total += float((tensors.weight[rows] * quadratic).sum())
                 means[rows] = predicted.cpu().numpy()
         rms = None if predictor is None else math.sqrt(squared_error / predictor.target.numel())
         return total / num, means, rms
+
+
+def _rows_forward(policy: GlobalPolicy, predictor: _PredictionLoss | None, tensors: _DeviceRows,
+                  rows: torch.Tensor | slice) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """μ_θ at ``rows`` of the S-step, (B, dU), and with a predictor ŝ there, (B, d_s) (None without)."""
+    if predictor is None:
+        return policy.forward_tensors(tensors.obs[rows], None if tensors.images is None else tensors.images[rows]), None
+    return predictor.forward(rows)
 
 
 class _Minibatches:
